@@ -31,8 +31,8 @@ run: venv
 	$(BIN)/satcompass serve --simulate --host $(HOST) --port $(PORT)
 
 lint: venv-test
-	$(BIN)/ruff check app tests bench
-	$(BIN)/ruff format --check app tests bench
+	$(BIN)/ruff check app tests bench scripts
+	$(BIN)/ruff format --check app tests bench scripts
 	@scripts/hadolint.sh $(BIN)
 
 typecheck: venv-test

@@ -43,9 +43,7 @@ def _add_azimuth(sub: Any) -> None:
     p.add_argument("--lon", required=True, help="observer longitude")
     p.add_argument("--sat-lon", required=True, help="satellite longitude (east positive)")
     p.add_argument("--alt-m", type=float, default=0.0, help="ellipsoidal height, metres")
-    p.add_argument(
-        "--method", default="look", choices=["look", "geodesic", "vincenty", "sphere"]
-    )
+    p.add_argument("--method", default="look", choices=["look", "geodesic", "vincenty", "sphere"])
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_cmd_azimuth)
 
@@ -72,7 +70,11 @@ def _cmd_azimuth(args: argparse.Namespace) -> int:
         raise UsageError(str(e)) from None
     if args.json:
         _print_json(
-            {"azimuth_deg": ref.azimuth_deg, "elevation_deg": ref.elevation_deg, "method": ref.method}
+            {
+                "azimuth_deg": ref.azimuth_deg,
+                "elevation_deg": ref.elevation_deg,
+                "method": ref.method,
+            }
         )
     else:
         line = f"azimuth {ref.azimuth_deg:.4f}°"

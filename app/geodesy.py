@@ -328,18 +328,24 @@ def reference_azimuth(
     raise ValueError(f"method {method!r}: must be one of {', '.join(METHODS)}")
 
 
-def expected_elevation(lat_deg: float, lon_deg: float, sat_lon_deg: float, alt_m: float = 0.0) -> float:
+def expected_elevation(
+    lat_deg: float, lon_deg: float, sat_lon_deg: float, alt_m: float = 0.0
+) -> float:
     """Elevation of the satellite above the local horizontal (look angle)."""
     return look_angle(lat_deg, lon_deg, sat_lon_deg, alt_m).elevation_deg
 
 
-def horizontal_distance_m(lat1_deg: float, lon1_deg: float, lat2_deg: float, lon2_deg: float) -> float:
+def horizontal_distance_m(
+    lat1_deg: float, lon1_deg: float, lat2_deg: float, lon2_deg: float
+) -> float:
     """Geodesic distance between two positions on WGS84 (Karney), metres."""
     g = Geodesic.WGS84.Inverse(lat1_deg, lon1_deg, lat2_deg, lon2_deg, Geodesic.DISTANCE)
     return float(g["s12"])
 
 
-def destination(lat_deg: float, lon_deg: float, azimuth_deg: float, distance_m: float) -> tuple[float, float]:
+def destination(
+    lat_deg: float, lon_deg: float, azimuth_deg: float, distance_m: float
+) -> tuple[float, float]:
     """Position reached along the WGS84 geodesic (Karney direct problem)."""
     g = Geodesic.WGS84.Direct(lat_deg, lon_deg, azimuth_deg, distance_m)
     return float(g["lat2"]), float(g["lon2"])

@@ -90,7 +90,9 @@ def custom(lon_deg: float) -> Satellite:
     return Satellite(f"Custom {abs(lon):g}°{'E' if lon >= 0 else 'W'}", lon, ())
 
 
-def is_other_satellite(configured: Satellite, sat_id: str | None, sat_lon_deg: float | None) -> str | None:
+def is_other_satellite(
+    configured: Satellite, sat_id: str | None, sat_lon_deg: float | None
+) -> str | None:
     """Why an ACU report names a satellite other than the configured one, or None.
 
     Per the wire contract: wrong when ``sat_id`` names a *different* catalog satellite, or
