@@ -1,0 +1,59 @@
+"""Sans-I/O NMEA 0183 codec: bytes -> framed lines -> typed sentences; typed values -> lines.
+
+    from app.nmea import Framer, parse
+    framer = Framer()
+    for line in framer.feed(chunk):
+        result = parse(line)   # a typed sentence, Unknown, or Rejected(reason, detail, line)
+
+See docs/nmea.md for what is accepted and rejected, and the builders' precision.
+"""
+
+from app.nmea.build import checksum, sentence
+from app.nmea.framing import Framer
+from app.nmea.parse import REASONS, parse
+from app.nmea.sentences import (
+    GGA,
+    GLL,
+    GNS,
+    HDG,
+    HDM,
+    HDT,
+    PSATS,
+    RMC,
+    THS,
+    TXT,
+    VTG,
+    XDR,
+    AcuMode,
+    ParseResult,
+    Rejected,
+    Sentence,
+    ThsMode,
+    Unknown,
+)
+
+__all__ = [
+    "GGA",
+    "GLL",
+    "GNS",
+    "HDG",
+    "HDM",
+    "HDT",
+    "PSATS",
+    "REASONS",
+    "RMC",
+    "THS",
+    "TXT",
+    "VTG",
+    "XDR",
+    "AcuMode",
+    "Framer",
+    "ParseResult",
+    "Rejected",
+    "Sentence",
+    "ThsMode",
+    "Unknown",
+    "checksum",
+    "parse",
+    "sentence",
+]
