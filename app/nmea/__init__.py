@@ -8,7 +8,24 @@
 See docs/nmea.md for what is accepted and rejected, and the builders' precision.
 """
 
-from app.nmea.build import checksum, sentence
+from app.nmea.build import (
+    checksum,
+    encode_line,
+    format_sentence,
+    gga,
+    gll,
+    gns,
+    hdg,
+    hdm,
+    hdt,
+    psats,
+    rmc,
+    sentence,
+    ths,
+    txt,
+    vtg,
+    xdr,
+)
 from app.nmea.framing import Framer
 from app.nmea.parse import REASONS, parse
 from app.nmea.sentences import (
@@ -54,6 +71,20 @@ __all__ = [
     "ThsMode",
     "Unknown",
     "checksum",
+    "encode_line",
+    "format_sentence",
+    "gga",
+    "gll",
+    "gns",
+    "hdg",
+    "hdm",
+    "hdt",
     "parse",
+    "psats",
+    "rmc",
     "sentence",
+    "ths",
+    "txt",
+    "vtg",
+    "xdr",
 ]
