@@ -116,8 +116,180 @@ def _cmd_serve(args: argparse.Namespace) -> int:
 
 
 # --------------------------------------------------------------------------------------------
+# user and token (the store's people and API tokens)
 
-_COMMANDS: tuple[Callable[[Any], None], ...] = (_add_azimuth, _add_serve)
+_DEFAULT_DB = "var/satcompass.db"
+
+
+def _db_arg(p: Any) -> None:
+    p.add_argument(
+        "--db", default=_DEFAULT_DB, help=f"SQLite file (default {_DEFAULT_DB}; created if missing)"
+    )
+
+
+def _cli_actor() -> str:
+    import getpass
+
+    try:
+        return f"cli:{getpass.getuser()}"
+    except (KeyError, OSError):  # no passwd entry (containers)
+        return "cli"
+
+
+def _read_password(what: str) -> str:
+    """One line from stdin (a prompt without echo on a terminal); refuses a bad password."""
+    import getpass
+
+    from app import auth
+
+    if sys.stdin is not None and sys.stdin.isatty():
+        line = getpass.getpass(f"{what}: ")
+    else:
+        line = sys.stdin.readline() if sys.stdin is not None else ""
+        line = line.removesuffix("\n").removesuffix("\r")
+    try:
+        auth.check_password_policy(line)
+    except auth.PasswordPolicyError as e:
+        raise UsageError(f"{what}: {e} (give it on stdin, one line)") from None
+    return line
+
+
+def _open_store(args: argparse.Namespace, prog: str) -> Any:
+    from app.store import Store, StoreError
+
+    try:
+        return Store(args.db)
+    except StoreError as e:
+        raise UsageError(f"{prog}: {e}") from None
+
+
+def _add_user(sub: Any) -> None:
+    p = sub.add_parser("user", help="manage console users (roles viewer, operator, admin)")
+    us = p.add_subparsers(dest="user_command", required=True, parser_class=_Parser)
+    a = us.add_parser(
+        "add",
+        help="add a user",
+        description="Add a user; the password is read from stdin "
+        "(one line, at least 8 characters).",
+    )
+    a.add_argument("name")
+    a.add_argument("--role", required=True, choices=["viewer", "operator", "admin"])
+    ls = us.add_parser("list", help="list users")
+    ls.add_argument("--json", action="store_true", help="print one JSON array")
+    pw = us.add_parser("passwd", help="set a user's password (read from stdin, one line)")
+    pw.add_argument("name")
+    r = us.add_parser("role", help="change a user's role")
+    r.add_argument("name")
+    r.add_argument("role", choices=["viewer", "operator", "admin"])
+    d = us.add_parser("disable", help="disable a user (sign-in refused)")
+    d.add_argument("name")
+    e = us.add_parser("enable", help="enable a disabled user")
+    e.add_argument("name")
+    for leaf in (a, ls, pw, r, d, e):
+        _db_arg(leaf)
+    p.set_defaults(func=_cmd_user)
+
+
+def _cmd_user(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from app.store import StoreError
+
+    prog = f"satcompass user {args.user_command}"
+    password = None
+    if args.user_command in ("add", "passwd"):
+        password = _read_password(f"password for {args.name}")
+    store = _open_store(args, prog)
+    by = _cli_actor()
+    try:
+        if args.user_command == "add":
+            u = store.add_user(args.name, args.role, password, by=by)
+            print(f"user {u.name} added (role {u.role})")
+        elif args.user_command == "list":
+            users = store.list_users()
+            if args.json:
+                _print_json([dataclasses.asdict(u) for u in users])
+            else:
+                for u in users:
+                    print(f"{u.name}\t{u.role}" + ("\tdisabled" if u.disabled else ""))
+        elif args.user_command == "passwd":
+            u = store.set_password(args.name, password, by=by)
+            print(f"password of {u.name} changed")
+        elif args.user_command == "role":
+            u = store.set_role(args.name, args.role, by=by)
+            print(f"user {u.name} is now {u.role}")
+        elif args.user_command == "disable":
+            u = store.disable_user(args.name, by=by)
+            print(f"user {u.name} disabled")
+        else:
+            u = store.enable_user(args.name, by=by)
+            print(f"user {u.name} enabled")
+    except StoreError as e:
+        raise UsageError(f"{prog}: {e}") from None
+    finally:
+        store.close()
+    return 0
+
+
+def _add_token(sub: Any) -> None:
+    p = sub.add_parser("token", help="manage API bearer tokens (scopes read, operate, admin)")
+    ts = p.add_subparsers(dest="token_command", required=True, parser_class=_Parser)
+    c = ts.add_parser(
+        "create",
+        help="create a token and print it (shown this once)",
+        description="Create an API token; the token alone is the last line of stdout.",
+    )
+    c.add_argument("--scope", required=True, choices=["read", "operate", "admin"])
+    c.add_argument("--name", default="cli", help="a label for the token (default: cli)")
+    ls = ts.add_parser("list", help="list tokens (never their values)")
+    ls.add_argument("--json", action="store_true", help="print one JSON array")
+    r = ts.add_parser("revoke", help="revoke a token by id")
+    r.add_argument("id", type=int)
+    for leaf in (c, ls, r):
+        _db_arg(leaf)
+    p.set_defaults(func=_cmd_token)
+
+
+def _cmd_token(args: argparse.Namespace) -> int:
+    import dataclasses
+    import time
+
+    from app.store import StoreError
+
+    prog = f"satcompass token {args.token_command}"
+    store = _open_store(args, prog)
+    try:
+        if args.token_command == "create":
+            tok, plaintext = store.create_token(scope=args.scope, name=args.name, by=_cli_actor())
+            print(f"token {tok.id} ({tok.scope}) created; it is shown this once", file=sys.stderr)
+            print(plaintext)
+        elif args.token_command == "list":
+            tokens = store.list_tokens()
+            if args.json:
+                _print_json([dataclasses.asdict(t) | {"revoked": t.revoked} for t in tokens])
+            else:
+                for t in tokens:
+                    used = (
+                        "never used"
+                        if t.last_used_at is None
+                        else "last used "
+                        + time.strftime("%Y-%m-%d %H:%M", time.localtime(t.last_used_at))
+                    )
+                    state = "revoked" if t.revoked else used
+                    print(f"{t.id}\t{t.scope}\t{t.name}\t{state}")
+        else:
+            tok = store.revoke_token(args.id, by=_cli_actor())
+            print(f"token {tok.id} revoked")
+    except StoreError as e:
+        raise UsageError(f"{prog}: {e}") from None
+    finally:
+        store.close()
+    return 0
+
+
+# --------------------------------------------------------------------------------------------
+
+_COMMANDS: tuple[Callable[[Any], None], ...] = (_add_azimuth, _add_serve, _add_user, _add_token)
 
 
 def build_parser() -> argparse.ArgumentParser:
