@@ -288,8 +288,107 @@ def _cmd_token(args: argparse.Namespace) -> int:
 
 
 # --------------------------------------------------------------------------------------------
+# simulate
 
-_COMMANDS: tuple[Callable[[Any], None], ...] = (_add_azimuth, _add_serve, _add_user, _add_token)
+
+def _add_simulate(sub: Any) -> None:
+    p = sub.add_parser(
+        "simulate",
+        help="simulated compass, GPS and ACU: served on ptys/TCP, or written as a log",
+        description="Serve a scenario's simulated devices in real time, one pseudo-terminal "
+        "(--pty, the default) and/or one TCP server (--tcp) per device, until Ctrl-C; or with "
+        "--log write a recorded log (and --truth the ground truth as JSON lines) as fast as "
+        "possible.",
+    )
+    p.add_argument("--scenario", default="demo", help="bundled scenario name or TOML file")
+    p.add_argument("--seed", type=int, default=0, help="random seed (same seed, same output)")
+    p.add_argument("--list", action="store_true", help="list the bundled scenarios and exit")
+    p.add_argument("--pty", action="store_true", help="one pseudo-terminal per device")
+    p.add_argument(
+        "--tcp",
+        nargs="?",
+        const="0",
+        default=None,
+        metavar="PORTS",
+        help="TCP server per device: 0 (ephemeral, the default), a base port (compass, gps, "
+        "acu on base, base+1, base+2) or compass=P,gps=P,acu=P",
+    )
+    p.add_argument("--host", default="127.0.0.1", help="TCP bind address")
+    p.add_argument("--speed", type=float, default=1.0, help="simulated seconds per second")
+    p.add_argument("--log", default=None, metavar="OUT", help="write a recorded log ('-': stdout)")
+    p.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        metavar="S",
+        help="simulated seconds (log: default the scenario's duration; serving: until Ctrl-C)",
+    )
+    p.add_argument("--truth", default=None, metavar="OUT.jsonl", help="write the ground truth")
+    p.set_defaults(func=_cmd_simulate)
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    import asyncio
+    import contextlib
+    import math
+
+    from app.sim import command
+    from app.sim.scenario import ScenarioError, list_scenarios
+    from app.sim.simulator import Simulator
+
+    if args.list:
+        for name in list_scenarios():
+            print(name)
+        return 0
+    try:
+        sim = Simulator(args.scenario, seed=args.seed)
+        tcp = None if args.tcp is None else command.parse_ports(args.tcp)
+    except (ScenarioError, ValueError) as e:
+        raise UsageError(f"satcompass simulate: {e}") from None
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise UsageError("satcompass simulate: --duration must be a positive number")
+    if not (math.isfinite(args.speed) and args.speed > 0):
+        raise UsageError("satcompass simulate: --speed must be a positive number")
+    with contextlib.ExitStack() as stack:
+        try:
+            truth = stack.enter_context(open(args.truth, "w")) if args.truth else None
+            if args.log is not None:
+                log = sys.stdout if args.log == "-" else stack.enter_context(open(args.log, "w"))
+        except OSError as e:
+            print(f"satcompass simulate: {e}", file=sys.stderr)
+            return 1
+        if args.log is not None:
+            if args.pty or tcp is not None:
+                raise UsageError("satcompass simulate: --log does not serve (drop --pty/--tcp)")
+            duration = args.duration or sim.scenario.duration_s
+            n = command.write_log(sim, duration, log, truth)
+            if args.log != "-":
+                name = sim.scenario.name
+                print(f"{n} sentences, {duration:g} s of scenario {name} -> {args.log}")
+            return 0
+        asyncio.run(
+            command.serve(
+                sim,
+                pty=args.pty or tcp is None,
+                tcp=tcp,
+                host=args.host,
+                speed=args.speed,
+                duration_s=args.duration,
+                truth=truth,
+            )
+        )
+    return 0
+
+
+# --------------------------------------------------------------------------------------------
+
+_COMMANDS: tuple[Callable[[Any], None], ...] = (
+    _add_azimuth,
+    _add_serve,
+    _add_user,
+    _add_token,
+    _add_simulate,
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
