@@ -1,0 +1,1531 @@
+"""The correction engine: the published procedure, the safety gates, and the correction's life.
+
+Theory of operation
+===================
+
+Events go in (a compass heading, a GPS fix, an ACU status, an operator action, a clock tick),
+each with its time; events come out (a heading output, a state change, a correction proposed /
+applied / confirmed / rejected, an alarm). No I/O, no clock: time is whatever the caller passes.
+
+1. Compass. Every compass sentence becomes a *true* heading: HDT/THS as they are; HDG/HDM are
+   magnetic and get the variation from the sentence, else the GPS RMC, else the World Magnetic
+   Model (:mod:`app.engine.magnetic`), the choice held while a window is open. Each compass
+   sample emits a :class:`HeadingOutput` (raw, corrected = raw + correction, mode, uncertainty).
+
+2. The procedure (published; thresholds in :class:`EngineConfig`):
+     pointing window   ``window_samples`` (10) consecutive ACU samples that pass every gate, all
+                       within ``window_tolerance_deg`` (±0.3°) of their circular mean; if not,
+                       the oldest sample drops out and the window slides on. A sample that fails
+                       a gate empties the window; a codec-rejected sentence is not a sample.
+     one result        pointing = window mean; compass = circular mean of the compass over the
+                       same time span; reference azimuth (``method``) at the mean position;
+                       result = wrap180(reference − pointing − compass). Windows never overlap.
+     a correction      ``results_required`` (3) results all within ``result_tolerance_deg``
+                       (±0.3°) of their mean: the correction is that mean (else the oldest
+                       result drops out). Results are then cleared: each correction comes from
+                       its own results.
+
+3. Safety gates. Each is a named key (:data:`GATES`), counted, and shown as the blocking gate.
+   Sample gates (checked in this order on each ACU status): acu_not_tracking, acu_not_locked,
+   wrong_satellite, no_pointing, no_fix, fix_stale, moving_* / settling, elevation_mismatch,
+   no_compass, no_variation, acu_gap. Motion is also watched on every GPS fix (speed over ground,
+   drift from the position where the vehicle stopped) and over each window's compass samples
+   (spread); any motion empties the window and the results, and no window starts before
+   ``settle_s`` without motion. A correction larger than ``max_correction_deg`` is only proposed,
+   with an alarm, never applied automatically.
+
+4. The correction's life (the decision table :data:`DECISIONS` below), on each new correction:
+     too large                         -> propose + alarm correction_too_large
+     override in force                 -> propose (the operator decides)
+     nothing applied in this deployment-> apply (auto) / propose (manual)
+     within follow_threshold of applied-> confirm (the applied one is verified again: mode A)
+     otherwise                         -> alarm compass_disturbed, and apply (auto) / propose
+   Operators accept / reject proposals (with a reason), override (value + reason: mode M),
+   clear (back to the uncorrected compass). Refused actions raise :class:`ActionConflict` (409)
+   or :class:`ActionInvalid` (422).
+
+5. Staleness (mode E). The applied correction goes stale when the vehicle moves (a new
+   deployment: windows, results and proposals are dropped and calibration starts afresh), when
+   the compass jumps while the vehicle stands (spread in a window), when new results disagree
+   with it, when it is older than ``max_correction_age_s`` since last verified, or when it was
+   restored after a restart. A confirmation makes it fresh again.
+
+Output mode: V when the last compass sample gave no valid true heading (or the compass has
+been silent for ``compass_timeout_s``); M under an override; A with a fresh satellite-verified
+correction; E otherwise (a stale correction, or none: the raw compass is an estimate).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, fields
+from typing import Any, Final, Literal, get_args
+
+from app import geodesy
+from app.engine.events import (
+    Accept,
+    AckAlarm,
+    ActionConflict,
+    ActionInvalid,
+    AlarmCleared,
+    AlarmRaised,
+    Approval,
+    Clear,
+    CorrectionApplied,
+    CorrectionConfirmed,
+    CorrectionInputs,
+    CorrectionProposed,
+    CorrectionRejected,
+    CorrectionSource,
+    Event,
+    HeadingOutput,
+    Mode,
+    OperatorAction,
+    OperatorActionEvent,
+    Override,
+    Reject,
+    Result,
+    Role,
+    StateChanged,
+)
+from app.engine.magnetic import (
+    Date,
+    MagneticModel,
+    Variation,
+    VariationSelector,
+    date_of_unix,
+    parse_date,
+)
+from app.geodesy import Method
+from app.nmea.sentences import (
+    GGA,
+    GLL,
+    GNS,
+    HDG,
+    HDM,
+    HDT,
+    PSATS,
+    RMC,
+    THS,
+    VTG,
+    ParseResult,
+    Rejected,
+    Unknown,
+)
+from app.satellites import DEFAULT_SATELLITE, Satellite, is_other_satellite
+
+# --------------------------------------------------------------------------------------------
+# Thresholds
+
+
+@dataclass(frozen=True, slots=True)
+class EngineConfig:
+    """Every threshold of the procedure and the gates; defaults are the published values."""
+
+    # the published procedure
+    window_samples: int = 10
+    window_tolerance_deg: float = 0.3
+    results_required: int = 3
+    result_tolerance_deg: float = 0.3
+    # safety gates
+    fix_max_age_s: float = 5.0
+    max_sog_kn: float = 1.0
+    max_drift_m: float = 30.0
+    max_compass_spread_deg: float = 2.0
+    settle_s: float = 10.0
+    max_elevation_error_deg: float = 1.0
+    max_correction_deg: float = 25.0
+    # continuous monitoring and staleness
+    follow_threshold_deg: float = 0.5
+    max_correction_age_s: float = 3600.0
+    compass_timeout_s: float = 2.0
+    acu_gap_s: float = 5.0
+    # magnetic variation
+    variation_hold_s: float = 300.0
+    wmm_date: str | None = None  # "YYYY-MM-DD" for logs whose times are not UNIX time
+    # uncertainty model (see docs/engine.md)
+    pointing_uncertainty_deg: float = 0.1
+    stale_uncertainty_deg: float = 1.0
+    uncorrected_uncertainty_deg: float = 5.0
+    override_uncertainty_deg: float = 1.0
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.name == "wmm_date":
+                if v is not None:
+                    if not isinstance(v, str):
+                        raise ValueError("wmm_date: must be a date YYYY-MM-DD or None")
+                    try:
+                        parse_date(v)
+                    except ValueError:
+                        raise ValueError(f"wmm_date {v!r}: not a date YYYY-MM-DD") from None
+                continue
+            if f.name in ("window_samples", "results_required"):
+                if (
+                    isinstance(v, bool)
+                    or not isinstance(v, int)
+                    or v < (2 if f.name == "window_samples" else 1)
+                ):
+                    low = 2 if f.name == "window_samples" else 1
+                    raise ValueError(f"{f.name} {v!r}: must be an integer >= {low}")
+                continue
+            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+                raise ValueError(f"{f.name} {v!r}: must be a finite number")
+            if f.name == "settle_s":
+                if v < 0.0:
+                    raise ValueError(f"{f.name} {v!r}: must be >= 0")
+            elif v <= 0.0:
+                raise ValueError(f"{f.name} {v!r}: must be > 0")
+        for name in ("window_tolerance_deg", "result_tolerance_deg", "follow_threshold_deg"):
+            if getattr(self, name) >= 90.0:
+                raise ValueError(f"{name} {getattr(self, name)!r}: must be below 90")
+        if self.max_correction_deg > 180.0:
+            raise ValueError(f"max_correction_deg {self.max_correction_deg!r}: must be <= 180")
+        if self.max_compass_spread_deg >= 180.0:
+            raise ValueError(
+                f"max_compass_spread_deg {self.max_compass_spread_deg!r}: must be below 180"
+            )
+
+    @classmethod
+    def from_mapping(cls, values: Mapping[str, Any]) -> EngineConfig:
+        """Build from a mapping (e.g. a TOML ``[engine]`` table). ValueError naming an unknown
+        key or a bad value. Integers are accepted where a float is expected."""
+        known = {f.name: f for f in fields(cls)}
+        for key in values:
+            if key not in known:
+                raise ValueError(f"unknown engine setting {key!r}")
+        kwargs: dict[str, Any] = {}
+        for key, v in values.items():
+            if known[key].type == "float" and isinstance(v, int) and not isinstance(v, bool):
+                v = float(v)
+            kwargs[key] = v
+        return cls(**kwargs)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+# --------------------------------------------------------------------------------------------
+# Gates and alarms: keys and plain-language reasons
+
+GATES: Final[dict[str, str]] = {
+    "acu_silent": "no status from the satellite antenna controller (ACU)",
+    "acu_not_tracking": "the satellite antenna is not tracking",
+    "acu_not_locked": "the antenna is tracking but the tuner/modem has no lock",
+    "wrong_satellite": "the antenna is on another satellite than the configured one",
+    "no_pointing": "the ACU status carries no antenna azimuth",
+    "no_fix": "no valid GPS position fix",
+    "fix_stale": "the GPS fix is older than {fix_max_age_s:g} s",
+    "moving_sog": "the vehicle is moving (speed over ground above {max_sog_kn:g} kn)",
+    "moving_drift": "the vehicle is moving (position drifted more than {max_drift_m:g} m)",
+    "moving_compass": "the heading is changing (compass spread in the window above "
+    "{max_compass_spread_deg:g}°)",
+    "settling": "waiting for {settle_s:g} s without motion before a window may start",
+    "elevation_mismatch": "the antenna elevation differs from the satellite's expected elevation "
+    "by more than {max_elevation_error_deg:g}°",
+    "no_compass": "no valid compass heading",
+    "no_variation": "a magnetic compass heading with no variation (none in the sentence, no "
+    "RMC, no position or date for the magnetic model)",
+    "acu_gap": "the ACU status stream paused longer than {acu_gap_s:g} s",
+    "reference_failed": "the reference azimuth could not be computed at this position",
+    "pointing_spread": "the pointing samples spread beyond ±{window_tolerance_deg:g}°: the "
+    "window slides on",
+    "result_spread": "the results spread beyond ±{result_tolerance_deg:g}°: the oldest result "
+    "is dropped",
+    "correction_too_large": "the correction exceeds ±{max_correction_deg:g}°: only proposed",
+}
+
+ALARMS: Final[dict[str, str]] = {
+    "compass_disturbed": "the compass error changed by more than {follow_threshold_deg:g}° "
+    "while the vehicle stood",
+    "correction_too_large": "a measured correction exceeds ±{max_correction_deg:g}°",
+    "wrong_satellite": "the antenna tracks another satellite than the configured one",
+    "elevation_mismatch": "the antenna elevation does not match the configured satellite",
+    "no_fix": "the antenna tracks but there is no valid GPS fix",
+    "compass_lost": "no valid compass heading",
+}
+LATCHED_ALARMS: Final = frozenset({"compass_disturbed", "correction_too_large"})
+
+MOVING_GATES: Final = frozenset({"moving_sog", "moving_drift", "moving_compass"})
+
+STALE_REASONS: Final[dict[str, str]] = {
+    "moved": "the vehicle moved since the correction was measured",
+    "compass_jump": "the compass heading jumped while the vehicle stood",
+    "disagrees": "new results disagree with the applied correction",
+    "aged": "the correction was last verified more than {max_correction_age_s:g} s ago",
+    "restored": "restored after a restart, not yet confirmed by the satellite",
+}
+
+
+def gate_text(key: str, config: EngineConfig) -> str:
+    return GATES.get(key, key).format(**config.as_dict())
+
+
+def _alarm_text(key: str, config: EngineConfig) -> str:
+    return ALARMS.get(key, key).format(**config.as_dict())
+
+
+def _stale_text(key: str, config: EngineConfig) -> str:
+    return STALE_REASONS.get(key, key).format(**config.as_dict())
+
+
+# --------------------------------------------------------------------------------------------
+# Procedure steps (derived from the state, first match wins) and the decision table
+
+Step = Literal["moving", "settling", "awaiting_approval", "waiting", "monitoring", "measuring"]
+STEPS: Final[tuple[tuple[Step, str], ...]] = (
+    ("moving", "the vehicle is moving: no measurement"),
+    ("settling", "the vehicle stopped: waiting before the first window"),
+    ("awaiting_approval", "a correction waits for an operator"),
+    ("waiting", "a gate blocks the pointing window"),
+    ("monitoring", "a verified correction is in use; measuring continues"),
+    ("measuring", "filling pointing windows and collecting results"),
+)
+
+Decision = Literal["propose_too_large", "propose_override", "fresh", "confirm", "disturbed"]
+# (condition, decision, what happens); evaluated top to bottom by Engine._decide.
+DECISIONS: Final[tuple[tuple[str, Decision, str], ...]] = (
+    ("|c| > max_correction_deg", "propose_too_large", "propose; alarm correction_too_large"),
+    ("an override is in force", "propose_override", "propose"),
+    ("nothing applied in this deployment", "fresh", "apply (auto) / propose (manual)"),
+    ("|c - applied| <= follow_threshold_deg", "confirm", "applied correction verified: mode A"),
+    ("otherwise", "disturbed", "alarm compass_disturbed; apply (auto) / propose (manual)"),
+)
+
+_METHOD_UNCERTAINTY_DEG: Final[dict[str, float]] = {
+    # systematic error of the reference azimuth as a pointing azimuth (docs/geodesy.md): the
+    # look angle is the geometry itself; the geodesic/sphere azimuths to the sub-satellite
+    # point differ from it by up to ~0.1° at mid latitudes.
+    "look": 0.01,
+    "geodesic": 0.1,
+    "vincenty": 0.1,
+    "sphere": 0.1,
+}
+
+_M_PER_DEG_LAT = 111_132.0
+_M_PER_DEG_LON_EQ = 111_320.0
+_MOVING_HOLD_S = 3.0  # motion evidence this recent: the step shows "moving", not "settling"
+
+
+# --------------------------------------------------------------------------------------------
+# Internal records
+
+
+@dataclass(slots=True)
+class _Applied:
+    id: int
+    value_deg: float
+    source: CorrectionSource
+    t_applied: float
+    t_verified: float
+    deployment: int
+    stale: str | None  # key of STALE_REASONS, None while fresh
+    uncertainty_deg: float  # of the correction itself
+    inputs: CorrectionInputs | None
+
+
+@dataclass(slots=True)
+class _Proposal:
+    id: int
+    t: float
+    value_deg: float
+    inputs: CorrectionInputs
+    reason: str
+    deployment: int
+
+
+@dataclass(slots=True)
+class _Alarm:
+    key: str
+    t: float
+    message: str
+    acknowledged: bool = False
+    acknowledged_by: str | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class EngineState:
+    """Everything the console shows, as of the last event fed."""
+
+    t: float | None
+    heading_raw_deg: float | None
+    heading_deg: float | None
+    correction_deg: float | None
+    correction_id: int | None
+    mode: Mode
+    uncertainty_deg: float | None
+    step: str
+    step_text: str
+    gate: str | None
+    gate_text: str | None
+    window_fill: int
+    window_size: int
+    results: tuple[float, ...]
+    results_required: int
+    gate_counts: dict[str, int]
+    applied: dict[str, Any] | None
+    proposal: dict[str, Any] | None
+    alarms: tuple[dict[str, Any], ...]
+    position: dict[str, Any] | None
+    acu: dict[str, Any] | None
+    compass: dict[str, Any]
+    satellite: dict[str, object]
+    method: str
+    approval: str
+    deployment: int
+    counts: dict[str, int]
+    rejected_by_reason: dict[str, int]
+    last_result: Result | None
+
+    def as_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, Result):
+                v = {g.name: getattr(v, g.name) for g in fields(v)}
+            elif isinstance(v, tuple):
+                v = list(v)
+            out[f.name] = v
+        return out
+
+
+def _flat_distance_m(lat1: float, lon1: float, lat2: float, lon2: float) -> float:
+    """Distance over a few hundred metres, equirectangular (error << 1 % at these ranges)."""
+    dy = (lat2 - lat1) * _M_PER_DEG_LAT
+    dx = geodesy.wrap180(lon2 - lon1) * _M_PER_DEG_LON_EQ * math.cos(math.radians(lat1))
+    return math.hypot(dx, dy)
+
+
+def _circ_mean_spread(values: list[float]) -> tuple[float, float]:
+    """(circular mean in [0, 360), largest deviation from it); values must not cancel out."""
+    s = c = 0.0
+    for v in values:
+        r = math.radians(v)
+        s += math.sin(r)
+        c += math.cos(r)
+    if math.hypot(s, c) < 1e-9 * len(values):
+        return 0.0, 180.0
+    m = math.degrees(math.atan2(s, c)) % 360.0
+    spread = 0.0
+    for v in values:
+        d = abs((v - m + 180.0) % 360.0 - 180.0)
+        if d > spread:
+            spread = d
+    return m, spread
+
+
+def _wrap180(a: float) -> float:
+    r = (a + 180.0) % 360.0 - 180.0
+    return 180.0 if r == -180.0 else r
+
+
+# --------------------------------------------------------------------------------------------
+# The engine
+
+
+class Engine:
+    """The correction engine. Drive it with :meth:`feed`, :meth:`operator` and :meth:`tick`;
+    read it with :meth:`snapshot`. Every call returns the events it caused, in order."""
+
+    def __init__(
+        self,
+        config: EngineConfig | None = None,
+        satellite: Satellite = DEFAULT_SATELLITE,
+        method: Method = "look",
+        approval: Approval = "auto",
+        *,
+        next_id: int = 1,
+        magnetic: MagneticModel | None = None,
+    ) -> None:
+        self.config = config if config is not None else EngineConfig()
+        if not isinstance(self.config, EngineConfig):
+            raise TypeError("config must be an EngineConfig")
+        self._check_method(method)
+        self._check_approval(approval)
+        self.satellite = satellite
+        self.method: Method = method
+        self.approval: Approval = approval
+        self._next_id = int(next_id)
+        self._magnetic = magnetic if magnetic is not None else MagneticModel()
+        self._variation = VariationSelector(self._magnetic, self.config.variation_hold_s)
+        self._wmm_date: Date | None = (
+            parse_date(self.config.wmm_date) if self.config.wmm_date else None
+        )
+
+        # counters
+        self._counts: dict[str, int] = {
+            "sentences": 0,
+            "rejected": 0,
+            "unknown": 0,
+            "ignored": 0,
+            "compass": 0,
+            "gps": 0,
+            "acu": 0,
+            "windows": 0,
+            "results": 0,
+        }
+        self._rejected_by_reason: dict[str, int] = {}
+        self._gate_counts: dict[str, int] = {}
+
+        # compass
+        self._heading_raw: float | None = None
+        self._compass_t: float | None = None  # last valid compass sample
+        self._compass_seen_t: float | None = None  # last compass sentence, valid or not
+        self._compass_kind: str | None = None
+        self._compass_invalid: str | None = None  # gate key when the last sample was invalid
+        self._compass_lost = False
+        self._variation_used: Variation | None = None
+        self._cq: deque[tuple[float, float]] = deque()  # compass (t, true heading) in the span
+        self._cq_checked = 0  # how many of _cq the incremental spread check has seen
+
+        # gps
+        self._fix: tuple[float, float, float, float] | None = None  # (t, lat, lon, alt_m)
+        self._alt_m: float = 0.0
+        self._sog: tuple[float, float] | None = None  # (t, kn)
+        self._rmc_date: Date | None = None
+        self._fixq: deque[tuple[float, float, float, float]] = deque()
+        self._anchor: tuple[float, float] | None = None
+        self._last_motion_t: float | None = None
+        self._last_motion_gate: str | None = None
+        self._deployment = 0
+        self._moving = False  # between motion evidence and the end of settling
+
+        # acu
+        self._acu: PSATS | None = None
+        self._acu_t: float | None = None
+        self._win: deque[tuple[float, float, float | None]] = deque()  # (t, pointing, el)
+        self._elev_cache: tuple[float, float, float, float] | None = None
+        self._identity_cache: dict[tuple[str | None, float | None], str | None] = {}
+
+        # procedure
+        self._results: list[Result] = []
+        self._last_result: Result | None = None
+        self._gate: str | None = "acu_silent"  # no ACU status yet
+        self._last_gate: str | None = self._gate
+        self._applied: _Applied | None = None
+        self._proposal: _Proposal | None = None
+        self._decided: dict[int, str] = {}  # proposal id -> "applied" | "rejected"
+        self._alarms: dict[str, _Alarm] = {}
+        self._t: float | None = None
+        self._compass_noise_deg = 0.0  # rms of compass samples about their mean, last window
+
+        # derived output state
+        self._out: tuple[float | None, Mode, float | None, int | None] = (None, "E", None, None)
+        self._step: Step = "measuring"
+        self._mode: Mode = "V"
+        self._refresh_output()
+        self._mode = self._out[1] if self._heading_raw is not None else "V"
+
+        self._handlers: dict[str, dict[type, Callable[[float, Any], list[Event]]]] = {
+            "compass": {
+                HDT: self._on_hdt,
+                THS: self._on_ths,
+                HDG: self._on_hdg,
+                HDM: self._on_hdm,
+            },
+            "gps": {
+                GGA: self._on_gga,
+                RMC: self._on_rmc,
+                GNS: self._on_gns,
+                GLL: self._on_gll,
+                VTG: self._on_vtg,
+            },
+            "acu": {PSATS: self._on_psats},
+        }
+
+    # ----------------------------------------------------------------------------------------
+    # public API
+
+    def feed(self, t: float, role: Role, sentence: ParseResult) -> list[Event]:
+        """One sentence from a source of the given role, received at time ``t``."""
+        counts = self._counts
+        counts["sentences"] += 1
+        self._t = t
+        table = self._handlers.get(role)
+        handler = table.get(type(sentence)) if table is not None else None
+        if handler is not None:
+            counts[role] += 1
+            return handler(t, sentence)
+        if isinstance(sentence, Rejected):
+            counts["rejected"] += 1
+            r = sentence.reason
+            self._rejected_by_reason[r] = self._rejected_by_reason.get(r, 0) + 1
+        elif isinstance(sentence, Unknown):
+            counts["unknown"] += 1
+        else:
+            counts["ignored"] += 1
+        return []
+
+    def tick(self, t: float) -> list[Event]:
+        """Clock tick: compass timeout, ACU silence, correction age, end of settling."""
+        self._t = t
+        events: list[Event] = []
+        cfg = self.config
+        if (
+            not self._compass_lost
+            and self._compass_seen_t is not None
+            and t - self._compass_seen_t > cfg.compass_timeout_s
+        ):
+            self._compass_lost = True
+            self._heading_raw = None
+            self._raise(t, "compass_lost", events)
+        if self._win and self._acu_t is not None and t - self._acu_t > cfg.acu_gap_s:
+            self._restart_window()
+            self._block(t, "acu_silent")
+        elif self._acu_t is not None and t - self._acu_t > cfg.acu_gap_s and self._gate is None:
+            self._gate = "acu_silent"
+        self._check_age(t)
+        self._update(t, events)
+        return events
+
+    def operator(self, t: float, action: OperatorAction) -> list[Event]:
+        """Carry out an operator action; raises ActionConflict (409) / ActionInvalid (422)."""
+        author = getattr(action, "author", None)
+        if not isinstance(author, str) or not author.strip():
+            raise ActionInvalid("author_required", "an operator action needs an author")
+        self._t = t
+        events: list[Event] = []
+        if isinstance(action, Accept):
+            p = self._pending(action.proposal_id)
+            events.append(OperatorActionEvent(t, "accept", author, action.reason, proposal_id=p.id))
+            self._proposal = None
+            self._decided[p.id] = "applied"
+            if "correction_too_large" in self._alarms:
+                self._clear_alarm(t, "correction_too_large", "proposal accepted", author, events)
+            self._apply(t, p.id, p.value_deg, "satellite", author, action.reason, p.inputs, events)
+        elif isinstance(action, Reject):
+            reason = self._need_reason(action.reason)
+            p = self._pending(action.proposal_id)
+            events.append(OperatorActionEvent(t, "reject", author, reason, proposal_id=p.id))
+            self._proposal = None
+            self._decided[p.id] = "rejected"
+            events.append(CorrectionRejected(t, p.id, p.value_deg, author, reason, p.inputs))
+        elif isinstance(action, Override):
+            reason = self._need_reason(action.reason)
+            v = action.value_deg
+            if (
+                isinstance(v, bool)
+                or not isinstance(v, int | float)
+                or not math.isfinite(v)
+                or not -180.0 < v <= 180.0
+            ):
+                raise ActionInvalid(
+                    "override_out_of_range", f"override {v!r}: must lie in (-180, 180]"
+                )
+            events.append(OperatorActionEvent(t, "override", author, reason, value_deg=float(v)))
+            self._apply(t, self._new_id(), float(v), "override", author, reason, None, events)
+        elif isinstance(action, Clear):
+            events.append(OperatorActionEvent(t, "clear", author, action.reason))
+            self._applied = None
+        elif isinstance(action, AckAlarm):
+            alarm = self._alarms.get(action.alarm)
+            if alarm is None:
+                raise ActionConflict("no_such_alarm", f"no active alarm {action.alarm!r}")
+            events.append(OperatorActionEvent(t, "ack_alarm", author, None, alarm=alarm.key))
+            if alarm.key in LATCHED_ALARMS:
+                self._clear_alarm(t, alarm.key, "acknowledged", author, events)
+            else:
+                alarm.acknowledged = True
+                alarm.acknowledged_by = author
+        else:
+            raise ActionInvalid("unknown_action", f"unknown operator action {action!r}")
+        self._update(t, events)
+        return events
+
+    def snapshot(self) -> EngineState:
+        cfg = self.config
+        corr, mode, unc, cid = self._out
+        raw = self._heading_raw
+        if self._compass_lost or raw is None:
+            mode, heading, unc = "V", None, None
+        else:
+            heading = raw if corr is None else (raw + corr) % 360.0
+        step = self._step
+        a = self._applied
+        applied: dict[str, Any] | None = None
+        if a is not None:
+            applied = {
+                "id": a.id,
+                "value_deg": a.value_deg,
+                "source": a.source,
+                "t_applied": a.t_applied,
+                "t_verified": a.t_verified,
+                "stale": a.stale is not None,
+                "stale_reason": a.stale,
+                "stale_text": _stale_text(a.stale, cfg) if a.stale else None,
+                "uncertainty_deg": a.uncertainty_deg,
+                "inputs": a.inputs.as_dict() if a.inputs is not None else None,
+            }
+        p = self._proposal
+        proposal = (
+            {
+                "id": p.id,
+                "t": p.t,
+                "value_deg": p.value_deg,
+                "reason": p.reason,
+                "inputs": p.inputs.as_dict(),
+            }
+            if p is not None
+            else None
+        )
+        fix = self._fix
+        position = None
+        if fix is not None:
+            position = {
+                "t": fix[0],
+                "lat": fix[1],
+                "lon": fix[2],
+                "alt_m": fix[3],
+                "sog_kn": self._sog[1] if self._sog is not None else None,
+            }
+        acu = None
+        if self._acu is not None:
+            s = self._acu
+            acu = {
+                "t": self._acu_t,
+                "mode": s.mode,
+                "locked": s.locked,
+                "sat_id": s.sat_id,
+                "sat_lon_deg": s.sat_lon_deg,
+                "pointing_deg": s.pointing_rel_deg,
+                "elevation_deg": s.el_deg,
+                "signal": s.signal,
+            }
+        var = self._variation_used
+        return EngineState(
+            t=self._t,
+            heading_raw_deg=raw if not self._compass_lost else None,
+            heading_deg=heading,
+            correction_deg=corr,
+            correction_id=cid,
+            mode=mode,
+            uncertainty_deg=unc,
+            step=step,
+            step_text=dict(STEPS)[step],
+            gate=self._gate,
+            gate_text=gate_text(self._gate, cfg) if self._gate else None,
+            window_fill=len(self._win),
+            window_size=cfg.window_samples,
+            results=tuple(r.value_deg for r in self._results),
+            results_required=cfg.results_required,
+            gate_counts=dict(self._gate_counts),
+            applied=applied,
+            proposal=proposal,
+            alarms=tuple(
+                {
+                    "alarm": al.key,
+                    "t": al.t,
+                    "message": al.message,
+                    "latched": al.key in LATCHED_ALARMS,
+                    "acknowledged": al.acknowledged,
+                    "acknowledged_by": al.acknowledged_by,
+                }
+                for al in self._alarms.values()
+            ),
+            position=position,
+            acu=acu,
+            compass={
+                "kind": self._compass_kind,
+                "t": self._compass_t,
+                "variation_deg": var.value_deg if var is not None else None,
+                "variation_source": var.source if var is not None else None,
+                "variation_uncertainty_deg": var.uncertainty_deg if var is not None else None,
+                "invalid_reason": self._compass_invalid,
+            },
+            satellite=self.satellite.as_dict(),
+            method=self.method,
+            approval=self.approval,
+            deployment=self._deployment,
+            counts=dict(self._counts),
+            rejected_by_reason=dict(self._rejected_by_reason),
+            last_result=self._last_result,
+        )
+
+    def set_config(self, config: EngineConfig) -> list[Event]:
+        if not isinstance(config, EngineConfig):
+            raise TypeError("config must be an EngineConfig")
+        self.config = config
+        self._variation.hold_s = config.variation_hold_s
+        self._wmm_date = parse_date(config.wmm_date) if config.wmm_date else None
+        return self._settings_changed()
+
+    def set_satellite(self, satellite: Satellite) -> list[Event]:
+        self.satellite = satellite
+        return self._settings_changed()
+
+    def set_method(self, method: Method) -> list[Event]:
+        self._check_method(method)
+        self.method = method
+        return self._settings_changed()
+
+    def set_approval(self, approval: Approval) -> list[Event]:
+        self._check_approval(approval)
+        self.approval = approval
+        return self._settings_changed()
+
+    def restore(self, value_deg: float, t_applied: float, correction_id: int) -> list[Event]:
+        """Restore the last applied correction after a restart: in use but stale (mode E) until
+        new results confirm it (or replace it)."""
+        if not (math.isfinite(value_deg) and -180.0 < value_deg <= 180.0):
+            raise ValueError(f"value_deg {value_deg!r}: must lie in (-180, 180]")
+        self._applied = _Applied(
+            id=int(correction_id),
+            value_deg=float(value_deg),
+            source="restored",
+            t_applied=float(t_applied),
+            t_verified=float(t_applied),
+            deployment=self._deployment,
+            stale="restored",
+            uncertainty_deg=self.config.stale_uncertainty_deg,
+            inputs=None,
+        )
+        self._next_id = max(self._next_id, int(correction_id) + 1)
+        events: list[Event] = []
+        self._update(self._t if self._t is not None else float(t_applied), events)
+        return events
+
+    # ----------------------------------------------------------------------------------------
+    # compass
+
+    def _on_hdt(self, t: float, s: HDT) -> list[Event]:
+        self._compass_kind = "HDT"
+        return self._compass(t, s.heading_deg)
+
+    def _on_ths(self, t: float, s: THS) -> list[Event]:
+        self._compass_kind = "THS"
+        if s.mode == "V" or s.heading_deg is None:
+            return self._compass_bad(t, "no_compass")
+        return self._compass(t, s.heading_deg)
+
+    def _on_hdg(self, t: float, s: HDG) -> list[Event]:
+        self._compass_kind = "HDG"
+        dev = s.deviation_deg
+        mag = s.heading_deg + dev if dev is not None else s.heading_deg
+        return self._magnetic_heading(t, mag, s.variation_deg)
+
+    def _on_hdm(self, t: float, s: HDM) -> list[Event]:
+        self._compass_kind = "HDM"
+        return self._magnetic_heading(t, s.heading_deg, None)
+
+    def _magnetic_heading(self, t: float, mag: float, sentence_var: float | None) -> list[Event]:
+        fix = self._fix
+        position = (fix[1], fix[2], fix[3]) if fix is not None else None
+        v = self._variation.select(t, sentence_var, bool(self._win), position, self._date(t))
+        self._variation_used = v
+        if v is None:
+            return self._compass_bad(t, "no_variation")
+        return self._compass(t, mag + v.value_deg)
+
+    def _date(self, t: float) -> Date | None:
+        d = date_of_unix(t)
+        if d is not None:
+            return d
+        return self._rmc_date if self._rmc_date is not None else self._wmm_date
+
+    def _compass_bad(self, t: float, gate: str) -> list[Event]:
+        self._compass_seen_t = t
+        self._compass_invalid = gate
+        self._heading_raw = None
+        events: list[Event] = []
+        if not self._compass_lost:
+            self._compass_lost = True
+            self._raise(t, "compass_lost", events, detail=gate_text(gate, self.config))
+            self._update(t, events)
+        corr, _, _, cid = self._out
+        events.append(HeadingOutput(t, None, None, corr, "V", None, cid))
+        return events
+
+    def _compass(self, t: float, heading: float) -> list[Event]:
+        if not 0.0 <= heading < 360.0:
+            if not math.isfinite(heading):
+                return self._compass_bad(t, "no_compass")
+            heading %= 360.0
+        self._compass_t = self._compass_seen_t = t
+        self._heading_raw = heading
+        cq = self._cq
+        if not self._win:
+            cq.clear()
+            self._cq_checked = 0
+        cq.append((t, heading))
+        events: list[Event] | None = None
+        if self._compass_lost:
+            events = []
+            self._compass_lost = False
+            self._compass_invalid = None
+            self._clear_alarm(t, "compass_lost", "compass heading back", None, events)
+            self._update(t, events)
+        a = self._applied
+        if (
+            a is not None
+            and a.stale is None
+            and a.source != "override"
+            and t - a.t_verified > self.config.max_correction_age_s
+        ):
+            events = events if events is not None else []
+            self._check_age(t)
+            self._update(t, events)
+        corr, mode, unc, cid = self._out
+        if corr is None:
+            out = HeadingOutput(t, heading, heading, None, mode, unc, cid)
+        else:
+            h = heading + corr
+            if h >= 360.0:
+                h -= 360.0
+            elif h < 0.0:
+                h += 360.0
+            out = HeadingOutput(t, heading, h, corr, mode, unc, cid)
+        if events is None:
+            return [out]
+        events.append(out)
+        return events
+
+    # ----------------------------------------------------------------------------------------
+    # gps
+
+    def _on_gga(self, t: float, s: GGA) -> list[Event]:
+        if s.alt_m is not None:
+            self._alt_m = s.alt_m + (s.geoid_sep_m or 0.0)
+        if s.quality <= 0 or s.lat_deg is None or s.lon_deg is None:
+            return self._gps_update(t)
+        return self._on_fix(t, s.lat_deg, s.lon_deg)
+
+    def _on_rmc(self, t: float, s: RMC) -> list[Event]:
+        if s.date is not None:
+            self._rmc_date = s.date
+        if s.variation_deg is not None:
+            self._variation.seen_rmc(t, s.variation_deg)
+        if not s.valid:
+            return self._gps_update(t)
+        events: list[Event] = []
+        if s.sog_kn is not None:
+            self._sog = (t, s.sog_kn)
+            if s.sog_kn > self.config.max_sog_kn:
+                self._motion(t, "moving_sog", events)
+        if s.lat_deg is not None and s.lon_deg is not None:
+            events.extend(self._on_fix(t, s.lat_deg, s.lon_deg))
+        else:
+            self._update(t, events)
+        return events
+
+    def _on_gns(self, t: float, s: GNS) -> list[Event]:
+        if s.alt_m is not None:
+            self._alt_m = s.alt_m + (s.geoid_sep_m or 0.0)
+        if not s.valid or s.lat_deg is None or s.lon_deg is None:
+            return self._gps_update(t)
+        return self._on_fix(t, s.lat_deg, s.lon_deg)
+
+    def _on_gll(self, t: float, s: GLL) -> list[Event]:
+        if not s.valid or s.lat_deg is None or s.lon_deg is None:
+            return self._gps_update(t)
+        return self._on_fix(t, s.lat_deg, s.lon_deg)
+
+    def _on_vtg(self, t: float, s: VTG) -> list[Event]:
+        events: list[Event] = []
+        sog = (
+            s.sog_kn
+            if s.sog_kn is not None
+            else (s.sog_kmh / 1.852 if s.sog_kmh is not None else None)
+        )
+        if sog is not None:
+            self._sog = (t, sog)
+            if sog > self.config.max_sog_kn:
+                self._motion(t, "moving_sog", events)
+        self._update(t, events)
+        return events
+
+    def _gps_update(self, t: float) -> list[Event]:
+        events: list[Event] = []
+        self._update(t, events)
+        return events
+
+    def _on_fix(self, t: float, lat: float, lon: float) -> list[Event]:
+        events: list[Event] = []
+        if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 360.0):
+            return events
+        alt = self._alt_m
+        self._fix = (t, lat, lon, alt)
+        if self._win:
+            self._fixq.append((t, lat, lon, alt))
+        anchor = self._anchor
+        if anchor is None:
+            self._anchor = (lat, lon)
+        elif _flat_distance_m(anchor[0], anchor[1], lat, lon) > self.config.max_drift_m:
+            self._anchor = (lat, lon)
+            self._motion(t, "moving_drift", events)
+        if self._gate == "no_fix" or self._gate == "fix_stale":
+            self._alarm_off(t, "no_fix", events)
+        self._update(t, events)
+        return events
+
+    def _motion(self, t: float, gate: str, events: list[Event]) -> None:
+        """Evidence that the vehicle moves (or, for moving_compass, that the heading changed)."""
+        self._count(gate)
+        first = not self._moving
+        self._moving = True
+        self._last_motion_t = t
+        self._restart_window()
+        self._results.clear()
+        if first or self._gate not in MOVING_GATES:
+            self._gate = gate
+            self._last_motion_gate = gate
+        if not first:
+            return
+        a = self._applied
+        if gate == "moving_compass":
+            # same site: the applied correction stays (and is compared with the next one)
+            if a is not None and a.source != "override" and a.stale is None:
+                a.stale = "compass_jump"
+            return
+        # a new deployment: calibrate afresh
+        self._deployment += 1
+        self._anchor = None
+        self._variation.reset()
+        if a is not None and a.source != "override" and a.stale is None:
+            a.stale = "moved"
+        p = self._proposal
+        if p is not None:
+            self._proposal = None
+            self._decided[p.id] = "rejected"
+            events.append(
+                CorrectionRejected(
+                    t, p.id, p.value_deg, "engine", "withdrawn: vehicle moved", p.inputs
+                )
+            )
+
+    # ----------------------------------------------------------------------------------------
+    # acu
+
+    def _on_psats(self, t: float, s: PSATS) -> list[Event]:
+        events: list[Event] = []
+        prev_t = self._acu_t
+        self._acu = s
+        self._acu_t = t
+        gate = self._acu_gate(t, s, events)
+        if gate is not None:
+            self._count(gate)
+            self._restart_window()
+            self._gate = gate
+            self._update(t, events)
+            return events
+        pointing = s.pointing_rel_deg
+        assert pointing is not None  # checked by the gate
+        win = self._win
+        if win and prev_t is not None and t - prev_t > self.config.acu_gap_s:
+            self._count("acu_gap")
+            self._restart_window()
+        if not win:
+            self._start_window(t)
+        self._gate = None
+        win.append((t, pointing % 360.0, s.el_deg))
+        if len(win) > self.config.window_samples:
+            win.popleft()
+            self._trim_span(win[0][0])
+        if not self._compass_spread_ok(t, events):
+            self._update(t, events)
+            return events
+        if len(win) == self.config.window_samples:
+            self._window_full(t, events)
+        self._update(t, events)
+        return events
+
+    def _acu_gate(self, t: float, s: PSATS, events: list[Event]) -> str | None:
+        cfg = self.config
+        if self._moving:
+            lm = self._last_motion_t
+            if lm is not None and t - lm < cfg.settle_s:
+                self._alarms_off(t, events)
+                if t - lm <= _MOVING_HOLD_S and self._last_motion_gate is not None:
+                    return self._last_motion_gate
+                return "settling"
+            self._moving = False
+        if s.mode != "T":
+            self._alarms_off(t, events)
+            return "acu_not_tracking"
+        if not s.locked:
+            self._alarms_off(t, events)
+            return "acu_not_locked"
+        key = (s.sat_id, s.sat_lon_deg)
+        try:
+            other = self._identity_cache[key]
+        except KeyError:
+            other = is_other_satellite(self.satellite, s.sat_id, s.sat_lon_deg)
+            if len(self._identity_cache) > 64:
+                self._identity_cache.clear()
+            self._identity_cache[key] = other
+        if other is not None:
+            self._raise(t, "wrong_satellite", events, detail=other)
+            return "wrong_satellite"
+        self._alarm_off(t, "wrong_satellite", events)
+        pointing = s.pointing_rel_deg
+        if pointing is None or not math.isfinite(pointing):
+            return "no_pointing"
+        fix = self._fix
+        if fix is None:
+            self._raise(t, "no_fix", events)
+            return "no_fix"
+        if t - fix[0] > cfg.fix_max_age_s:
+            self._raise(t, "no_fix", events)
+            return "fix_stale"
+        self._alarm_off(t, "no_fix", events)
+        if s.el_deg is not None:
+            expected = self._expected_elevation(fix)
+            if abs(s.el_deg - expected) > cfg.max_elevation_error_deg:
+                self._raise(
+                    t,
+                    "elevation_mismatch",
+                    events,
+                    detail=f"ACU reports {s.el_deg:.1f}°, expected {expected:.1f}°",
+                )
+                return "elevation_mismatch"
+        self._alarm_off(t, "elevation_mismatch", events)
+        if self._compass_lost or self._heading_raw is None:
+            return self._compass_invalid or "no_compass"
+        ct = self._compass_t
+        if ct is None or t - ct > cfg.compass_timeout_s:
+            return "no_compass"
+        return None
+
+    def _alarms_off(self, t: float, events: list[Event]) -> None:
+        """The ACU is not (usably) tracking: its satellite/elevation/fix alarms end."""
+        if self._alarms:
+            for key in ("wrong_satellite", "elevation_mismatch", "no_fix"):
+                self._alarm_off(t, key, events)
+
+    def _expected_elevation(self, fix: tuple[float, float, float, float]) -> float:
+        """Look-angle elevation at the fix, cached per ~100 m (it changes by ~0.001° there)."""
+        c = self._elev_cache
+        lat, lon = fix[1], fix[2]
+        if c is not None and abs(c[0] - lat) < 1e-3 and abs(c[1] - lon) < 1e-3:
+            return c[3]
+        el = geodesy.expected_elevation(lat, lon, self.satellite.lon_deg, fix[3])
+        self._elev_cache = (lat, lon, self.satellite.lon_deg, el)
+        return el
+
+    def _start_window(self, t: float) -> None:
+        self._trim_span(t)
+        self._fixq.clear()
+        fix = self._fix
+        if fix is not None:
+            self._fixq.append(fix)
+
+    def _trim_span(self, t0: float) -> None:
+        cq = self._cq
+        dropped = 0
+        while cq and cq[0][0] < t0:
+            cq.popleft()
+            dropped += 1
+        self._cq_checked = max(0, self._cq_checked - dropped)
+        fq = self._fixq
+        # keep the last fix at or before t0: it is the position at the window's start
+        while len(fq) > 1 and fq[1][0] <= t0:
+            fq.popleft()
+
+    def _restart_window(self) -> None:
+        self._win.clear()
+        self._cq.clear()
+        self._cq_checked = 0
+        self._fixq.clear()
+
+    def _compass_spread_ok(self, t: float, events: list[Event]) -> bool:
+        """Early motion check: the compass samples that arrived since the last ACU sample
+        against the first of the span. Two samples within the spread limit of a mean lie within
+        twice the limit of each other, so beyond that the window's spread is certainly too
+        large; the exact check (against the mean) runs when the window is full."""
+        cq = self._cq
+        n = len(cq)
+        i = self._cq_checked
+        if i >= n:
+            return True
+        first = cq[0][1]
+        lim = 2.0 * self.config.max_compass_spread_deg
+        while i < n:
+            d = cq[i][1] - first
+            if d > 180.0:
+                d -= 360.0
+            elif d < -180.0:
+                d += 360.0
+            if d > lim or d < -lim:
+                self._motion(t, "moving_compass", events)
+                return False
+            i += 1
+        self._cq_checked = n
+        return True
+
+    def _window_full(self, t: float, events: list[Event]) -> None:
+        cfg = self.config
+        win = self._win
+        pointing, spread = _circ_mean_spread([w[1] for w in win])
+        if spread > cfg.window_tolerance_deg:
+            self._count("pointing_spread")
+            return  # slides on with the next sample
+        t0, t1 = win[0][0], win[-1][0]
+        headings = [h for (tc, h) in self._cq if t0 <= tc <= t1]
+        if not headings:
+            self._count("no_compass")
+            self._restart_window()
+            self._gate = "no_compass"
+            return
+        compass, cspread = _circ_mean_spread(headings)
+        if cspread > cfg.max_compass_spread_deg:
+            self._motion(t, "moving_compass", events)
+            return
+        fixes = [f for f in self._fixq if f[0] <= t1] or ([self._fix] if self._fix else [])
+        assert fixes
+        lon0 = fixes[0][2]
+        lat = sum(f[1] for f in fixes) / len(fixes)
+        lon = geodesy.wrap180(lon0 + sum(_wrap180(f[2] - lon0) for f in fixes) / len(fixes))
+        alt = sum(f[3] for f in fixes) / len(fixes)
+        try:
+            ref = geodesy.reference_azimuth(lat, lon, self.satellite.lon_deg, alt, self.method)
+            expected_el = geodesy.expected_elevation(lat, lon, self.satellite.lon_deg, alt)
+        except ValueError:
+            self._count("reference_failed")
+            self._restart_window()
+            self._gate = "reference_failed"
+            return
+        els = [w[2] for w in win if w[2] is not None]
+        noise = math.sqrt(
+            sum(_wrap180(h - compass) ** 2 for h in headings) / max(1, len(headings) - 1)
+        )
+        self._compass_noise_deg = noise
+        value = _wrap180(ref.azimuth_deg - pointing - compass)
+        result = Result(
+            t_start=t0,
+            t_end=t1,
+            value_deg=value,
+            ref_az_deg=ref.azimuth_deg,
+            pointing_az_deg=pointing,
+            compass_deg=compass,
+            compass_samples=len(headings),
+            compass_spread_deg=cspread,
+            pointing_spread_deg=spread,
+            lat=lat,
+            lon=lon,
+            alt_m=alt,
+            acu_elevation_deg=sum(els) / len(els) if els else None,
+            expected_elevation_deg=expected_el,
+        )
+        self._counts["windows"] += 1
+        self._counts["results"] += 1
+        self._last_result = result
+        self._restart_window()  # windows never overlap
+        results = self._results
+        results.append(result)
+        need = cfg.results_required
+        if len(results) < need:
+            return
+        del results[:-need]
+        mean, rspread = _circ_mean_spread([r.value_deg for r in results])
+        if rspread > cfg.result_tolerance_deg:
+            self._count("result_spread")
+            results.pop(0)
+            return
+        inputs = self._inputs(tuple(results), _wrap180(mean), rspread)
+        results.clear()
+        self._decide(t, _wrap180(mean), inputs, events)
+
+    def _inputs(self, results: tuple[Result, ...], value: float, spread: float) -> CorrectionInputs:
+        n = len(results)
+        vals = [r.value_deg for r in results]
+        sd = math.sqrt(sum((v - value) ** 2 for v in vals) / (n - 1)) if n > 1 else 0.0
+        u = math.sqrt(
+            sd * sd / n
+            + _METHOD_UNCERTAINTY_DEG.get(self.method, 0.1) ** 2
+            + self.config.pointing_uncertainty_deg**2
+        )
+        lon0 = results[0].lon
+        return CorrectionInputs(
+            ref_az_deg=_circ_mean_spread([r.ref_az_deg for r in results])[0],
+            pointing_az_deg=_circ_mean_spread([r.pointing_az_deg for r in results])[0],
+            compass_deg=_circ_mean_spread([r.compass_deg for r in results])[0],
+            lat=sum(r.lat for r in results) / n,
+            lon=geodesy.wrap180(lon0 + sum(_wrap180(r.lon - lon0) for r in results) / n),
+            alt_m=sum(r.alt_m for r in results) / n,
+            satellite=self.satellite.name,
+            sat_lon_deg=self.satellite.lon_deg,
+            method=self.method,
+            results=results,
+            spread_deg=spread,
+            uncertainty_deg=u,
+        )
+
+    # ----------------------------------------------------------------------------------------
+    # decisions
+
+    def _decide(
+        self, t: float, value: float, inputs: CorrectionInputs, events: list[Event]
+    ) -> None:
+        cfg = self.config
+        a = self._applied
+        if abs(value) > cfg.max_correction_deg:
+            self._count("correction_too_large")
+            self._raise(
+                t,
+                "correction_too_large",
+                events,
+                detail=f"measured {value:+.2f}°, limit ±{cfg.max_correction_deg:g}°",
+            )
+            self._propose(t, value, inputs, "correction_too_large", events)
+            return
+        if a is not None and a.source == "override":
+            self._propose(t, value, inputs, "override in force", events)
+            return
+        if a is None or a.deployment != self._deployment:
+            if self.approval == "auto":
+                self._withdraw(t, "superseded by an applied correction", events)
+                self._apply(t, self._new_id(), value, "satellite", "engine", None, inputs, events)
+            else:
+                self._propose(t, value, inputs, "manual approval", events)
+            return
+        diff = abs(_wrap180(value - a.value_deg))
+        if diff <= cfg.follow_threshold_deg:
+            a.stale = None
+            a.t_verified = t
+            a.uncertainty_deg = inputs.uncertainty_deg
+            self._withdraw(t, "the applied correction was confirmed", events)
+            events.append(CorrectionConfirmed(t, a.id, a.value_deg, value, inputs))
+            return
+        if a.source != "restored":
+            self._raise(
+                t,
+                "compass_disturbed",
+                events,
+                detail=f"measured {value:+.2f}°, applied {a.value_deg:+.2f}°",
+            )
+        reason = "compass_disturbed" if a.source != "restored" else "restored not confirmed"
+        if self.approval == "auto":
+            self._withdraw(t, "superseded by an applied correction", events)
+            self._apply(t, self._new_id(), value, "satellite", "engine", reason, inputs, events)
+        else:
+            a.stale = "disagrees"
+            self._propose(t, value, inputs, reason, events)
+
+    def _propose(
+        self, t: float, value: float, inputs: CorrectionInputs, reason: str, events: list[Event]
+    ) -> None:
+        p = self._proposal
+        if p is not None:
+            if (
+                abs(_wrap180(value - p.value_deg)) <= self.config.follow_threshold_deg
+                and p.reason == reason
+            ):
+                return  # the pending proposal still stands
+            self._withdraw(t, "superseded by a newer proposal", events)
+        pid = self._new_id()
+        self._proposal = _Proposal(pid, t, value, inputs, reason, self._deployment)
+        events.append(CorrectionProposed(t, pid, value, inputs, reason))
+
+    def _withdraw(self, t: float, reason: str, events: list[Event]) -> None:
+        p = self._proposal
+        if p is None:
+            return
+        self._proposal = None
+        self._decided[p.id] = "rejected"
+        events.append(CorrectionRejected(t, p.id, p.value_deg, "engine", reason, p.inputs))
+
+    def _apply(
+        self,
+        t: float,
+        cid: int,
+        value: float,
+        source: CorrectionSource,
+        author: str,
+        reason: str | None,
+        inputs: CorrectionInputs | None,
+        events: list[Event],
+    ) -> None:
+        prev = self._applied
+        cfg = self.config
+        u = inputs.uncertainty_deg if inputs is not None else cfg.override_uncertainty_deg
+        self._applied = _Applied(
+            id=cid,
+            value_deg=value,
+            source=source,
+            t_applied=t,
+            t_verified=t,
+            deployment=self._deployment,
+            stale=None,
+            uncertainty_deg=u,
+            inputs=inputs,
+        )
+        self._decided[cid] = "applied"
+        events.append(
+            CorrectionApplied(
+                t,
+                cid,
+                value,
+                source,
+                author,
+                reason,
+                prev.value_deg if prev is not None else None,
+                inputs,
+            )
+        )
+
+    def _pending(self, proposal_id: int) -> _Proposal:
+        p = self._proposal
+        if p is not None and p.id == proposal_id:
+            return p
+        status = self._decided.get(proposal_id)
+        if status is not None:
+            raise ActionConflict(
+                f"proposal_{status}", f"proposal {proposal_id} is already {status}"
+            )
+        raise ActionConflict("no_such_proposal", f"no pending proposal {proposal_id!r}")
+
+    @staticmethod
+    def _need_reason(reason: object) -> str:
+        if not isinstance(reason, str) or not reason.strip():
+            raise ActionInvalid("reason_required", "this action needs a reason")
+        return reason.strip()
+
+    def _new_id(self) -> int:
+        i = self._next_id
+        self._next_id += 1
+        return i
+
+    # ----------------------------------------------------------------------------------------
+    # alarms, counters, staleness, derived state
+
+    def _count(self, gate: str) -> None:
+        self._gate_counts[gate] = self._gate_counts.get(gate, 0) + 1
+
+    def _block(self, t: float, gate: str) -> None:
+        self._count(gate)
+        self._gate = gate
+
+    def _raise(self, t: float, key: str, events: list[Event], detail: str | None = None) -> None:
+        if key in self._alarms and key not in LATCHED_ALARMS:
+            return
+        message = _alarm_text(key, self.config)
+        if detail:
+            message = f"{message}: {detail}"
+        existing = self._alarms.get(key)
+        if existing is not None and existing.message == message:
+            return
+        self._alarms[key] = _Alarm(key, t, message)
+        events.append(AlarmRaised(t, key, message, key in LATCHED_ALARMS))
+
+    def _alarm_off(self, t: float, key: str, events: list[Event]) -> None:
+        if key in self._alarms and key not in LATCHED_ALARMS:
+            self._clear_alarm(t, key, "condition ended", None, events)
+
+    def _clear_alarm(
+        self, t: float, key: str, reason: str, author: str | None, events: list[Event]
+    ) -> None:
+        if self._alarms.pop(key, None) is not None:
+            events.append(AlarmCleared(t, key, reason, author))
+
+    def _check_age(self, t: float) -> None:
+        a = self._applied
+        if (
+            a is not None
+            and a.stale is None
+            and a.source != "override"
+            and t - a.t_verified > self.config.max_correction_age_s
+        ):
+            a.stale = "aged"
+
+    def _settings_changed(self) -> list[Event]:
+        self._restart_window()
+        self._results.clear()
+        self._variation.reset()
+        self._elev_cache = None
+        self._identity_cache.clear()
+        events: list[Event] = []
+        self._update(self._t if self._t is not None else 0.0, events)
+        return events
+
+    @staticmethod
+    def _check_method(method: str) -> None:
+        if method not in geodesy.METHODS:
+            raise ValueError(f"method {method!r}: must be one of {', '.join(geodesy.METHODS)}")
+
+    @staticmethod
+    def _check_approval(approval: str) -> None:
+        if approval not in get_args(Approval):
+            raise ValueError(f"approval {approval!r}: must be auto or manual")
+
+    def _refresh_output(self) -> None:
+        cfg = self.config
+        a = self._applied
+        var = self._variation_used
+        noise = self._compass_noise_deg
+        if a is None:
+            u = cfg.uncorrected_uncertainty_deg
+            if var is not None:
+                u = math.hypot(u, var.uncertainty_deg)
+            self._out = (None, "E", u, None)
+        elif a.source == "override":
+            self._out = (a.value_deg, "M", math.hypot(cfg.override_uncertainty_deg, noise), a.id)
+        elif a.stale is None:
+            self._out = (a.value_deg, "A", math.hypot(a.uncertainty_deg, noise), a.id)
+        else:
+            u = math.sqrt(a.uncertainty_deg**2 + noise**2 + cfg.stale_uncertainty_deg**2)
+            self._out = (a.value_deg, "E", u, a.id)
+
+    def _derive_step(self, t: float) -> Step:
+        lm = self._last_motion_t
+        if self._moving and lm is not None:
+            if t - lm <= _MOVING_HOLD_S:
+                return "moving"
+            if t - lm < self.config.settle_s:
+                return "settling"
+        if self._proposal is not None:
+            return "awaiting_approval"
+        if self._gate is not None and self._gate not in ("pointing_spread", "result_spread"):
+            return "waiting"
+        a = self._applied
+        if a is not None and (a.source == "override" or a.stale is None):
+            return "monitoring"
+        return "measuring"
+
+    def _update(self, t: float, events: list[Event]) -> None:
+        """Recompute the derived output and step; emit StateChanged when one changed."""
+        lm = self._last_motion_t
+        if self._moving and lm is not None and t - lm >= self.config.settle_s:
+            self._moving = False
+            if self._gate == "settling" or self._gate in MOVING_GATES:
+                self._gate = None
+        self._refresh_output()
+        step = self._derive_step(t)
+        mode: Mode = "V" if (self._compass_lost or self._heading_raw is None) else self._out[1]
+        gate = self._gate
+        if step == "settling" and gate is not None and gate in MOVING_GATES:
+            gate = self._gate = "settling"
+        if step != self._step or mode != self._mode or gate != self._last_gate:
+            reason = gate_text(gate, self.config) if gate else None
+            a = self._applied
+            if reason is None and a is not None and a.stale is not None:
+                reason = _stale_text(a.stale, self.config)
+            events.append(
+                StateChanged(
+                    t,
+                    step,
+                    mode,
+                    gate,
+                    reason,
+                    self._step,
+                    self._mode,
+                    self._last_gate,
+                )
+            )
+            self._step = step
+            self._mode = mode
+            self._last_gate = gate
+
+
+__all__ = [
+    "ALARMS",
+    "DECISIONS",
+    "GATES",
+    "LATCHED_ALARMS",
+    "STEPS",
+    "Engine",
+    "EngineConfig",
+    "EngineState",
+    "gate_text",
+]

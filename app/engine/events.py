@@ -1,0 +1,248 @@
+"""What goes into and comes out of the correction engine, as plain frozen dataclasses.
+
+Every event carries ``t``: the time it happened, in the same seconds as the samples that caused
+it (UNIX time live, any origin in a replay). Angles are degrees. Nothing here does any work;
+the states and the rules live in :mod:`app.engine.core`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Any, Literal
+
+Role = Literal["compass", "gps", "acu"]
+Approval = Literal["auto", "manual"]
+# Output mode, as THS sends it: A satellite-verified, E stale or estimated, M manual, V not valid.
+Mode = Literal["A", "E", "M", "V"]
+# Where the applied correction came from.
+CorrectionSource = Literal["satellite", "override", "restored"]
+# Where the magnetic variation that turned a magnetic heading into a true one came from.
+VariationSource = Literal["sentence", "rmc", "wmm"]
+
+
+# --------------------------------------------------------------------------------------------
+# Measurements behind a correction
+
+
+@dataclass(frozen=True, slots=True)
+class Result:
+    """One result of the procedure: one complete pointing window and what it gives.
+
+    ``value_deg = wrap180(ref_az_deg - pointing_az_deg - compass_deg)``.
+    """
+
+    t_start: float  # time of the window's first ACU sample
+    t_end: float  # time of its last
+    value_deg: float  # the correction this window measures, (-180, 180]
+    ref_az_deg: float  # true azimuth to the satellite at the mean position
+    pointing_az_deg: float  # circular mean of the antenna azimuth relative to the bow
+    compass_deg: float  # circular mean of the compass (true) heading over the same span
+    compass_samples: int
+    compass_spread_deg: float  # largest deviation of a compass sample from that mean
+    pointing_spread_deg: float  # largest deviation of a pointing sample from its mean
+    lat: float  # mean position over the span
+    lon: float
+    alt_m: float  # ellipsoidal height used for the look angle (0 when the GPS gave none)
+    acu_elevation_deg: float | None  # mean elevation the ACU reported, if it reported one
+    expected_elevation_deg: float  # look-angle elevation at the mean position
+
+
+@dataclass(frozen=True, slots=True)
+class CorrectionInputs:
+    """Everything a correction was computed from (means over its results)."""
+
+    ref_az_deg: float
+    pointing_az_deg: float
+    compass_deg: float
+    lat: float
+    lon: float
+    alt_m: float
+    satellite: str
+    sat_lon_deg: float
+    method: str
+    results: tuple[Result, ...]
+    spread_deg: float  # largest deviation of a result from the correction
+    uncertainty_deg: float  # of the correction itself, see docs/engine.md
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+# --------------------------------------------------------------------------------------------
+# Events out
+
+
+@dataclass(slots=True)
+class HeadingOutput:
+    """Emitted on every compass sample (10 Hz). Not frozen, for speed: a frozen dataclass costs
+    about four times as much to build. Treat it as read-only like every other event."""
+
+    t: float
+    heading_raw_deg: float | None  # the compass as a true heading (after variation); None: invalid
+    heading_deg: float | None  # corrected: wrap360(heading_raw_deg + correction_deg)
+    correction_deg: float | None  # None: no correction in use (heading_deg is the raw heading)
+    mode: Mode
+    uncertainty_deg: float | None  # one standard deviation, formula in docs/engine.md
+    correction_id: int | None
+
+
+@dataclass(frozen=True, slots=True)
+class StateChanged:
+    """The procedure step, the output mode or the blocking gate changed."""
+
+    t: float
+    step: str
+    mode: Mode
+    gate: str | None  # key of the gate that blocks the procedure now, None when none does
+    reason: str | None  # plain-language text of that gate (or of a stale correction)
+    previous_step: str
+    previous_mode: Mode
+    previous_gate: str | None
+
+
+@dataclass(frozen=True, slots=True)
+class CorrectionProposed:
+    t: float
+    id: int
+    value_deg: float
+    inputs: CorrectionInputs
+    reason: str  # why it waits for an operator (manual approval, too large, disturbed, ...)
+
+
+@dataclass(frozen=True, slots=True)
+class CorrectionApplied:
+    t: float
+    id: int
+    value_deg: float
+    source: CorrectionSource
+    author: str  # "engine" for automatic approval, else the operator
+    reason: str | None
+    previous_deg: float | None  # the correction it replaces, if any
+    inputs: CorrectionInputs | None  # None for an override or a restored correction
+
+
+@dataclass(frozen=True, slots=True)
+class CorrectionConfirmed:
+    """New results agree with the correction in use: it is satellite-verified again (mode A)."""
+
+    t: float
+    id: int
+    value_deg: float  # the correction in use (unchanged)
+    measured_deg: float  # what the new results gave
+    inputs: CorrectionInputs
+
+
+@dataclass(frozen=True, slots=True)
+class CorrectionRejected:
+    t: float
+    id: int
+    value_deg: float
+    author: str  # "engine" when superseded or withdrawn, else the operator
+    reason: str
+    inputs: CorrectionInputs
+
+
+@dataclass(frozen=True, slots=True)
+class AlarmRaised:
+    t: float
+    alarm: str  # key, e.g. "compass_disturbed", "wrong_satellite"
+    message: str
+    latched: bool  # True: stays until acknowledged; False: clears when its condition ends
+
+
+@dataclass(frozen=True, slots=True)
+class AlarmCleared:
+    t: float
+    alarm: str
+    reason: str
+    author: str | None  # the operator who acknowledged it, None when its condition ended
+
+
+@dataclass(frozen=True, slots=True)
+class OperatorActionEvent:
+    """An operator action the engine carried out (refused actions raise, see ActionError)."""
+
+    t: float
+    action: Literal["accept", "reject", "override", "clear", "ack_alarm"]
+    author: str
+    reason: str | None
+    proposal_id: int | None = None
+    value_deg: float | None = None
+    alarm: str | None = None
+
+
+Event = (
+    HeadingOutput
+    | StateChanged
+    | CorrectionProposed
+    | CorrectionApplied
+    | CorrectionConfirmed
+    | CorrectionRejected
+    | AlarmRaised
+    | AlarmCleared
+    | OperatorActionEvent
+)
+
+
+# --------------------------------------------------------------------------------------------
+# Operator actions in
+
+
+@dataclass(frozen=True, slots=True)
+class Accept:
+    proposal_id: int
+    author: str
+    reason: str | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class Reject:
+    proposal_id: int
+    author: str
+    reason: str  # mandatory
+
+
+@dataclass(frozen=True, slots=True)
+class Override:
+    value_deg: float  # the correction to use, (-180, 180]
+    author: str
+    reason: str  # mandatory
+
+
+@dataclass(frozen=True, slots=True)
+class Clear:
+    author: str
+    reason: str | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class AckAlarm:
+    alarm: str
+    author: str
+
+
+OperatorAction = Accept | Reject | Override | Clear | AckAlarm
+
+
+class ActionError(Exception):
+    """An operator action the engine refuses. ``code`` is a stable key; ``http_status`` is what
+    the API answers (409 conflict with the engine's state, 422 invalid values)."""
+
+    http_status = 400
+
+    def __init__(self, code: str, message: str) -> None:
+        super().__init__(message)
+        self.code = code
+        self.message = message
+
+
+class ActionConflict(ActionError):
+    """The action does not fit the current state (e.g. accepting a rejected proposal): 409."""
+
+    http_status = 409
+
+
+class ActionInvalid(ActionError):
+    """The action's values are invalid (e.g. override out of range, missing reason): 422."""
+
+    http_status = 422
