@@ -1,0 +1,125 @@
+"""Fan-out of live events to stream clients (SSE, WebSocket, the console) without ever blocking
+the engine.
+
+`Hub.publish` is synchronous and O(subscribers): it never awaits. Each subscriber has
+- one *latest* slot per coalesced event kind (``heading``, ``status``, ``sentence``): a slow reader
+  gets the newest value, never a backlog;
+- a bounded queue for discrete events (proposals, corrections, alarms, actions): a reader that
+  lets it overflow is dropped (its iterator ends), so a dead client costs nothing for long.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from collections import deque
+from collections.abc import AsyncIterator, Iterable
+from types import TracebackType
+from typing import Any
+
+Event = tuple[str, dict[str, Any]]
+
+DEFAULT_COALESCED = frozenset({"heading", "status", "sentence"})
+
+
+class Subscription:
+    """An async iterator of ``(event, data)``; use as an async context manager."""
+
+    def __init__(self, hub: Hub, kinds: frozenset[str] | None, max_queue: int) -> None:
+        self._hub = hub
+        self._kinds = kinds
+        self._latest: dict[str, dict[str, Any]] = {}
+        self._queue: deque[Event] = deque()
+        self._max_queue = max_queue
+        self._wake = asyncio.Event()
+        self.dropped = False
+        self.closed = False
+
+    # called by the hub, synchronously
+    def _offer(self, event: str, data: dict[str, Any], coalesce: bool) -> None:
+        if self.closed or (self._kinds is not None and event not in self._kinds):
+            return
+        if coalesce:
+            # keep the position fair: a fresh value replaces the old one in the latest slot
+            self._latest.pop(event, None)
+            self._latest[event] = data
+        else:
+            if len(self._queue) >= self._max_queue:
+                self.dropped = True
+                self.close()
+                return
+            self._queue.append((event, data))
+        self._wake.set()
+
+    def close(self) -> None:
+        if not self.closed:
+            self.closed = True
+            self._hub._remove(self)
+            self._wake.set()
+
+    async def __aenter__(self) -> Subscription:
+        return self
+
+    async def __aexit__(
+        self, et: type[BaseException] | None, e: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self.close()
+
+    def __aiter__(self) -> AsyncIterator[Event]:
+        return self
+
+    async def __anext__(self) -> Event:
+        while True:
+            if self._queue:
+                return self._queue.popleft()
+            if self._latest:
+                event = next(iter(self._latest))
+                return event, self._latest.pop(event)
+            if self.closed:
+                raise StopAsyncIteration
+            self._wake.clear()
+            await self._wake.wait()
+
+    async def next(self, timeout: float | None = None) -> Event | None:
+        """The next event, or None after ``timeout`` seconds (for keep-alives) or when the
+        subscription has ended (check ``closed``)."""
+        try:
+            return await asyncio.wait_for(self.__anext__(), timeout)
+        except (TimeoutError, StopAsyncIteration):
+            return None
+
+
+class Hub:
+    def __init__(self, coalesced: Iterable[str] = DEFAULT_COALESCED, max_queue: int = 256) -> None:
+        self._subs: list[Subscription] = []
+        self._coalesced = frozenset(coalesced)
+        self._max_queue = max_queue
+        self.published = 0
+        self.dropped_clients = 0
+
+    def subscribe(self, kinds: Iterable[str] | None = None) -> Subscription:
+        sub = Subscription(self, frozenset(kinds) if kinds is not None else None, self._max_queue)
+        self._subs.append(sub)
+        return sub
+
+    def publish(self, event: str, data: dict[str, Any]) -> None:
+        self.published += 1
+        coalesce = event in self._coalesced
+        for sub in tuple(self._subs):
+            sub._offer(event, data, coalesce)
+
+    def _remove(self, sub: Subscription) -> None:
+        try:
+            self._subs.remove(sub)
+        except ValueError:
+            return
+        if sub.dropped:
+            self.dropped_clients += 1
+
+    @property
+    def clients(self) -> int:
+        return len(self._subs)
+
+    def close_all(self) -> None:
+        """End every subscription (on shutdown, so open streams finish and uvicorn can stop)."""
+        for sub in tuple(self._subs):
+            sub.close()

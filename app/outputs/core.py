@@ -1,0 +1,147 @@
+"""One output consumer: what it gets, how often; the bytes go through a Transport."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from typing import Any
+
+from app.nmea import build
+from app.outputs.transports import Transport
+
+HEADING_SENTENCES = frozenset({"HDT", "THS"})
+PASSTHROUGH_SENTENCES = frozenset({"GGA", "RMC", "VTG", "GNS", "GLL"})
+
+
+@dataclass
+class OutputHealth:
+    sent_sentences: int = 0
+    sent_headings: int = 0
+    passed_through: int = 0
+    last_sent: float | None = None
+    last_mode: str | None = None
+    errors: int = 0
+    last_error: str | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+class Output:
+    def __init__(
+        self,
+        name: str,
+        transport: Transport,
+        *,
+        sentences: Iterable[str] = ("HDT", "THS"),
+        talker: str = "IN",
+        rate_hz: float = 10.0,
+        passthrough: Iterable[str] = (),
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        sent = {s.upper() for s in sentences}
+        bad = sent - HEADING_SENTENCES
+        if bad:
+            raise ValueError(f"outputs.{name}.sentences: unknown {sorted(bad)} (HDT, THS)")
+        pt = {s.upper() for s in passthrough}
+        bad = pt - PASSTHROUGH_SENTENCES
+        if bad:
+            raise ValueError(
+                f"outputs.{name}.passthrough: unknown {sorted(bad)} "
+                f"({', '.join(sorted(PASSTHROUGH_SENTENCES))})"
+            )
+        if not (len(talker) == 2 and talker.isalnum() and talker.isupper()):
+            raise ValueError(f"outputs.{name}.talker: {talker!r} is not a two-letter talker id")
+        if not 0.1 <= rate_hz <= 50.0:
+            raise ValueError(f"outputs.{name}.rate_hz: {rate_hz!r} not in [0.1, 50]")
+        self.name = name
+        self.transport = transport
+        self.sentences = tuple(s for s in ("HDT", "THS") if s in sent)
+        self.passthrough = frozenset(pt)
+        self.talker = talker
+        self.period_s = 1.0 / rate_hz
+        self._clock = clock
+        self._latest: tuple[float | None, str] = (None, "V")
+        self._pending = False
+        self._last_sent = -1e18
+        self.health = OutputHealth()
+
+    # ---------------------------------------------------------------------------- heading
+
+    def offer_heading(self, heading_deg: float | None, mode: str) -> None:
+        """A new corrected heading: sent now unless the rate budget is spent."""
+        self._latest = (heading_deg, mode)
+        now = self._clock()
+        # 10% slack so a 10 Hz compass into a 10 Hz output is not halved by jitter
+        if now - self._last_sent >= 0.9 * self.period_s:
+            self._send(now)
+        else:
+            self._pending = True
+
+    def tick(self) -> None:
+        """Called often (e.g. every 20 ms): sends what is pending or due at the rate."""
+        now = self._clock()
+        if (self._pending and now - self._last_sent >= 0.9 * self.period_s) or (
+            now - self._last_sent >= self.period_s
+        ):
+            self._send(now)
+
+    def _send(self, now: float) -> None:
+        heading, mode = self._latest
+        valid = heading is not None and mode != "V"
+        lines: list[str] = []
+        for s in self.sentences:
+            if s == "HDT":
+                if valid:
+                    assert heading is not None
+                    lines.append(build.hdt(heading, talker=self.talker))
+            else:
+                lines.append(
+                    build.ths(
+                        heading if valid else None, mode if valid else "V", talker=self.talker
+                    )
+                )
+        self._pending = False
+        self._last_sent = now
+        if not lines:
+            return
+        data = "".join(f"{line}\r\n" for line in lines).encode("ascii")
+        self._write(data, len(lines))
+        self.health.sent_headings += 1
+        self.health.last_mode = mode if valid else "V"
+
+    # ---------------------------------------------------------------------------- pass-through
+
+    def offer_sentence(self, kind: str, line: str) -> None:
+        """A received GPS sentence, passed through as received if this consumer wants it."""
+        if kind in self.passthrough:
+            self._write(f"{line}\r\n".encode("ascii", "replace"), 1)
+            self.health.passed_through += 1
+
+    def _write(self, data: bytes, n_sentences: int) -> None:
+        try:
+            self.transport.send(data)
+        except Exception as e:  # a consumer's failure never reaches the engine
+            self.health.errors += 1
+            self.health.last_error = f"{type(e).__name__}: {e}"
+            return
+        self.health.sent_sentences += n_sentences
+        self.health.last_sent = time.time()
+
+    def health_dict(self) -> dict[str, Any]:
+        h = self.health
+        return {
+            "name": self.name,
+            "transport": self.transport.describe(),
+            "sentences": list(self.sentences),
+            "passthrough": sorted(self.passthrough),
+            "talker": self.talker,
+            "rate_hz": round(1.0 / self.period_s, 3),
+            "sent_sentences": h.sent_sentences,
+            "sent_headings": h.sent_headings,
+            "passed_through": h.passed_through,
+            "last_sent": h.last_sent,
+            "last_mode": h.last_mode,
+            "errors": h.errors,
+            "last_error": h.last_error or self.transport.last_error,
+            **self.transport.health(),
+        }
