@@ -79,11 +79,11 @@ class Subscription:
             self._wake.clear()
             await self._wake.wait()
 
-    async def next(self, timeout: float | None = None) -> Event | None:
-        """The next event, or None after ``timeout`` seconds (for keep-alives) or when the
+    async def next(self, within_s: float | None = None) -> Event | None:
+        """The next event, or None after ``within_s`` seconds (for keep-alives) or when the
         subscription has ended (check ``closed``)."""
         try:
-            return await asyncio.wait_for(self.__anext__(), timeout)
+            return await asyncio.wait_for(self.__anext__(), within_s)
         except (TimeoutError, StopAsyncIteration):
             return None
 

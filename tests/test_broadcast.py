@@ -18,7 +18,7 @@ def test_slow_reader_gets_latest_heading_and_every_discrete_event_in_order() -> 
             hub.publish("alarm", {"id": 2})
             got = [await sub.__anext__() for _ in range(3)]
             assert got == [("proposal", {"id": 1}), ("alarm", {"id": 2}), ("heading", {"i": 999})]
-            assert await sub.next(timeout=0.05) is None  # nothing more: no backlog
+            assert await sub.next(within_s=0.05) is None  # nothing more: no backlog
         assert hub.clients == 0
 
     asyncio.run(scenario())
@@ -59,8 +59,8 @@ def test_filter_by_kind_and_close_all_ends_streams() -> None:
         sub = hub.subscribe(kinds=["alarm"])
         hub.publish("heading", {"x": 1})
         hub.publish("alarm", {"id": 7})
-        assert await sub.next(timeout=0.5) == ("alarm", {"id": 7})
-        waiter = asyncio.create_task(sub.next(timeout=5.0))
+        assert await sub.next(within_s=0.5) == ("alarm", {"id": 7})
+        waiter = asyncio.create_task(sub.next(within_s=5.0))
         await asyncio.sleep(0.01)
         hub.close_all()
         assert await asyncio.wait_for(waiter, 1.0) is None and sub.closed

@@ -9,7 +9,6 @@ import socket
 import tty
 
 import pynmea2
-
 import pynmea2_ths  # noqa: F401  (teaches pynmea2 THS)
 import pytest
 
