@@ -381,6 +381,79 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 
 # --------------------------------------------------------------------------------------------
+# replay
+
+
+def _add_replay(sub: Any) -> None:
+    p = sub.add_parser(
+        "replay",
+        help="run the correction engine over a recorded log, as fast as possible",
+        description="Feed a recorded log ('<t> <channel> <sentence>' lines; '-' reads stdin) "
+        "through the codec and the engine without sleeping, and report the corrections and the "
+        "final state. --config takes a TOML file whose [engine] table sets the engine's "
+        "thresholds.",
+    )
+    p.add_argument("log", metavar="LOG", help="recorded log file, or - for standard input")
+    p.add_argument("--approval", default="auto", choices=["auto", "manual"])
+    p.add_argument(
+        "--satellite",
+        default=None,
+        metavar="NAME|LON",
+        help="catalog name or id, or a longitude (default Koreasat 5, 113.0°E)",
+    )
+    p.add_argument("--method", default="look", choices=["look", "geodesic", "vincenty", "sphere"])
+    p.add_argument("--config", default=None, metavar="FILE", help="TOML file with [engine]")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=_cmd_replay)
+
+
+def _cmd_replay(args: argparse.Namespace) -> int:
+    from app.replay import load_config, replay
+    from app.satellites import DEFAULT_SATELLITE, resolve
+
+    try:
+        satellite = resolve(args.satellite) if args.satellite is not None else DEFAULT_SATELLITE
+        config = load_config(args.config) if args.config is not None else None
+    except ValueError as e:
+        raise UsageError(f"satcompass replay: {e}") from None
+    try:
+        if args.log == "-":
+            report = replay(
+                sys.stdin,
+                config=config,
+                satellite=satellite,
+                method=args.method,
+                approval=args.approval,
+            )
+        else:
+            with open(args.log, encoding="utf-8", errors="replace", newline="") as f:
+                report = replay(
+                    f,
+                    config=config,
+                    satellite=satellite,
+                    method=args.method,
+                    approval=args.approval,
+                )
+    except OSError as e:
+        raise UsageError(f"satcompass replay: {args.log}: {e.strerror or e}") from None
+    if args.json:
+        _print_json(report.as_dict())
+        return 0
+    print(
+        f"{report.sentences} sentences ({report.rejected} rejected) in {report.elapsed_s:.3f} s "
+        f"({report.rate_per_s:,.0f}/s)"
+    )
+    for c in report.corrections:
+        reason = f"  ({c['reason']})" if c["reason"] else ""
+        print(f"t={c['t']:.1f}  {c['status']:<8} {c['value_deg']:+.3f}°{reason}")
+    fin = report.final
+    heading = "-" if fin["heading_deg"] is None else f"{fin['heading_deg']:.2f}°"
+    corr = "none" if fin["correction_deg"] is None else f"{fin['correction_deg']:+.3f}°"
+    print(f"final: heading {heading}  correction {corr}  mode {fin['mode']}  {fin['state']}")
+    return 0
+
+
+# --------------------------------------------------------------------------------------------
 
 _COMMANDS: tuple[Callable[[Any], None], ...] = (
     _add_azimuth,
@@ -388,6 +461,7 @@ _COMMANDS: tuple[Callable[[Any], None], ...] = (
     _add_user,
     _add_token,
     _add_simulate,
+    _add_replay,
 )
 
 
