@@ -27,6 +27,7 @@ from app.nmea.build import (
     xdr,
 )
 from app.nmea.framing import Framer
+from app.nmea.logfile import LogError, LogRecord, format_log_line, iter_log, parse_log_line
 from app.nmea.parse import REASONS, parse
 from app.nmea.sentences import (
     GGA,
@@ -65,6 +66,8 @@ __all__ = [
     "XDR",
     "AcuMode",
     "Framer",
+    "LogError",
+    "LogRecord",
     "ParseResult",
     "Rejected",
     "Sentence",
@@ -72,6 +75,7 @@ __all__ = [
     "Unknown",
     "checksum",
     "encode_line",
+    "format_log_line",
     "format_sentence",
     "gga",
     "gll",
@@ -79,7 +83,9 @@ __all__ = [
     "hdg",
     "hdm",
     "hdt",
+    "iter_log",
     "parse",
+    "parse_log_line",
     "psats",
     "rmc",
     "sentence",

@@ -9,8 +9,9 @@ Theory of operation
    of the characters between the start character and ``*``;
 3. the address: ``ttSSS`` (2-character talker, 3-letter type) or ``P...`` (proprietary);
 4. for the types we decode, *every* field: the field count (the optional trailing fields of
-   later NMEA versions are accepted), then each field's format and range. A line whose fields
-   are shifted or doubled but whose checksum was recomputed still fails here.
+   later NMEA versions are accepted), then each field's format and range, in field order (the
+   reason given is the first failing field's). A line whose fields are shifted or doubled but
+   whose checksum was recomputed still fails here.
 
 A well-formed sentence of a type we do not decode is :class:`Unknown`. Any failure is
 :class:`Rejected` with a short stable ``reason`` key (the table is in ``docs/nmea.md`` and in
@@ -336,10 +337,10 @@ _THS_MODES: dict[str, ThsMode] = {"A": "A", "E": "E", "M": "M", "S": "S", "V": "
 def _ths(t: str, f: list[str]) -> THS:
     if len(f) != 3:
         raise _count("THS", f, "2")
+    h = _angle(f[1], "heading")
     mode = _THS_MODES.get(f[2])
     if mode is None:
         raise _Bad("bad_mode", f"THS mode {f[2]!r} is not A, E, M, S or V")
-    h = _angle(f[1], "heading")
     if h is None and mode != "V":
         raise _Bad("missing_field", f"THS heading empty with mode {mode}")
     return THS(t, h, mode)
@@ -348,71 +349,60 @@ def _ths(t: str, f: list[str]) -> THS:
 def _gga(t: str, f: list[str]) -> GGA:
     if len(f) != 15:
         raise _count("GGA", f, "14")
+    time_s = _time(f[1])
+    lat = _lat(f[2], f[3])
+    lon = _lon(f[4], f[5])
     q = f[6]
     if len(q) != 1 or not q.isdigit():
         raise _Bad("bad_mode", f"GGA quality {q!r} is not one digit")
+    sats = _int(f[7], "satellites", 0, 999)
+    hdop = _nonneg(f[8], "HDOP")
     alt = _num(f[9], "altitude")
     _unit(f[10], "M", alt, "altitude unit")
     sep = _num(f[11], "geoid separation")
     _unit(f[12], "M", sep, "geoid separation unit")
     _nonneg(f[13], "age of differential data")
     _station(f[14])
-    return GGA(
-        t,
-        _time(f[1]),
-        _lat(f[2], f[3]),
-        _lon(f[4], f[5]),
-        int(q),
-        _int(f[7], "satellites", 0, 999),
-        _nonneg(f[8], "HDOP"),
-        alt,
-        sep,
-    )
+    return GGA(t, time_s, lat, lon, int(q), sats, hdop, alt, sep)
 
 
 def _rmc(t: str, f: list[str]) -> RMC:
     n = len(f)
     if n < 12 or n > 14:
         raise _count("RMC", f, "11, 12 (NMEA 2.3) or 13 (NMEA 4.1)")
+    time_s = _time(f[1])
+    valid = _status(f[2])
+    lat = _lat(f[3], f[4])
+    lon = _lon(f[5], f[6])
+    sog = _nonneg(f[7], "speed over ground")
+    cog = _angle(f[8], "course over ground")
+    date = _date(f[9])
+    var = _signed_ew(f[10], f[11], "magnetic variation")
     mode = _mode(f[12]) if n > 12 else None
     if n == 14:
         _nav_status(f[13])
-    return RMC(
-        t,
-        _time(f[1]),
-        _status(f[2]),
-        _lat(f[3], f[4]),
-        _lon(f[5], f[6]),
-        _nonneg(f[7], "speed over ground"),
-        _angle(f[8], "course over ground"),
-        _date(f[9]),
-        _signed_ew(f[10], f[11], "magnetic variation"),
-        mode,
-    )
+    return RMC(t, time_s, valid, lat, lon, sog, cog, date, var, mode)
 
 
 def _gns(t: str, f: list[str]) -> GNS:
     n = len(f)
     if n != 13 and n != 14:
         raise _count("GNS", f, "12 or 13 (NMEA 4.1)")
+    time_s = _time(f[1])
+    lat = _lat(f[2], f[3])
+    lon = _lon(f[4], f[5])
     mode = f[6]
     if not mode or len(mode) > 8 or not _POS_MODES.issuperset(mode):
         raise _Bad("bad_mode", f"GNS mode {mode!r} is not 1-8 letters of ADEFMNPRS")
+    sats = _int(f[7], "satellites", 0, 999)
+    hdop = _nonneg(f[8], "HDOP")
+    alt = _num(f[9], "altitude")
+    sep = _num(f[10], "geoid separation")
     _nonneg(f[11], "age of differential data")
     _station(f[12])
     if n == 14:
         _nav_status(f[13])
-    return GNS(
-        t,
-        _time(f[1]),
-        _lat(f[2], f[3]),
-        _lon(f[4], f[5]),
-        mode,
-        _int(f[7], "satellites", 0, 999),
-        _nonneg(f[8], "HDOP"),
-        _num(f[9], "altitude"),
-        _num(f[10], "geoid separation"),
-    )
+    return GNS(t, time_s, lat, lon, mode, sats, hdop, alt, sep)
 
 
 def _gll(t: str, f: list[str]) -> GLL:
@@ -450,6 +440,7 @@ _ACU_MODES: dict[str, AcuMode] = {"I": "I", "S": "S", "T": "T", "B": "B", "W": "
 def _psats(t: str, f: list[str]) -> PSATS:
     if len(f) != 11:
         raise _count("PSATS", f, "10")
+    time_s = _time(f[1])
     mode = _ACU_MODES.get(f[2])
     if mode is None:
         raise _Bad("bad_mode", f"PSATS mode {f[2]!r} is not I, S, T, B or W")
@@ -457,7 +448,7 @@ def _psats(t: str, f: list[str]) -> PSATS:
     if lock != "0" and lock != "1":
         raise _Bad("bad_status", f"PSATS lock {lock!r} is not 0 or 1")
     return PSATS(
-        _time(f[1]),
+        time_s,
         mode,
         lock == "1",
         f[4] or None,
