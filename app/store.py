@@ -1,0 +1,1500 @@
+"""Persistence: proposals and their fate, operator actions, settings, users, tokens, deviation
+samples, alarms and the audit trail, in one SQLite file (stdlib `sqlite3`).
+
+Theory of operation
+-------------------
+- One file, WAL journal, `synchronous=FULL`: every write is one transaction, and when a write
+  method returns, the WAL has been fsynced — the row survives SIGKILL and power loss (given a
+  disk that honours flushes). `busy_timeout` bounds every wait for a lock; a write that cannot
+  get the lock in time fails with `StoreError(kind="locked")`.
+- Every mutating method writes its row(s) and one `audit` row in the same transaction.
+- Schema: versioned SQL files in `app/migrations/NNNN_name.sql`, applied in order at open, each
+  in its own transaction together with its `schema_version` row. A database newer than this
+  program is refused (never downgraded).
+- Threads: `Store` is synchronous. Writes go through one writer connection behind a lock, so
+  they are serialised even if called from several threads; reads use one connection per calling
+  thread (WAL readers do not block the writer, nor it them). The intended use from asyncio is
+  one single-thread executor for writes (`loop.run_in_executor(store_executor, ...)`) and reads
+  from that executor or any worker thread. Each call may block up to `busy_timeout_s` (plus an
+  fsync), so never call it on the event loop thread itself.
+- Failure: every method raises only `StoreError` (never `sqlite3.Error`), with `kind` one of
+  locked, full, readonly, io, corrupt, cantopen, schema, closed, invalid, not_found, conflict,
+  error, and a one-line message naming the file. `last_error` holds the last storage failure
+  (cleared by the next successful write) for the health display; the runtime catches
+  StoreError and keeps correcting.
+- Times are UNIX seconds from the injected `clock` unless the caller passes one (`t`, `at`).
+  Angles are degrees.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import secrets
+import sqlite3
+import threading
+import time
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager, suppress
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any, Final, Literal, cast
+
+from app import auth
+
+__all__ = [
+    "DEFAULT_DB_PATH",
+    "Action",
+    "Alarm",
+    "AuditEntry",
+    "DeviationSample",
+    "Migration",
+    "Proposal",
+    "ProposalStatus",
+    "Role",
+    "Scope",
+    "Setting",
+    "Store",
+    "StoreError",
+    "Token",
+    "User",
+    "load_migrations",
+]
+
+DEFAULT_DB_PATH: Final = "var/satcompass.db"
+MIGRATIONS_DIR: Final = Path(__file__).resolve().parent / "migrations"
+MAX_PAGE_SIZE: Final = 1000  # the largest `limit` a list method accepts
+SECRET_PREFIX: Final = "secret."
+TOKEN_TOUCH_INTERVAL_S: Final = 60.0  # last_used_at is refreshed at most this often
+
+ProposalStatus = Literal["proposed", "applied", "rejected", "superseded"]
+Role = Literal["viewer", "operator", "admin"]
+Scope = Literal["read", "operate", "admin"]
+PROPOSAL_STATUSES: Final = ("proposed", "applied", "rejected", "superseded")
+# status -> the statuses it may move to; "applied -> superseded" withdraws a correction.
+_TRANSITIONS: Final[dict[str, tuple[str, ...]]] = {
+    "proposed": ("applied", "rejected", "superseded"),
+    "applied": ("superseded",),
+    "rejected": (),
+    "superseded": (),
+}
+
+
+class StoreError(Exception):
+    """A store operation failed. `kind` says how; the message is one line, for people."""
+
+    def __init__(self, message: str, kind: str = "error") -> None:
+        super().__init__(message)
+        self.kind = kind
+
+
+# --------------------------------------------------------------------------------------------
+# rows
+
+
+@dataclass(frozen=True, slots=True)
+class Proposal:
+    id: int
+    t: float
+    value_deg: float
+    status: ProposalStatus
+    reason: str | None
+    ref_az_deg: float | None
+    pointing_az_deg: float | None
+    compass_deg: float | None
+    lat: float | None
+    lon: float | None
+    alt_m: float | None
+    satellite_name: str | None
+    satellite_lon_deg: float | None
+    method: str | None
+    results: list[Any]
+    deployment_id: str | None
+    decided_by: str | None
+    decided_at: float | None
+    decision_reason: str | None
+    created_at: float
+
+
+@dataclass(frozen=True, slots=True)
+class Action:
+    id: int
+    t: float
+    author: str
+    role: str | None
+    action: str
+    target_id: str | None
+    value: Any
+    reason: str | None
+    remote_addr: str | None
+
+
+@dataclass(frozen=True, slots=True)
+class Setting:
+    key: str
+    value: Any
+    updated_by: str
+    updated_at: float
+
+
+@dataclass(frozen=True, slots=True)
+class User:
+    """A user as the rest of the program sees it; the password hash never leaves the store."""
+
+    id: int
+    name: str
+    role: Role
+    created_at: float
+    created_by: str
+    password_changed_at: float
+    disabled: bool
+    disabled_at: float | None
+
+
+@dataclass(frozen=True, slots=True)
+class Token:
+    """An API token's record; the plaintext is returned once by `create_token`, never stored."""
+
+    id: int
+    name: str
+    scope: Scope
+    created_at: float
+    created_by: str
+    last_used_at: float | None
+    revoked_at: float | None
+    revoked_by: str | None
+
+    @property
+    def revoked(self) -> bool:
+        return self.revoked_at is not None
+
+
+@dataclass(frozen=True, slots=True)
+class DeviationSample:
+    id: int
+    t: float
+    compass_deg: float
+    correction_deg: float
+    deployment_id: str | None
+    proposal_id: int | None
+    excluded: bool
+
+
+@dataclass(frozen=True, slots=True)
+class Alarm:
+    id: int
+    t: float
+    kind: str
+    message: str
+    acknowledged_by: str | None
+    acknowledged_at: float | None
+
+
+@dataclass(frozen=True, slots=True)
+class AuditEntry:
+    id: int
+    t: float
+    who: str
+    what: str
+    target: str | None
+    detail: dict[str, Any]
+
+
+# --------------------------------------------------------------------------------------------
+# migrations
+
+
+@dataclass(frozen=True, slots=True)
+class Migration:
+    version: int
+    name: str
+    sql: str
+
+
+_MIGRATION_FILE: Final = re.compile(r"^(\d{4})_([a-z0-9_]+)\.sql$")
+
+
+def load_migrations(directory: Path = MIGRATIONS_DIR) -> list[Migration]:
+    """The migration files of `directory` in order; versions must run 1, 2, 3, ... unbroken."""
+    found: list[Migration] = []
+    try:
+        files = sorted(directory.iterdir())
+    except OSError as e:
+        raise StoreError(f"cannot read migrations in {directory}: {e}", "schema") from None
+    for f in files:
+        m = _MIGRATION_FILE.match(f.name)
+        if m is None:
+            continue
+        found.append(Migration(int(m.group(1)), m.group(2), f.read_text(encoding="utf-8")))
+    found.sort(key=lambda mig: mig.version)
+    for expected, mig in enumerate(found, start=1):
+        if mig.version != expected:
+            raise StoreError(
+                f"migrations in {directory}: expected version {expected}, found {mig.version}",
+                "schema",
+            )
+    return found
+
+
+def _statements(sql: str) -> Iterator[str]:
+    """Split a script into complete statements (trigger bodies included) without committing."""
+    buf: list[str] = []
+    for line in sql.splitlines(keepends=True):
+        buf.append(line)
+        text = "".join(buf)
+        if sqlite3.complete_statement(text):
+            if text.strip():
+                yield text
+            buf = []
+    rest = "".join(buf)
+    if any(ln.strip() and not ln.strip().startswith("--") for ln in rest.splitlines()):
+        raise StoreError(
+            f"migration has an unterminated statement: {rest.strip()[:60]!r}", "schema"
+        )
+
+
+# --------------------------------------------------------------------------------------------
+# error translation
+
+_SQLITE_BUSY, _SQLITE_LOCKED, _SQLITE_NOMEM, _SQLITE_READONLY = 5, 6, 7, 8
+_SQLITE_IOERR, _SQLITE_CORRUPT, _SQLITE_FULL, _SQLITE_CANTOPEN = 10, 11, 13, 14
+_SQLITE_CONSTRAINT, _SQLITE_NOTADB = 19, 26
+
+
+def _kind_of(e: sqlite3.Error) -> str:
+    code = getattr(e, "sqlite_errorcode", None)
+    primary = code & 0xFF if isinstance(code, int) else None
+    text = str(e).lower()
+    if primary in (_SQLITE_BUSY, _SQLITE_LOCKED) or "locked" in text or "busy" in text:
+        return "locked"
+    if primary == _SQLITE_FULL or "disk is full" in text:
+        return "full"
+    if primary == _SQLITE_READONLY or "readonly" in text:
+        return "readonly"
+    if (
+        primary in (_SQLITE_CORRUPT, _SQLITE_NOTADB)
+        or "malformed" in text
+        or "not a database" in text
+    ):
+        return "corrupt"
+    if primary == _SQLITE_CANTOPEN or "unable to open" in text:
+        return "cantopen"
+    if primary == _SQLITE_IOERR or "i/o error" in text:
+        return "io"
+    if primary == _SQLITE_NOMEM:
+        return "io"
+    if primary == _SQLITE_CONSTRAINT or isinstance(e, sqlite3.IntegrityError):
+        return "conflict"
+    return "error"
+
+
+# --------------------------------------------------------------------------------------------
+# helpers
+
+
+def _dumps(value: Any, what: str) -> str:
+    try:
+        return json.dumps(value, allow_nan=False, separators=(",", ":"), ensure_ascii=False)
+    except (TypeError, ValueError) as e:
+        raise StoreError(f"{what}: not JSON-serialisable ({e})", "invalid") from None
+
+
+def _loads(text: str | None) -> Any:
+    if text is None:
+        return None
+    try:
+        return json.loads(text)
+    except ValueError:
+        return None
+
+
+def _finite(name: str, value: float | None, *, required: bool = False) -> float | None:
+    if value is None:
+        if required:
+            raise StoreError(f"{name} is required", "invalid")
+        return None
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise StoreError(f"{name}={value!r}: not a number", "invalid")
+    v = float(value)
+    if not math.isfinite(v):
+        raise StoreError(f"{name}={value!r}: not a finite number", "invalid")
+    return v
+
+
+def _need(name: str, value: str | None) -> str:
+    if not isinstance(value, str) or not value.strip():
+        raise StoreError(f"{name} must be a non-empty string", "invalid")
+    return value
+
+
+def _page(limit: int, offset: int) -> tuple[int, int]:
+    if not isinstance(limit, int) or not 1 <= limit <= MAX_PAGE_SIZE:
+        raise StoreError(f"limit={limit!r}: must be 1..{MAX_PAGE_SIZE}", "invalid")
+    if not isinstance(offset, int) or offset < 0:
+        raise StoreError(f"offset={offset!r}: must be >= 0", "invalid")
+    return limit, offset
+
+
+class _Where:
+    """WHERE clause builder for the list methods (newest first, keyset or offset paging)."""
+
+    def __init__(self) -> None:
+        self.parts: list[str] = []
+        self.args: list[Any] = []
+
+    def add(self, clause: str, *args: Any) -> None:
+        self.parts.append(clause)
+        self.args.extend(args)
+
+    def time_range(self, since_t: float | None, until_t: float | None, col: str = "t") -> None:
+        if since_t is not None:
+            self.add(f"{col} >= ?", _finite("since_t", since_t))
+        if until_t is not None:
+            self.add(f"{col} < ?", _finite("until_t", until_t))
+
+    def before(self, before_id: int | None) -> None:
+        if before_id is not None:
+            self.add("id < ?", int(before_id))
+
+    def sql(self) -> str:
+        return (" WHERE " + " AND ".join(self.parts)) if self.parts else ""
+
+
+def _proposal(r: sqlite3.Row) -> Proposal:
+    results = _loads(r["results_json"])
+    return Proposal(
+        id=r["id"],
+        t=r["t"],
+        value_deg=r["value_deg"],
+        status=cast(ProposalStatus, r["status"]),
+        reason=r["reason"],
+        ref_az_deg=r["ref_az_deg"],
+        pointing_az_deg=r["pointing_az_deg"],
+        compass_deg=r["compass_deg"],
+        lat=r["lat"],
+        lon=r["lon"],
+        alt_m=r["alt_m"],
+        satellite_name=r["satellite_name"],
+        satellite_lon_deg=r["satellite_lon_deg"],
+        method=r["method"],
+        results=results if isinstance(results, list) else [],
+        deployment_id=r["deployment_id"],
+        decided_by=r["decided_by"],
+        decided_at=r["decided_at"],
+        decision_reason=r["decision_reason"],
+        created_at=r["created_at"],
+    )
+
+
+def _action(r: sqlite3.Row) -> Action:
+    return Action(
+        r["id"],
+        r["t"],
+        r["author"],
+        r["role"],
+        r["action"],
+        r["target_id"],
+        _loads(r["value_json"]),
+        r["reason"],
+        r["remote_addr"],
+    )
+
+
+def _user(r: sqlite3.Row) -> User:
+    return User(
+        r["id"],
+        r["name"],
+        cast(Role, r["role"]),
+        r["created_at"],
+        r["created_by"],
+        r["password_changed_at"],
+        bool(r["disabled"]),
+        r["disabled_at"],
+    )
+
+
+def _token(r: sqlite3.Row) -> Token:
+    return Token(
+        r["id"],
+        r["name"],
+        cast(Scope, r["scope"]),
+        r["created_at"],
+        r["created_by"],
+        r["last_used_at"],
+        r["revoked_at"],
+        r["revoked_by"],
+    )
+
+
+def _sample(r: sqlite3.Row) -> DeviationSample:
+    return DeviationSample(
+        r["id"],
+        r["t"],
+        r["compass_deg"],
+        r["correction_deg"],
+        r["deployment_id"],
+        r["proposal_id"],
+        bool(r["excluded"]),
+    )
+
+
+def _alarm(r: sqlite3.Row) -> Alarm:
+    return Alarm(
+        r["id"], r["t"], r["kind"], r["message"], r["acknowledged_by"], r["acknowledged_at"]
+    )
+
+
+def _audit(r: sqlite3.Row) -> AuditEntry:
+    detail = _loads(r["detail_json"])
+    return AuditEntry(
+        r["id"],
+        r["t"],
+        r["who"],
+        r["what"],
+        r["target"],
+        detail if isinstance(detail, dict) else {},
+    )
+
+
+def _db_path(path: str | Path) -> Path:
+    text = str(path)
+    if text.startswith("sqlite:///"):
+        text = text[len("sqlite:///") :]
+    elif "://" in text:
+        scheme = text.split("://", 1)[0]
+        raise StoreError(
+            f"database URL scheme {scheme!r} is not supported: satcompass stores in a SQLite "
+            "file; give a file path (or sqlite:///path)",
+            "invalid",
+        )
+    if not text or text == ":memory:":
+        raise StoreError("the store needs a file path (not :memory:)", "invalid")
+    return Path(text).expanduser().absolute()
+
+
+# --------------------------------------------------------------------------------------------
+# the store
+
+
+class Store:
+    """The SQLite store. Open with `Store(path)`; close with `close()` or a `with` block."""
+
+    def __init__(
+        self,
+        path: str | Path = DEFAULT_DB_PATH,
+        *,
+        busy_timeout_s: float = 5.0,
+        max_size_bytes: int | None = None,
+        clock: Callable[[], float] = time.time,
+        migrations_dir: Path = MIGRATIONS_DIR,
+    ) -> None:
+        self.path = _db_path(path)
+        self.busy_timeout_s = float(busy_timeout_s)
+        self.max_size_bytes = max_size_bytes
+        self.last_error: StoreError | None = None
+        self._clock = clock
+        self._lock = threading.RLock()
+        self._local = threading.local()
+        self._readers: list[sqlite3.Connection] = []
+        self._closed = False
+        self._migrations = load_migrations(migrations_dir)
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise StoreError(
+                f"cannot create directory {self.path.parent}: {e}", "cantopen"
+            ) from None
+        self._writer = self._connect("open")
+        try:
+            self._configure_writer()
+            self._migrate()
+        except BaseException:
+            self._writer.close()
+            raise
+
+    # ---------------------------------------------------------------- connections
+
+    def _connect(self, op: str) -> sqlite3.Connection:
+        try:
+            conn = sqlite3.connect(
+                self.path,
+                timeout=self.busy_timeout_s,
+                isolation_level=None,  # autocommit; transactions are explicit BEGIN IMMEDIATE
+                check_same_thread=False,  # closed from the owning Store; see module docstring
+            )
+            conn.row_factory = sqlite3.Row
+            conn.execute(f"PRAGMA busy_timeout = {int(self.busy_timeout_s * 1000)}")
+            conn.execute("PRAGMA foreign_keys = ON")
+        except sqlite3.Error as e:
+            raise self._error(op, e) from None
+        return conn
+
+    def _configure_writer(self) -> None:
+        c = self._writer
+        try:
+            mode = c.execute("PRAGMA journal_mode = WAL").fetchone()[0]
+            c.execute("PRAGMA synchronous = FULL")
+            c.execute("PRAGMA journal_size_limit = 67108864")
+            if self.max_size_bytes is not None:
+                page = c.execute("PRAGMA page_size").fetchone()[0]
+                pages = max(1, int(self.max_size_bytes) // int(page))
+                c.execute(f"PRAGMA max_page_count = {pages}")
+        except sqlite3.Error as e:
+            raise self._error("open", e) from None
+        if str(mode).lower() != "wal":
+            raise StoreError(
+                f"database {self.path}: cannot use WAL journal (got {mode!r}); "
+                "is it on a network or read-only filesystem?",
+                "io",
+            )
+
+    def _reader(self) -> sqlite3.Connection:
+        conn: sqlite3.Connection | None = getattr(self._local, "conn", None)
+        if conn is None:
+            conn = self._connect("read")
+            try:
+                conn.execute("PRAGMA query_only = ON")
+            except sqlite3.Error as e:
+                conn.close()
+                raise self._error("read", e) from None
+            self._local.conn = conn
+            with self._lock:
+                self._readers.append(conn)
+        return conn
+
+    def _error(self, op: str, e: sqlite3.Error) -> StoreError:
+        kind = _kind_of(e)
+        where = str(self.path)
+        detail = str(e).splitlines()[0] if str(e) else type(e).__name__
+        if kind == "locked":
+            msg = (
+                f"{op}: database {where} is locked by another connection or process "
+                f"(waited {self.busy_timeout_s:g} s)"
+            )
+        elif kind == "full":
+            msg = f"{op}: database or disk is full ({where}); free space on the disk" + (
+                " or raise the size limit" if self.max_size_bytes is not None else ""
+            )
+        elif kind == "readonly":
+            msg = (
+                f"{op}: database {where} is read-only (file or directory permissions, "
+                "immutable file, or a read-only filesystem)"
+            )
+        elif kind == "corrupt":
+            msg = f"{op}: database {where} is corrupt or not a SQLite database ({detail})"
+        elif kind == "cantopen":
+            msg = f"{op}: cannot open database {where} (missing directory or no permission)"
+        elif kind == "io":
+            msg = f"{op}: disk I/O error on database {where} ({detail})"
+        elif kind == "conflict":
+            msg = f"{op}: {detail}"
+        else:
+            msg = f"{op}: database {where}: {detail}"
+        return StoreError(msg, kind)
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise StoreError(f"store {self.path} is closed", "closed")
+
+    @contextmanager
+    def _tx(self, op: str) -> Iterator[sqlite3.Connection]:
+        """One write transaction on the writer connection; all-or-nothing, then fsync."""
+        with self._lock:
+            self._check_open()
+            c = self._writer
+            try:
+                c.execute("BEGIN IMMEDIATE")
+                yield c
+                c.execute("COMMIT")
+            except sqlite3.Error as e:
+                if c.in_transaction:
+                    with suppress(sqlite3.Error):
+                        c.execute("ROLLBACK")
+                err = self._error(op, e)
+                if err.kind != "conflict":
+                    self.last_error = err
+                raise err from None
+            except BaseException:
+                if c.in_transaction:
+                    with suppress(sqlite3.Error):
+                        c.execute("ROLLBACK")
+                raise
+            self.last_error = None
+
+    @contextmanager
+    def _read(self, op: str) -> Iterator[sqlite3.Connection]:
+        self._check_open()
+        try:
+            yield self._reader()
+        except sqlite3.Error as e:
+            raise self._error(op, e) from None
+
+    def _audit(
+        self,
+        c: sqlite3.Connection,
+        who: str,
+        what: str,
+        target: object = None,
+        detail: dict[str, Any] | None = None,
+    ) -> None:
+        c.execute(
+            "INSERT INTO audit (t, who, what, target, detail_json) VALUES (?, ?, ?, ?, ?)",
+            (
+                self._clock(),
+                who,
+                what,
+                None if target is None else str(target),
+                _dumps(detail or {}, "audit detail"),
+            ),
+        )
+
+    def close(self) -> None:
+        """Close every connection (the last one checkpoints the WAL). Idempotent."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            for conn in self._readers:
+                with suppress(sqlite3.Error):
+                    conn.close()
+            self._readers.clear()
+            with suppress(sqlite3.Error):
+                self._writer.close()
+
+    def __enter__(self) -> Store:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # ---------------------------------------------------------------- schema
+
+    def _migrate(self) -> None:
+        c = self._writer
+        latest = len(self._migrations)
+        try:
+            current = self._current_version(c)
+            if current > latest:
+                raise StoreError(
+                    f"database {self.path} has schema version {current}, newer than this "
+                    f"program's {latest}; upgrade satcompass (a database is never downgraded)",
+                    "schema",
+                )
+            if current == latest:
+                return  # nothing to write: a read-only database still opens for reading
+            for mig in self._migrations[current:]:
+                c.execute("BEGIN IMMEDIATE")
+                try:
+                    c.execute(
+                        "CREATE TABLE IF NOT EXISTS schema_version ("
+                        " version INTEGER PRIMARY KEY, name TEXT NOT NULL,"
+                        " applied_at REAL NOT NULL)"
+                    )
+                    if self._current_version(c) >= mig.version:  # another process was first
+                        c.execute("COMMIT")
+                        continue
+                    for stmt in _statements(mig.sql):
+                        c.execute(stmt)
+                    now = self._clock()
+                    c.execute(
+                        "INSERT INTO schema_version (version, name, applied_at) VALUES (?, ?, ?)",
+                        (mig.version, mig.name, now),
+                    )
+                    self._audit(c, "store", "schema.migrate", mig.version, {"name": mig.name})
+                    c.execute("COMMIT")
+                except BaseException:
+                    if c.in_transaction:
+                        with suppress(sqlite3.Error):
+                            c.execute("ROLLBACK")
+                    raise
+        except sqlite3.Error as e:
+            raise self._error("migrate", e) from None
+
+    @staticmethod
+    def _current_version(c: sqlite3.Connection) -> int:
+        exists = c.execute(
+            "SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'schema_version'"
+        ).fetchone()
+        if exists is None:
+            return 0
+        row = c.execute("SELECT MAX(version) FROM schema_version").fetchone()
+        return int(row[0] or 0)
+
+    def schema_version(self) -> int:
+        with self._read("schema_version") as c:
+            return self._current_version(c)
+
+    def info(self) -> dict[str, Any]:
+        """Diagnostics for the health page: path, schema, journal/sync modes, sizes."""
+        with self._lock:
+            self._check_open()
+            try:
+                w = self._writer
+                sync = int(w.execute("PRAGMA synchronous").fetchone()[0])
+                info = {
+                    "path": str(self.path),
+                    "schema_version": self._current_version(w),
+                    "journal_mode": str(w.execute("PRAGMA journal_mode").fetchone()[0]),
+                    "synchronous": {0: "off", 1: "normal", 2: "full", 3: "extra"}.get(
+                        sync, str(sync)
+                    ),
+                    "busy_timeout_s": self.busy_timeout_s,
+                    "page_size": int(w.execute("PRAGMA page_size").fetchone()[0]),
+                    "page_count": int(w.execute("PRAGMA page_count").fetchone()[0]),
+                    "max_size_bytes": self.max_size_bytes,
+                    "sqlite_version": sqlite3.sqlite_version,
+                    "last_error": None if self.last_error is None else str(self.last_error),
+                }
+            except sqlite3.Error as e:
+                raise self._error("info", e) from None
+        return info
+
+    # ---------------------------------------------------------------- proposals
+
+    def add_proposal(
+        self,
+        *,
+        t: float,
+        value_deg: float,
+        status: ProposalStatus = "proposed",
+        reason: str | None = None,
+        ref_az_deg: float | None = None,
+        pointing_az_deg: float | None = None,
+        compass_deg: float | None = None,
+        lat: float | None = None,
+        lon: float | None = None,
+        alt_m: float | None = None,
+        satellite_name: str | None = None,
+        satellite_lon_deg: float | None = None,
+        method: str | None = None,
+        results: Sequence[Any] = (),
+        deployment_id: str | None = None,
+        decided_by: str | None = None,
+        decided_at: float | None = None,
+        decision_reason: str | None = None,
+        supersede_pending: bool = False,
+        by: str = "engine",
+    ) -> Proposal:
+        """Record a proposal with its inputs. A status other than `proposed` records a decision
+        made at once (auto approval, a gate's rejection): `decided_by` defaults to `by`,
+        `decided_at` to now. `supersede_pending` marks every older `proposed` row superseded in
+        the same transaction (one pending proposal at a time)."""
+        if status not in PROPOSAL_STATUSES:
+            raise StoreError(f"status={status!r}: not one of {PROPOSAL_STATUSES}", "invalid")
+        row = {
+            "t": _finite("t", t, required=True),
+            "value_deg": _finite("value_deg", value_deg, required=True),
+            "status": status,
+            "reason": reason,
+            "ref_az_deg": _finite("ref_az_deg", ref_az_deg),
+            "pointing_az_deg": _finite("pointing_az_deg", pointing_az_deg),
+            "compass_deg": _finite("compass_deg", compass_deg),
+            "lat": _finite("lat", lat),
+            "lon": _finite("lon", lon),
+            "alt_m": _finite("alt_m", alt_m),
+            "satellite_name": satellite_name,
+            "satellite_lon_deg": _finite("satellite_lon_deg", satellite_lon_deg),
+            "method": method,
+            "results_json": _dumps(list(results), "results"),
+            "deployment_id": deployment_id,
+            "decided_by": None,
+            "decided_at": None,
+            "decision_reason": None,
+            "created_at": self._clock(),
+        }
+        if status != "proposed":
+            row["decided_by"] = decided_by or by
+            row["decided_at"] = (
+                self._clock() if decided_at is None else _finite("decided_at", decided_at)
+            )
+            row["decision_reason"] = decision_reason
+        cols = ", ".join(row)
+        marks = ", ".join("?" for _ in row)
+        with self._tx("add proposal") as c:
+            new_id = c.execute(
+                f"INSERT INTO proposals ({cols}) VALUES ({marks})", tuple(row.values())
+            ).lastrowid
+            superseded: list[int] = []
+            if supersede_pending:
+                superseded = [
+                    r[0]
+                    for r in c.execute(
+                        "SELECT id FROM proposals WHERE status = 'proposed' AND id < ?", (new_id,)
+                    )
+                ]
+                c.execute(
+                    "UPDATE proposals SET status = 'superseded', decided_by = ?, decided_at = ?,"
+                    " decision_reason = ? WHERE status = 'proposed' AND id < ?",
+                    (by, self._clock(), f"superseded by proposal {new_id}", new_id),
+                )
+            self._audit(
+                c,
+                by,
+                "proposal.add",
+                new_id,
+                {"status": status, "value_deg": row["value_deg"], "superseded": superseded},
+            )
+            r = c.execute("SELECT * FROM proposals WHERE id = ?", (new_id,)).fetchone()
+        return _proposal(r)
+
+    def update_proposal(
+        self,
+        proposal_id: int,
+        *,
+        status: ProposalStatus,
+        by: str,
+        reason: str | None = None,
+        at: float | None = None,
+    ) -> Proposal:
+        """Decide a proposal: proposed -> applied | rejected | superseded, or withdraw an applied
+        one (applied -> superseded). Raises `not_found`, or `conflict` when the proposal is no
+        longer in a state that allows it (e.g. a second supervisor deciding the same one)."""
+        _need("by", by)
+        allowed_from = [s for s, targets in _TRANSITIONS.items() if status in targets]
+        if not allowed_from:
+            raise StoreError(f"status={status!r}: a proposal cannot be moved to it", "invalid")
+        when = _finite("at", at) if at is not None else self._clock()
+        marks = ", ".join("?" for _ in allowed_from)
+        with self._tx("update proposal") as c:
+            old = c.execute("SELECT status FROM proposals WHERE id = ?", (proposal_id,)).fetchone()
+            if old is None:
+                raise StoreError(f"proposal {proposal_id} does not exist", "not_found")
+            cur = c.execute(
+                "UPDATE proposals SET status = ?, decided_by = ?, decided_at = ?,"
+                f" decision_reason = ? WHERE id = ? AND status IN ({marks})",
+                (status, by, when, reason, proposal_id, *allowed_from),
+            )
+            if cur.rowcount != 1:
+                raise StoreError(
+                    f"proposal {proposal_id} is {old['status']}; it cannot become {status}",
+                    "conflict",
+                )
+            self._audit(
+                c,
+                by,
+                "proposal.update",
+                proposal_id,
+                {"from": old["status"], "to": status, "reason": reason},
+            )
+            r = c.execute("SELECT * FROM proposals WHERE id = ?", (proposal_id,)).fetchone()
+        return _proposal(r)
+
+    def get_proposal(self, proposal_id: int) -> Proposal | None:
+        with self._read("get proposal") as c:
+            r = c.execute("SELECT * FROM proposals WHERE id = ?", (proposal_id,)).fetchone()
+        return None if r is None else _proposal(r)
+
+    def _proposal_where(
+        self,
+        status: ProposalStatus | Sequence[ProposalStatus] | None,
+        since_t: float | None,
+        until_t: float | None,
+        deployment_id: str | None,
+    ) -> _Where:
+        w = _Where()
+        if status is not None:
+            wanted = [status] if isinstance(status, str) else list(status)
+            bad = [s for s in wanted if s not in PROPOSAL_STATUSES]
+            if bad or not wanted:
+                raise StoreError(f"status={status!r}: not in {PROPOSAL_STATUSES}", "invalid")
+            w.add(f"status IN ({', '.join('?' for _ in wanted)})", *wanted)
+        w.time_range(since_t, until_t)
+        if deployment_id is not None:
+            w.add("deployment_id = ?", deployment_id)
+        return w
+
+    def list_proposals(
+        self,
+        *,
+        status: ProposalStatus | Sequence[ProposalStatus] | None = None,
+        since_t: float | None = None,
+        until_t: float | None = None,
+        deployment_id: str | None = None,
+        limit: int = 100,
+        offset: int = 0,
+        before_id: int | None = None,
+    ) -> list[Proposal]:
+        """Newest first (by id). Page with `before_id` (keyset: pass the last id you got) or
+        `offset`. `since_t <= t < until_t`."""
+        limit, offset = _page(limit, offset)
+        w = self._proposal_where(status, since_t, until_t, deployment_id)
+        w.before(before_id)
+        with self._read("list proposals") as c:
+            rows = c.execute(
+                f"SELECT * FROM proposals{w.sql()} ORDER BY id DESC LIMIT ? OFFSET ?",
+                (*w.args, limit, offset),
+            ).fetchall()
+        return [_proposal(r) for r in rows]
+
+    def count_proposals(
+        self,
+        *,
+        status: ProposalStatus | Sequence[ProposalStatus] | None = None,
+        since_t: float | None = None,
+        until_t: float | None = None,
+        deployment_id: str | None = None,
+    ) -> int:
+        w = self._proposal_where(status, since_t, until_t, deployment_id)
+        with self._read("count proposals") as c:
+            return int(c.execute(f"SELECT COUNT(*) FROM proposals{w.sql()}", w.args).fetchone()[0])
+
+    def last_applied_correction(self) -> Proposal | None:
+        """The correction in force: the most recently applied proposal not since withdrawn
+        (latest `decided_at`, then highest id). What the runtime restores on restart."""
+        with self._read("last applied correction") as c:
+            r = c.execute(
+                "SELECT * FROM proposals WHERE status = 'applied'"
+                " ORDER BY decided_at DESC, id DESC LIMIT 1"
+            ).fetchone()
+        return None if r is None else _proposal(r)
+
+    # ---------------------------------------------------------------- operator actions
+
+    def record_action(
+        self,
+        *,
+        author: str,
+        action: str,
+        role: str | None = None,
+        target_id: str | int | None = None,
+        value: Any = None,
+        reason: str | None = None,
+        remote_addr: str | None = None,
+        t: float | None = None,
+    ) -> Action:
+        """Record one operator action (approve, reject, override, ...); durable on return."""
+        _need("author", author)
+        _need("action", action)
+        when = _finite("t", t) if t is not None else self._clock()
+        target = None if target_id is None else str(target_id)
+        value_json = None if value is None else _dumps(value, "value")
+        with self._tx("record action") as c:
+            new_id = c.execute(
+                "INSERT INTO actions (t, author, role, action, target_id, value_json, reason,"
+                " remote_addr) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+                (when, author, role, action, target, value_json, reason, remote_addr),
+            ).lastrowid
+            self._audit(
+                c,
+                author,
+                "action.record",
+                new_id,
+                {"action": action, "target_id": target, "remote_addr": remote_addr},
+            )
+            r = c.execute("SELECT * FROM actions WHERE id = ?", (new_id,)).fetchone()
+        return _action(r)
+
+    def get_action(self, action_id: int) -> Action | None:
+        with self._read("get action") as c:
+            r = c.execute("SELECT * FROM actions WHERE id = ?", (action_id,)).fetchone()
+        return None if r is None else _action(r)
+
+    def list_actions(
+        self,
+        *,
+        author: str | None = None,
+        action: str | None = None,
+        since_t: float | None = None,
+        until_t: float | None = None,
+        limit: int = 100,
+        offset: int = 0,
+        before_id: int | None = None,
+    ) -> list[Action]:
+        """Newest first; same paging as `list_proposals`."""
+        limit, offset = _page(limit, offset)
+        w = _Where()
+        if author is not None:
+            w.add("author = ?", author)
+        if action is not None:
+            w.add("action = ?", action)
+        w.time_range(since_t, until_t)
+        w.before(before_id)
+        with self._read("list actions") as c:
+            rows = c.execute(
+                f"SELECT * FROM actions{w.sql()} ORDER BY id DESC LIMIT ? OFFSET ?",
+                (*w.args, limit, offset),
+            ).fetchall()
+        return [_action(r) for r in rows]
+
+    # ---------------------------------------------------------------- settings
+
+    @staticmethod
+    def _public_key(key: str) -> str:
+        _need("key", key)
+        if key.startswith(SECRET_PREFIX):
+            raise StoreError(
+                f"setting {key!r}: keys starting with {SECRET_PREFIX!r} are reserved", "invalid"
+            )
+        return key
+
+    def get_setting(self, key: str, default: Any = None) -> Any:
+        """The JSON value of `key`, or `default` when unset."""
+        entry = self.get_setting_entry(key)
+        return default if entry is None else entry.value
+
+    def get_setting_entry(self, key: str) -> Setting | None:
+        self._public_key(key)
+        with self._read("get setting") as c:
+            r = c.execute("SELECT * FROM settings WHERE key = ?", (key,)).fetchone()
+        return (
+            None
+            if r is None
+            else Setting(r["key"], _loads(r["value_json"]), r["updated_by"], r["updated_at"])
+        )
+
+    def put_setting(self, key: str, value: Any, *, by: str) -> Setting:
+        """Set `key` to a JSON value (audited with old and new value)."""
+        self._public_key(key)
+        _need("by", by)
+        text = _dumps(value, f"setting {key!r}")
+        now = self._clock()
+        with self._tx("put setting") as c:
+            old = c.execute("SELECT value_json FROM settings WHERE key = ?", (key,)).fetchone()
+            c.execute(
+                "INSERT INTO settings (key, value_json, updated_by, updated_at) VALUES (?, ?, ?, ?)"
+                " ON CONFLICT (key) DO UPDATE SET value_json = excluded.value_json,"
+                " updated_by = excluded.updated_by, updated_at = excluded.updated_at",
+                (key, text, by, now),
+            )
+            self._audit(
+                c,
+                by,
+                "setting.put",
+                key,
+                {"old": None if old is None else _loads(old[0]), "new": value},
+            )
+        return Setting(key, _loads(text), by, now)
+
+    def delete_setting(self, key: str, *, by: str) -> bool:
+        """Remove `key`; False when it was not set."""
+        self._public_key(key)
+        _need("by", by)
+        with self._tx("delete setting") as c:
+            old = c.execute("SELECT value_json FROM settings WHERE key = ?", (key,)).fetchone()
+            if old is None:
+                return False
+            c.execute("DELETE FROM settings WHERE key = ?", (key,))
+            self._audit(c, by, "setting.delete", key, {"old": _loads(old[0])})
+        return True
+
+    def list_settings(self) -> list[Setting]:
+        """Every setting by key, without the reserved `secret.*` keys."""
+        with self._read("list settings") as c:
+            rows = c.execute(
+                "SELECT * FROM settings WHERE substr(key, 1, ?) != ? ORDER BY key",
+                (len(SECRET_PREFIX), SECRET_PREFIX),
+            ).fetchall()
+        return [
+            Setting(r["key"], _loads(r["value_json"]), r["updated_by"], r["updated_at"])
+            for r in rows
+        ]
+
+    def get_or_create_secret(self, name: str, factory: Callable[[], str]) -> str:
+        """A named secret kept as setting `secret.<name>`; created once with `factory()`. Never
+        listed, never written to the audit (only that it was created)."""
+        _need("name", name)
+        key = SECRET_PREFIX + name
+        with self._read("get secret") as c:
+            r = c.execute("SELECT value_json FROM settings WHERE key = ?", (key,)).fetchone()
+        if r is not None and isinstance(_loads(r[0]), str):
+            return cast(str, _loads(r[0]))
+        candidate = factory()
+        with self._tx("create secret") as c:
+            cur = c.execute(
+                "INSERT OR IGNORE INTO settings (key, value_json, updated_by, updated_at)"
+                " VALUES (?, ?, 'store', ?)",
+                (key, _dumps(candidate, "secret"), self._clock()),
+            )
+            if cur.rowcount == 1:
+                self._audit(c, "store", "secret.create", key)
+            stored = c.execute("SELECT value_json FROM settings WHERE key = ?", (key,)).fetchone()
+        value = _loads(stored[0])
+        if not isinstance(value, str):
+            raise StoreError(f"setting {key!r} is not a string", "corrupt")
+        return value
+
+    # ---------------------------------------------------------------- users
+
+    def add_user(self, name: str, role: Role, password: str, *, by: str) -> User:
+        """Create a user (argon2id hash). `conflict` if the name exists (case-insensitive);
+        `invalid` for a bad role or a password the policy refuses."""
+        _need("name", name)
+        _need("by", by)
+        if name != name.strip() or any(ch.isspace() or not ch.isprintable() for ch in name):
+            raise StoreError(f"user name {name!r}: no spaces or control characters", "invalid")
+        if len(name) > 64:
+            raise StoreError("user name is longer than 64 characters", "invalid")
+        if role not in auth.ROLES:
+            raise StoreError(f"role={role!r}: not one of {auth.ROLES}", "invalid")
+        try:
+            password_hash = auth.hash_password(password)
+        except auth.PasswordPolicyError as e:
+            raise StoreError(str(e), "invalid") from None
+        now = self._clock()
+        with self._tx("add user") as c:
+            if c.execute("SELECT 1 FROM users WHERE name = ?", (name,)).fetchone():
+                raise StoreError(f"user {name!r} already exists", "conflict")
+            new_id = c.execute(
+                "INSERT INTO users (name, role, password_hash, created_at, created_by,"
+                " password_changed_at) VALUES (?, ?, ?, ?, ?, ?)",
+                (name, role, password_hash, now, by, now),
+            ).lastrowid
+            self._audit(c, by, "user.add", name, {"role": role})
+            r = c.execute("SELECT * FROM users WHERE id = ?", (new_id,)).fetchone()
+        return _user(r)
+
+    def get_user(self, name: str) -> User | None:
+        with self._read("get user") as c:
+            r = c.execute("SELECT * FROM users WHERE name = ?", (name,)).fetchone()
+        return None if r is None else _user(r)
+
+    def list_users(self) -> list[User]:
+        with self._read("list users") as c:
+            rows = c.execute("SELECT * FROM users ORDER BY name").fetchall()
+        return [_user(r) for r in rows]
+
+    def count_users(self) -> int:
+        with self._read("count users") as c:
+            return int(c.execute("SELECT COUNT(*) FROM users").fetchone()[0])
+
+    def _user_for_change(self, c: sqlite3.Connection, name: str) -> sqlite3.Row:
+        r = c.execute("SELECT * FROM users WHERE name = ?", (name,)).fetchone()
+        if r is None:
+            raise StoreError(f"user {name!r} does not exist", "not_found")
+        return cast(sqlite3.Row, r)
+
+    @staticmethod
+    def _keep_an_admin(c: sqlite3.Connection, r: sqlite3.Row) -> None:
+        if r["role"] == "admin" and not r["disabled"]:
+            others = c.execute(
+                "SELECT COUNT(*) FROM users WHERE role = 'admin' AND disabled = 0 AND id != ?",
+                (r["id"],),
+            ).fetchone()[0]
+            if others == 0:
+                raise StoreError(f"user {r['name']!r} is the last enabled admin", "conflict")
+
+    def set_role(self, name: str, role: Role, *, by: str) -> User:
+        """Change a user's role; refuses (`conflict`) to demote the last enabled admin."""
+        _need("by", by)
+        if role not in auth.ROLES:
+            raise StoreError(f"role={role!r}: not one of {auth.ROLES}", "invalid")
+        with self._tx("set role") as c:
+            r = self._user_for_change(c, name)
+            if role != "admin":
+                self._keep_an_admin(c, r)
+            c.execute("UPDATE users SET role = ? WHERE id = ?", (role, r["id"]))
+            self._audit(c, by, "user.role", r["name"], {"from": r["role"], "to": role})
+            r = c.execute("SELECT * FROM users WHERE id = ?", (r["id"],)).fetchone()
+        return _user(r)
+
+    def disable_user(self, name: str, *, by: str) -> User:
+        """Disable a user (sign-in refused, sessions dropped); refuses the last enabled admin."""
+        _need("by", by)
+        with self._tx("disable user") as c:
+            r = self._user_for_change(c, name)
+            if not r["disabled"]:
+                self._keep_an_admin(c, r)
+                c.execute(
+                    "UPDATE users SET disabled = 1, disabled_at = ? WHERE id = ?",
+                    (self._clock(), r["id"]),
+                )
+                self._audit(c, by, "user.disable", r["name"])
+            r = c.execute("SELECT * FROM users WHERE id = ?", (r["id"],)).fetchone()
+        return _user(r)
+
+    def enable_user(self, name: str, *, by: str) -> User:
+        _need("by", by)
+        with self._tx("enable user") as c:
+            r = self._user_for_change(c, name)
+            if r["disabled"]:
+                c.execute(
+                    "UPDATE users SET disabled = 0, disabled_at = NULL WHERE id = ?", (r["id"],)
+                )
+                self._audit(c, by, "user.enable", r["name"])
+            r = c.execute("SELECT * FROM users WHERE id = ?", (r["id"],)).fetchone()
+        return _user(r)
+
+    def set_password(self, name: str, password: str, *, by: str) -> User:
+        """Replace a user's password; sessions issued before now stop being valid."""
+        _need("by", by)
+        try:
+            password_hash = auth.hash_password(password)
+        except auth.PasswordPolicyError as e:
+            raise StoreError(str(e), "invalid") from None
+        with self._tx("set password") as c:
+            r = self._user_for_change(c, name)
+            c.execute(
+                "UPDATE users SET password_hash = ?, password_changed_at = ? WHERE id = ?",
+                (password_hash, self._clock(), r["id"]),
+            )
+            self._audit(c, by, "user.password", r["name"])
+            r = c.execute("SELECT * FROM users WHERE id = ?", (r["id"],)).fetchone()
+        return _user(r)
+
+    def verify_password(self, name: str, password: str) -> User | None:
+        """The user when `password` is right and the user is enabled, else None. Unknown names
+        cost the same time as wrong passwords. An outdated hash is upgraded on success (a
+        failure to write the upgrade does not fail the sign-in)."""
+        with self._read("verify password") as c:
+            r = c.execute("SELECT * FROM users WHERE name = ?", (name,)).fetchone()
+        if r is None:
+            auth.burn_verify_time(password)
+            return None
+        if not auth.verify_password(r["password_hash"], password) or r["disabled"]:
+            return None
+        if auth.needs_rehash(r["password_hash"]):
+            new_hash = auth.hash_password(password, check_policy=False)
+            with suppress(StoreError), self._tx("rehash password") as c:
+                c.execute(
+                    "UPDATE users SET password_hash = ? WHERE id = ? AND password_hash = ?",
+                    (new_hash, r["id"], r["password_hash"]),
+                )
+                self._audit(c, "store", "user.rehash", r["name"])
+        return _user(r)
+
+    # ---------------------------------------------------------------- tokens
+
+    def create_token(self, *, scope: Scope, name: str, by: str) -> tuple[Token, str]:
+        """A new API token: (its record, the plaintext). The plaintext is not kept — only its
+        SHA-256 — so this is the one time it can be shown."""
+        _need("name", name)
+        _need("by", by)
+        if scope not in auth.SCOPES:
+            raise StoreError(f"scope={scope!r}: not one of {auth.SCOPES}", "invalid")
+        plaintext = auth.generate_token()
+        with self._tx("create token") as c:
+            new_id = c.execute(
+                "INSERT INTO tokens (name, scope, token_sha256, created_at, created_by)"
+                " VALUES (?, ?, ?, ?, ?)",
+                (name, scope, auth.token_digest(plaintext), self._clock(), by),
+            ).lastrowid
+            self._audit(c, by, "token.create", new_id, {"name": name, "scope": scope})
+            r = c.execute("SELECT * FROM tokens WHERE id = ?", (new_id,)).fetchone()
+        return _token(r), plaintext
+
+    def verify_token(self, plaintext: str | None) -> Token | None:
+        """The token's record when `plaintext` is a live (not revoked) token, else None.
+        Refreshes `last_used_at` at most once a minute (best effort)."""
+        if not plaintext or not plaintext.startswith(auth.TOKEN_PREFIX) or len(plaintext) > 200:
+            return None
+        digest = auth.token_digest(plaintext)
+        with self._read("verify token") as c:
+            r = c.execute("SELECT * FROM tokens WHERE token_sha256 = ?", (digest,)).fetchone()
+        if r is None or r["revoked_at"] is not None:
+            return None
+        if not secrets.compare_digest(r["token_sha256"], digest):  # defence in depth
+            return None
+        now = self._clock()
+        if r["last_used_at"] is None or now - r["last_used_at"] >= TOKEN_TOUCH_INTERVAL_S:
+            with suppress(StoreError), self._tx("touch token") as c:
+                c.execute("UPDATE tokens SET last_used_at = ? WHERE id = ?", (now, r["id"]))
+            return replace(_token(r), last_used_at=now)
+        return _token(r)
+
+    def revoke_token(self, token_id: int, *, by: str) -> Token:
+        """Revoke a token (idempotent); `not_found` for an unknown id."""
+        _need("by", by)
+        with self._tx("revoke token") as c:
+            r = c.execute("SELECT * FROM tokens WHERE id = ?", (token_id,)).fetchone()
+            if r is None:
+                raise StoreError(f"token {token_id} does not exist", "not_found")
+            if r["revoked_at"] is None:
+                c.execute(
+                    "UPDATE tokens SET revoked_at = ?, revoked_by = ? WHERE id = ?",
+                    (self._clock(), by, token_id),
+                )
+                self._audit(c, by, "token.revoke", token_id, {"name": r["name"]})
+            r = c.execute("SELECT * FROM tokens WHERE id = ?", (token_id,)).fetchone()
+        return _token(r)
+
+    def get_token(self, token_id: int) -> Token | None:
+        with self._read("get token") as c:
+            r = c.execute("SELECT * FROM tokens WHERE id = ?", (token_id,)).fetchone()
+        return None if r is None else _token(r)
+
+    def list_tokens(self, *, include_revoked: bool = True) -> list[Token]:
+        sql = "SELECT * FROM tokens" + ("" if include_revoked else " WHERE revoked_at IS NULL")
+        with self._read("list tokens") as c:
+            rows = c.execute(sql + " ORDER BY id").fetchall()
+        return [_token(r) for r in rows]
+
+    # ---------------------------------------------------------------- deviation samples
+
+    def add_deviation_sample(
+        self,
+        *,
+        t: float,
+        compass_deg: float,
+        correction_deg: float,
+        deployment_id: str | None = None,
+        proposal_id: int | None = None,
+        excluded: bool = False,
+        by: str = "engine",
+    ) -> DeviationSample:
+        """One observation of the compass deviation: at compass heading `compass_deg`, the
+        satellite-verified correction was `correction_deg`."""
+        row = (
+            _finite("t", t, required=True),
+            _finite("compass_deg", compass_deg, required=True),
+            _finite("correction_deg", correction_deg, required=True),
+            deployment_id,
+            proposal_id,
+            int(bool(excluded)),
+        )
+        with self._tx("add deviation sample") as c:
+            new_id = c.execute(
+                "INSERT INTO deviation_samples (t, compass_deg, correction_deg, deployment_id,"
+                " proposal_id, excluded) VALUES (?, ?, ?, ?, ?, ?)",
+                row,
+            ).lastrowid
+            self._audit(
+                c,
+                by,
+                "deviation_sample.add",
+                new_id,
+                {"compass_deg": row[1], "correction_deg": row[2], "deployment_id": deployment_id},
+            )
+            r = c.execute("SELECT * FROM deviation_samples WHERE id = ?", (new_id,)).fetchone()
+        return _sample(r)
+
+    def set_deviation_sample_excluded(
+        self, sample_id: int, excluded: bool, *, by: str, reason: str | None = None
+    ) -> DeviationSample:
+        """Exclude a sample from (or return it to) the deviation fit."""
+        _need("by", by)
+        with self._tx("exclude deviation sample") as c:
+            cur = c.execute(
+                "UPDATE deviation_samples SET excluded = ? WHERE id = ?",
+                (int(bool(excluded)), sample_id),
+            )
+            if cur.rowcount != 1:
+                raise StoreError(f"deviation sample {sample_id} does not exist", "not_found")
+            self._audit(
+                c,
+                by,
+                "deviation_sample.exclude",
+                sample_id,
+                {"excluded": bool(excluded), "reason": reason},
+            )
+            r = c.execute("SELECT * FROM deviation_samples WHERE id = ?", (sample_id,)).fetchone()
+        return _sample(r)
+
+    def list_deviation_samples(
+        self,
+        *,
+        deployment_id: str | None = None,
+        include_excluded: bool = False,
+        since_t: float | None = None,
+        until_t: float | None = None,
+        limit: int = MAX_PAGE_SIZE,
+        offset: int = 0,
+        before_id: int | None = None,
+    ) -> list[DeviationSample]:
+        """Newest first; excluded samples only when asked."""
+        limit, offset = _page(limit, offset)
+        w = _Where()
+        if deployment_id is not None:
+            w.add("deployment_id = ?", deployment_id)
+        if not include_excluded:
+            w.add("excluded = 0")
+        w.time_range(since_t, until_t)
+        w.before(before_id)
+        with self._read("list deviation samples") as c:
+            rows = c.execute(
+                f"SELECT * FROM deviation_samples{w.sql()} ORDER BY id DESC LIMIT ? OFFSET ?",
+                (*w.args, limit, offset),
+            ).fetchall()
+        return [_sample(r) for r in rows]
+
+    # ---------------------------------------------------------------- alarms
+
+    def add_alarm(self, *, t: float, kind: str, message: str, by: str = "engine") -> Alarm:
+        _need("kind", kind)
+        when = _finite("t", t, required=True)
+        with self._tx("add alarm") as c:
+            new_id = c.execute(
+                "INSERT INTO alarms (t, kind, message) VALUES (?, ?, ?)", (when, kind, message)
+            ).lastrowid
+            self._audit(c, by, "alarm.add", new_id, {"kind": kind, "message": message})
+            r = c.execute("SELECT * FROM alarms WHERE id = ?", (new_id,)).fetchone()
+        return _alarm(r)
+
+    def acknowledge_alarm(self, alarm_id: int, *, by: str, at: float | None = None) -> Alarm:
+        """Acknowledge an alarm; the first acknowledgement stands (idempotent)."""
+        _need("by", by)
+        when = _finite("at", at) if at is not None else self._clock()
+        with self._tx("acknowledge alarm") as c:
+            r = c.execute("SELECT * FROM alarms WHERE id = ?", (alarm_id,)).fetchone()
+            if r is None:
+                raise StoreError(f"alarm {alarm_id} does not exist", "not_found")
+            if r["acknowledged_at"] is None:
+                c.execute(
+                    "UPDATE alarms SET acknowledged_by = ?, acknowledged_at = ? WHERE id = ?",
+                    (by, when, alarm_id),
+                )
+                self._audit(c, by, "alarm.acknowledge", alarm_id, {"kind": r["kind"]})
+                r = c.execute("SELECT * FROM alarms WHERE id = ?", (alarm_id,)).fetchone()
+        return _alarm(r)
+
+    def list_alarms(
+        self,
+        *,
+        unacknowledged_only: bool = False,
+        kind: str | None = None,
+        since_t: float | None = None,
+        until_t: float | None = None,
+        limit: int = 100,
+        offset: int = 0,
+        before_id: int | None = None,
+    ) -> list[Alarm]:
+        limit, offset = _page(limit, offset)
+        w = _Where()
+        if unacknowledged_only:
+            w.add("acknowledged_at IS NULL")
+        if kind is not None:
+            w.add("kind = ?", kind)
+        w.time_range(since_t, until_t)
+        w.before(before_id)
+        with self._read("list alarms") as c:
+            rows = c.execute(
+                f"SELECT * FROM alarms{w.sql()} ORDER BY id DESC LIMIT ? OFFSET ?",
+                (*w.args, limit, offset),
+            ).fetchall()
+        return [_alarm(r) for r in rows]
+
+    # ---------------------------------------------------------------- audit
+
+    def list_audit(
+        self,
+        *,
+        who: str | None = None,
+        what: str | None = None,
+        target: str | int | None = None,
+        since_t: float | None = None,
+        until_t: float | None = None,
+        limit: int = 100,
+        offset: int = 0,
+        before_id: int | None = None,
+    ) -> list[AuditEntry]:
+        """Newest first. `what` matches exactly (`proposal.update`) or, ending in `.`, as a
+        prefix (`proposal.`)."""
+        limit, offset = _page(limit, offset)
+        w = _Where()
+        if who is not None:
+            w.add("who = ?", who)
+        if what is not None:
+            if what.endswith("."):
+                w.add("substr(what, 1, ?) = ?", len(what), what)
+            else:
+                w.add("what = ?", what)
+        if target is not None:
+            w.add("target = ?", str(target))
+        w.time_range(since_t, until_t)
+        w.before(before_id)
+        with self._read("list audit") as c:
+            rows = c.execute(
+                f"SELECT * FROM audit{w.sql()} ORDER BY id DESC LIMIT ? OFFSET ?",
+                (*w.args, limit, offset),
+            ).fetchall()
+        return [_audit(r) for r in rows]
