@@ -301,11 +301,10 @@ class LoginRateLimiter:
     """Failed-login limiter per remote address and per user name (in memory, one process).
 
     `max_failures` failures of one key within `window_s` block it for `lockout_s`; every
-    further block doubles, up to `max_lockout_s`. A key quiet for `max_lockout_s` starts again from the
-    base lockout.
-    A success clears the user name's record, not the address's (so logging in to one's own
-    account does not reset a guessing run against others). Not thread-safe by itself: call it
-    from the event loop.
+    further block doubles, up to `max_lockout_s`. A key quiet for `max_lockout_s` after its
+    last block starts again from the base lockout. A success clears the user name's record,
+    not the address's (so logging in to one's own account does not reset a guessing run
+    against others). Not thread-safe by itself: call it from the event loop.
     """
 
     def __init__(
@@ -355,8 +354,8 @@ class LoginRateLimiter:
             entry = self._keys.get(k)
             if entry is None:
                 entry = self._keys[k] = _Key()
-            elif entry.blocked_until <= now and entry.last_seen <= now - self.max_lockout_s:
-                entry.strikes = 0  # quiet long enough: start again from the base lockout
+            elif now - max(entry.last_seen, entry.blocked_until) >= self.max_lockout_s:
+                entry.strikes = 0  # quiet long enough after its block: back to the base lockout
             entry.last_seen = now
             while entry.failures and entry.failures[0] <= now - self.window_s:
                 entry.failures.popleft()

@@ -30,48 +30,53 @@ from __future__ import annotations
 
 import json
 import math
-import re
 import secrets
 import sqlite3
 import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager, suppress
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
-from typing import Any, Final, Literal, cast
+from typing import Any, Final, cast
 
 from app import auth
-
-__all__ = [
-    "DEFAULT_DB_PATH",
-    "Action",
-    "Alarm",
-    "AuditEntry",
-    "DeviationSample",
-    "Migration",
-    "Proposal",
-    "ProposalStatus",
-    "Role",
-    "Scope",
-    "Setting",
-    "Store",
-    "StoreError",
-    "Token",
-    "User",
-    "load_migrations",
-]
+from app.store.errors import StoreError, translate
+from app.store.rows import (
+    PROPOSAL_STATUSES,
+    Action,
+    Alarm,
+    AuditEntry,
+    DeviationSample,
+    Proposal,
+    ProposalStatus,
+    Role,
+    Scope,
+    Setting,
+    Token,
+    User,
+    loads_json,
+    to_action,
+    to_alarm,
+    to_audit,
+    to_proposal,
+    to_sample,
+    to_token,
+    to_user,
+)
+from app.store.schema import (
+    MIGRATIONS_DIR,
+    SCHEMA_VERSION_DDL,
+    current_version,
+    load_migrations,
+    statements,
+)
 
 DEFAULT_DB_PATH: Final = "var/satcompass.db"
-MIGRATIONS_DIR: Final = Path(__file__).resolve().parent / "migrations"
 MAX_PAGE_SIZE: Final = 1000  # the largest `limit` a list method accepts
 SECRET_PREFIX: Final = "secret."
 TOKEN_TOUCH_INTERVAL_S: Final = 60.0  # last_used_at is refreshed at most this often
 
-ProposalStatus = Literal["proposed", "applied", "rejected", "superseded"]
-Role = Literal["viewer", "operator", "admin"]
-Scope = Literal["read", "operate", "admin"]
-PROPOSAL_STATUSES: Final = ("proposed", "applied", "rejected", "superseded")
 # status -> the statuses it may move to; "applied -> superseded" withdraws a correction.
 _TRANSITIONS: Final[dict[str, tuple[str, ...]]] = {
     "proposed": ("applied", "rejected", "superseded"),
@@ -79,214 +84,6 @@ _TRANSITIONS: Final[dict[str, tuple[str, ...]]] = {
     "rejected": (),
     "superseded": (),
 }
-
-
-class StoreError(Exception):
-    """A store operation failed. `kind` says how; the message is one line, for people."""
-
-    def __init__(self, message: str, kind: str = "error") -> None:
-        super().__init__(message)
-        self.kind = kind
-
-
-# --------------------------------------------------------------------------------------------
-# rows
-
-
-@dataclass(frozen=True, slots=True)
-class Proposal:
-    id: int
-    t: float
-    value_deg: float
-    status: ProposalStatus
-    reason: str | None
-    ref_az_deg: float | None
-    pointing_az_deg: float | None
-    compass_deg: float | None
-    lat: float | None
-    lon: float | None
-    alt_m: float | None
-    satellite_name: str | None
-    satellite_lon_deg: float | None
-    method: str | None
-    results: list[Any]
-    deployment_id: str | None
-    decided_by: str | None
-    decided_at: float | None
-    decision_reason: str | None
-    created_at: float
-
-
-@dataclass(frozen=True, slots=True)
-class Action:
-    id: int
-    t: float
-    author: str
-    role: str | None
-    action: str
-    target_id: str | None
-    value: Any
-    reason: str | None
-    remote_addr: str | None
-
-
-@dataclass(frozen=True, slots=True)
-class Setting:
-    key: str
-    value: Any
-    updated_by: str
-    updated_at: float
-
-
-@dataclass(frozen=True, slots=True)
-class User:
-    """A user as the rest of the program sees it; the password hash never leaves the store."""
-
-    id: int
-    name: str
-    role: Role
-    created_at: float
-    created_by: str
-    password_changed_at: float
-    disabled: bool
-    disabled_at: float | None
-
-
-@dataclass(frozen=True, slots=True)
-class Token:
-    """An API token's record; the plaintext is returned once by `create_token`, never stored."""
-
-    id: int
-    name: str
-    scope: Scope
-    created_at: float
-    created_by: str
-    last_used_at: float | None
-    revoked_at: float | None
-    revoked_by: str | None
-
-    @property
-    def revoked(self) -> bool:
-        return self.revoked_at is not None
-
-
-@dataclass(frozen=True, slots=True)
-class DeviationSample:
-    id: int
-    t: float
-    compass_deg: float
-    correction_deg: float
-    deployment_id: str | None
-    proposal_id: int | None
-    excluded: bool
-
-
-@dataclass(frozen=True, slots=True)
-class Alarm:
-    id: int
-    t: float
-    kind: str
-    message: str
-    acknowledged_by: str | None
-    acknowledged_at: float | None
-
-
-@dataclass(frozen=True, slots=True)
-class AuditEntry:
-    id: int
-    t: float
-    who: str
-    what: str
-    target: str | None
-    detail: dict[str, Any]
-
-
-# --------------------------------------------------------------------------------------------
-# migrations
-
-
-@dataclass(frozen=True, slots=True)
-class Migration:
-    version: int
-    name: str
-    sql: str
-
-
-_MIGRATION_FILE: Final = re.compile(r"^(\d{4})_([a-z0-9_]+)\.sql$")
-
-
-def load_migrations(directory: Path = MIGRATIONS_DIR) -> list[Migration]:
-    """The migration files of `directory` in order; versions must run 1, 2, 3, ... unbroken."""
-    found: list[Migration] = []
-    try:
-        files = sorted(directory.iterdir())
-    except OSError as e:
-        raise StoreError(f"cannot read migrations in {directory}: {e}", "schema") from None
-    for f in files:
-        m = _MIGRATION_FILE.match(f.name)
-        if m is None:
-            continue
-        found.append(Migration(int(m.group(1)), m.group(2), f.read_text(encoding="utf-8")))
-    found.sort(key=lambda mig: mig.version)
-    for expected, mig in enumerate(found, start=1):
-        if mig.version != expected:
-            raise StoreError(
-                f"migrations in {directory}: expected version {expected}, found {mig.version}",
-                "schema",
-            )
-    return found
-
-
-def _statements(sql: str) -> Iterator[str]:
-    """Split a script into complete statements (trigger bodies included) without committing."""
-    buf: list[str] = []
-    for line in sql.splitlines(keepends=True):
-        buf.append(line)
-        text = "".join(buf)
-        if sqlite3.complete_statement(text):
-            if text.strip():
-                yield text
-            buf = []
-    rest = "".join(buf)
-    if any(ln.strip() and not ln.strip().startswith("--") for ln in rest.splitlines()):
-        raise StoreError(
-            f"migration has an unterminated statement: {rest.strip()[:60]!r}", "schema"
-        )
-
-
-# --------------------------------------------------------------------------------------------
-# error translation
-
-_SQLITE_BUSY, _SQLITE_LOCKED, _SQLITE_NOMEM, _SQLITE_READONLY = 5, 6, 7, 8
-_SQLITE_IOERR, _SQLITE_CORRUPT, _SQLITE_FULL, _SQLITE_CANTOPEN = 10, 11, 13, 14
-_SQLITE_CONSTRAINT, _SQLITE_NOTADB = 19, 26
-
-
-def _kind_of(e: sqlite3.Error) -> str:
-    code = getattr(e, "sqlite_errorcode", None)
-    primary = code & 0xFF if isinstance(code, int) else None
-    text = str(e).lower()
-    if primary in (_SQLITE_BUSY, _SQLITE_LOCKED) or "locked" in text or "busy" in text:
-        return "locked"
-    if primary == _SQLITE_FULL or "disk is full" in text:
-        return "full"
-    if primary == _SQLITE_READONLY or "readonly" in text:
-        return "readonly"
-    if (
-        primary in (_SQLITE_CORRUPT, _SQLITE_NOTADB)
-        or "malformed" in text
-        or "not a database" in text
-    ):
-        return "corrupt"
-    if primary == _SQLITE_CANTOPEN or "unable to open" in text:
-        return "cantopen"
-    if primary == _SQLITE_IOERR or "i/o error" in text:
-        return "io"
-    if primary == _SQLITE_NOMEM:
-        return "io"
-    if primary == _SQLITE_CONSTRAINT or isinstance(e, sqlite3.IntegrityError):
-        return "conflict"
-    return "error"
 
 
 # --------------------------------------------------------------------------------------------
@@ -298,15 +95,6 @@ def _dumps(value: Any, what: str) -> str:
         return json.dumps(value, allow_nan=False, separators=(",", ":"), ensure_ascii=False)
     except (TypeError, ValueError) as e:
         raise StoreError(f"{what}: not JSON-serialisable ({e})", "invalid") from None
-
-
-def _loads(text: str | None) -> Any:
-    if text is None:
-        return None
-    try:
-        return json.loads(text)
-    except ValueError:
-        return None
 
 
 def _finite(name: str, value: float | None, *, required: bool = False) -> float | None:
@@ -355,106 +143,12 @@ class _Where:
 
     def before(self, before_id: int | None) -> None:
         if before_id is not None:
-            self.add("id < ?", int(before_id))
+            if isinstance(before_id, bool) or not isinstance(before_id, int):
+                raise StoreError(f"before_id={before_id!r}: not an id", "invalid")
+            self.add("id < ?", before_id)
 
     def sql(self) -> str:
         return (" WHERE " + " AND ".join(self.parts)) if self.parts else ""
-
-
-def _proposal(r: sqlite3.Row) -> Proposal:
-    results = _loads(r["results_json"])
-    return Proposal(
-        id=r["id"],
-        t=r["t"],
-        value_deg=r["value_deg"],
-        status=cast(ProposalStatus, r["status"]),
-        reason=r["reason"],
-        ref_az_deg=r["ref_az_deg"],
-        pointing_az_deg=r["pointing_az_deg"],
-        compass_deg=r["compass_deg"],
-        lat=r["lat"],
-        lon=r["lon"],
-        alt_m=r["alt_m"],
-        satellite_name=r["satellite_name"],
-        satellite_lon_deg=r["satellite_lon_deg"],
-        method=r["method"],
-        results=results if isinstance(results, list) else [],
-        deployment_id=r["deployment_id"],
-        decided_by=r["decided_by"],
-        decided_at=r["decided_at"],
-        decision_reason=r["decision_reason"],
-        created_at=r["created_at"],
-    )
-
-
-def _action(r: sqlite3.Row) -> Action:
-    return Action(
-        r["id"],
-        r["t"],
-        r["author"],
-        r["role"],
-        r["action"],
-        r["target_id"],
-        _loads(r["value_json"]),
-        r["reason"],
-        r["remote_addr"],
-    )
-
-
-def _user(r: sqlite3.Row) -> User:
-    return User(
-        r["id"],
-        r["name"],
-        cast(Role, r["role"]),
-        r["created_at"],
-        r["created_by"],
-        r["password_changed_at"],
-        bool(r["disabled"]),
-        r["disabled_at"],
-    )
-
-
-def _token(r: sqlite3.Row) -> Token:
-    return Token(
-        r["id"],
-        r["name"],
-        cast(Scope, r["scope"]),
-        r["created_at"],
-        r["created_by"],
-        r["last_used_at"],
-        r["revoked_at"],
-        r["revoked_by"],
-    )
-
-
-def _sample(r: sqlite3.Row) -> DeviationSample:
-    return DeviationSample(
-        r["id"],
-        r["t"],
-        r["compass_deg"],
-        r["correction_deg"],
-        r["deployment_id"],
-        r["proposal_id"],
-        bool(r["excluded"]),
-    )
-
-
-def _alarm(r: sqlite3.Row) -> Alarm:
-    return Alarm(
-        r["id"], r["t"], r["kind"], r["message"], r["acknowledged_by"], r["acknowledged_at"]
-    )
-
-
-def _audit(r: sqlite3.Row) -> AuditEntry:
-    detail = _loads(r["detail_json"])
-    return AuditEntry(
-        r["id"],
-        r["t"],
-        r["who"],
-        r["what"],
-        r["target"],
-        detail if isinstance(detail, dict) else {},
-    )
 
 
 def _db_path(path: str | Path) -> Path:
@@ -498,6 +192,8 @@ class Store:
         self._local = threading.local()
         self._readers: list[sqlite3.Connection] = []
         self._closed = False
+        self._synchronous = "unknown"
+        self._token_touched: dict[int, float] = {}
         self._migrations = load_migrations(migrations_dir)
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -535,6 +231,8 @@ class Store:
         try:
             mode = c.execute("PRAGMA journal_mode = WAL").fetchone()[0]
             c.execute("PRAGMA synchronous = FULL")
+            sync = int(c.execute("PRAGMA synchronous").fetchone()[0])
+            self._synchronous = {0: "off", 1: "normal", 2: "full", 3: "extra"}.get(sync, str(sync))
             c.execute("PRAGMA journal_size_limit = 67108864")
             if self.max_size_bytes is not None:
                 page = c.execute("PRAGMA page_size").fetchone()[0]
@@ -564,34 +262,7 @@ class Store:
         return conn
 
     def _error(self, op: str, e: sqlite3.Error) -> StoreError:
-        kind = _kind_of(e)
-        where = str(self.path)
-        detail = str(e).splitlines()[0] if str(e) else type(e).__name__
-        if kind == "locked":
-            msg = (
-                f"{op}: database {where} is locked by another connection or process "
-                f"(waited {self.busy_timeout_s:g} s)"
-            )
-        elif kind == "full":
-            msg = f"{op}: database or disk is full ({where}); free space on the disk" + (
-                " or raise the size limit" if self.max_size_bytes is not None else ""
-            )
-        elif kind == "readonly":
-            msg = (
-                f"{op}: database {where} is read-only (file or directory permissions, "
-                "immutable file, or a read-only filesystem)"
-            )
-        elif kind == "corrupt":
-            msg = f"{op}: database {where} is corrupt or not a SQLite database ({detail})"
-        elif kind == "cantopen":
-            msg = f"{op}: cannot open database {where} (missing directory or no permission)"
-        elif kind == "io":
-            msg = f"{op}: disk I/O error on database {where} ({detail})"
-        elif kind == "conflict":
-            msg = f"{op}: {detail}"
-        else:
-            msg = f"{op}: database {where}: {detail}"
-        return StoreError(msg, kind)
+        return translate(op, e, self.path, self.busy_timeout_s, self.max_size_bytes is not None)
 
     def _check_open(self) -> None:
         if self._closed:
@@ -674,7 +345,7 @@ class Store:
         c = self._writer
         latest = len(self._migrations)
         try:
-            current = self._current_version(c)
+            current = current_version(c)
             if current > latest:
                 raise StoreError(
                     f"database {self.path} has schema version {current}, newer than this "
@@ -686,15 +357,11 @@ class Store:
             for mig in self._migrations[current:]:
                 c.execute("BEGIN IMMEDIATE")
                 try:
-                    c.execute(
-                        "CREATE TABLE IF NOT EXISTS schema_version ("
-                        " version INTEGER PRIMARY KEY, name TEXT NOT NULL,"
-                        " applied_at REAL NOT NULL)"
-                    )
-                    if self._current_version(c) >= mig.version:  # another process was first
+                    c.execute(SCHEMA_VERSION_DDL)
+                    if current_version(c) >= mig.version:  # another process was first
                         c.execute("COMMIT")
                         continue
-                    for stmt in _statements(mig.sql):
+                    for stmt in statements(mig.sql):
                         c.execute(stmt)
                     now = self._clock()
                     c.execute(
@@ -711,44 +378,45 @@ class Store:
         except sqlite3.Error as e:
             raise self._error("migrate", e) from None
 
-    @staticmethod
-    def _current_version(c: sqlite3.Connection) -> int:
-        exists = c.execute(
-            "SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'schema_version'"
-        ).fetchone()
-        if exists is None:
-            return 0
-        row = c.execute("SELECT MAX(version) FROM schema_version").fetchone()
-        return int(row[0] or 0)
-
     def schema_version(self) -> int:
         with self._read("schema_version") as c:
-            return self._current_version(c)
+            return current_version(c)
 
     def info(self) -> dict[str, Any]:
-        """Diagnostics for the health page: path, schema, journal/sync modes, sizes."""
-        with self._lock:
-            self._check_open()
-            try:
-                w = self._writer
-                sync = int(w.execute("PRAGMA synchronous").fetchone()[0])
-                info = {
-                    "path": str(self.path),
-                    "schema_version": self._current_version(w),
-                    "journal_mode": str(w.execute("PRAGMA journal_mode").fetchone()[0]),
-                    "synchronous": {0: "off", 1: "normal", 2: "full", 3: "extra"}.get(
-                        sync, str(sync)
-                    ),
-                    "busy_timeout_s": self.busy_timeout_s,
-                    "page_size": int(w.execute("PRAGMA page_size").fetchone()[0]),
-                    "page_count": int(w.execute("PRAGMA page_count").fetchone()[0]),
-                    "max_size_bytes": self.max_size_bytes,
-                    "sqlite_version": sqlite3.sqlite_version,
-                    "last_error": None if self.last_error is None else str(self.last_error),
-                }
-            except sqlite3.Error as e:
-                raise self._error("info", e) from None
+        """Diagnostics for the health page: path, schema, journal/sync modes, sizes, the last
+        storage error. Reads only, so it answers even while a write waits on a lock."""
+        with self._read("info") as c:
+            info = {
+                "path": str(self.path),
+                "schema_version": current_version(c),
+                "journal_mode": str(c.execute("PRAGMA journal_mode").fetchone()[0]),
+                "synchronous": self._synchronous,
+                "busy_timeout_s": self.busy_timeout_s,
+                "page_size": int(c.execute("PRAGMA page_size").fetchone()[0]),
+                "page_count": int(c.execute("PRAGMA page_count").fetchone()[0]),
+                "max_size_bytes": self.max_size_bytes,
+                "sqlite_version": sqlite3.sqlite_version,
+                "last_error": None if self.last_error is None else str(self.last_error),
+            }
         return info
+
+    def backup(self, dest: str | Path) -> Path:
+        """A consistent copy of the whole database at `dest` (SQLite online backup; writers
+        keep going meanwhile). Refuses to overwrite an existing file."""
+        target = Path(dest).expanduser().absolute()
+        if target.exists():
+            raise StoreError(f"backup: {target} already exists", "conflict")
+        try:
+            target.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise StoreError(f"backup: cannot create {target.parent}: {e}", "cantopen") from None
+        with self._read("backup") as c:
+            out = sqlite3.connect(target)
+            try:
+                c.backup(out)
+            finally:
+                out.close()
+        return target
 
     # ---------------------------------------------------------------- proposals
 
@@ -836,7 +504,7 @@ class Store:
                 {"status": status, "value_deg": row["value_deg"], "superseded": superseded},
             )
             r = c.execute("SELECT * FROM proposals WHERE id = ?", (new_id,)).fetchone()
-        return _proposal(r)
+        return to_proposal(r)
 
     def update_proposal(
         self,
@@ -878,12 +546,12 @@ class Store:
                 {"from": old["status"], "to": status, "reason": reason},
             )
             r = c.execute("SELECT * FROM proposals WHERE id = ?", (proposal_id,)).fetchone()
-        return _proposal(r)
+        return to_proposal(r)
 
     def get_proposal(self, proposal_id: int) -> Proposal | None:
         with self._read("get proposal") as c:
             r = c.execute("SELECT * FROM proposals WHERE id = ?", (proposal_id,)).fetchone()
-        return None if r is None else _proposal(r)
+        return None if r is None else to_proposal(r)
 
     def _proposal_where(
         self,
@@ -925,7 +593,7 @@ class Store:
                 f"SELECT * FROM proposals{w.sql()} ORDER BY id DESC LIMIT ? OFFSET ?",
                 (*w.args, limit, offset),
             ).fetchall()
-        return [_proposal(r) for r in rows]
+        return [to_proposal(r) for r in rows]
 
     def count_proposals(
         self,
@@ -947,7 +615,7 @@ class Store:
                 "SELECT * FROM proposals WHERE status = 'applied'"
                 " ORDER BY decided_at DESC, id DESC LIMIT 1"
             ).fetchone()
-        return None if r is None else _proposal(r)
+        return None if r is None else to_proposal(r)
 
     # ---------------------------------------------------------------- operator actions
 
@@ -983,12 +651,12 @@ class Store:
                 {"action": action, "target_id": target, "remote_addr": remote_addr},
             )
             r = c.execute("SELECT * FROM actions WHERE id = ?", (new_id,)).fetchone()
-        return _action(r)
+        return to_action(r)
 
     def get_action(self, action_id: int) -> Action | None:
         with self._read("get action") as c:
             r = c.execute("SELECT * FROM actions WHERE id = ?", (action_id,)).fetchone()
-        return None if r is None else _action(r)
+        return None if r is None else to_action(r)
 
     def list_actions(
         self,
@@ -1015,7 +683,7 @@ class Store:
                 f"SELECT * FROM actions{w.sql()} ORDER BY id DESC LIMIT ? OFFSET ?",
                 (*w.args, limit, offset),
             ).fetchall()
-        return [_action(r) for r in rows]
+        return [to_action(r) for r in rows]
 
     # ---------------------------------------------------------------- settings
 
@@ -1040,7 +708,7 @@ class Store:
         return (
             None
             if r is None
-            else Setting(r["key"], _loads(r["value_json"]), r["updated_by"], r["updated_at"])
+            else Setting(r["key"], loads_json(r["value_json"]), r["updated_by"], r["updated_at"])
         )
 
     def put_setting(self, key: str, value: Any, *, by: str) -> Setting:
@@ -1062,9 +730,9 @@ class Store:
                 by,
                 "setting.put",
                 key,
-                {"old": None if old is None else _loads(old[0]), "new": value},
+                {"old": None if old is None else loads_json(old[0]), "new": value},
             )
-        return Setting(key, _loads(text), by, now)
+        return Setting(key, loads_json(text), by, now)
 
     def delete_setting(self, key: str, *, by: str) -> bool:
         """Remove `key`; False when it was not set."""
@@ -1075,7 +743,7 @@ class Store:
             if old is None:
                 return False
             c.execute("DELETE FROM settings WHERE key = ?", (key,))
-            self._audit(c, by, "setting.delete", key, {"old": _loads(old[0])})
+            self._audit(c, by, "setting.delete", key, {"old": loads_json(old[0])})
         return True
 
     def list_settings(self) -> list[Setting]:
@@ -1086,7 +754,7 @@ class Store:
                 (len(SECRET_PREFIX), SECRET_PREFIX),
             ).fetchall()
         return [
-            Setting(r["key"], _loads(r["value_json"]), r["updated_by"], r["updated_at"])
+            Setting(r["key"], loads_json(r["value_json"]), r["updated_by"], r["updated_at"])
             for r in rows
         ]
 
@@ -1097,8 +765,8 @@ class Store:
         key = SECRET_PREFIX + name
         with self._read("get secret") as c:
             r = c.execute("SELECT value_json FROM settings WHERE key = ?", (key,)).fetchone()
-        if r is not None and isinstance(_loads(r[0]), str):
-            return cast(str, _loads(r[0]))
+        if r is not None and isinstance(loads_json(r[0]), str):
+            return cast(str, loads_json(r[0]))
         candidate = factory()
         with self._tx("create secret") as c:
             cur = c.execute(
@@ -1109,7 +777,7 @@ class Store:
             if cur.rowcount == 1:
                 self._audit(c, "store", "secret.create", key)
             stored = c.execute("SELECT value_json FROM settings WHERE key = ?", (key,)).fetchone()
-        value = _loads(stored[0])
+        value = loads_json(stored[0])
         if not isinstance(value, str):
             raise StoreError(f"setting {key!r} is not a string", "corrupt")
         return value
@@ -1142,17 +810,17 @@ class Store:
             ).lastrowid
             self._audit(c, by, "user.add", name, {"role": role})
             r = c.execute("SELECT * FROM users WHERE id = ?", (new_id,)).fetchone()
-        return _user(r)
+        return to_user(r)
 
     def get_user(self, name: str) -> User | None:
         with self._read("get user") as c:
             r = c.execute("SELECT * FROM users WHERE name = ?", (name,)).fetchone()
-        return None if r is None else _user(r)
+        return None if r is None else to_user(r)
 
     def list_users(self) -> list[User]:
         with self._read("list users") as c:
             rows = c.execute("SELECT * FROM users ORDER BY name").fetchall()
-        return [_user(r) for r in rows]
+        return [to_user(r) for r in rows]
 
     def count_users(self) -> int:
         with self._read("count users") as c:
@@ -1186,7 +854,7 @@ class Store:
             c.execute("UPDATE users SET role = ? WHERE id = ?", (role, r["id"]))
             self._audit(c, by, "user.role", r["name"], {"from": r["role"], "to": role})
             r = c.execute("SELECT * FROM users WHERE id = ?", (r["id"],)).fetchone()
-        return _user(r)
+        return to_user(r)
 
     def disable_user(self, name: str, *, by: str) -> User:
         """Disable a user (sign-in refused, sessions dropped); refuses the last enabled admin."""
@@ -1201,7 +869,7 @@ class Store:
                 )
                 self._audit(c, by, "user.disable", r["name"])
             r = c.execute("SELECT * FROM users WHERE id = ?", (r["id"],)).fetchone()
-        return _user(r)
+        return to_user(r)
 
     def enable_user(self, name: str, *, by: str) -> User:
         _need("by", by)
@@ -1213,7 +881,7 @@ class Store:
                 )
                 self._audit(c, by, "user.enable", r["name"])
             r = c.execute("SELECT * FROM users WHERE id = ?", (r["id"],)).fetchone()
-        return _user(r)
+        return to_user(r)
 
     def set_password(self, name: str, password: str, *, by: str) -> User:
         """Replace a user's password; sessions issued before now stop being valid."""
@@ -1230,12 +898,15 @@ class Store:
             )
             self._audit(c, by, "user.password", r["name"])
             r = c.execute("SELECT * FROM users WHERE id = ?", (r["id"],)).fetchone()
-        return _user(r)
+        return to_user(r)
 
     def verify_password(self, name: str, password: str) -> User | None:
         """The user when `password` is right and the user is enabled, else None. Unknown names
         cost the same time as wrong passwords. An outdated hash is upgraded on success (a
         failure to write the upgrade does not fail the sign-in)."""
+        if len(password) > auth.MAX_PASSWORD_LENGTH:  # no hashing of megabytes on request
+            auth.burn_verify_time("x")
+            return None
         with self._read("verify password") as c:
             r = c.execute("SELECT * FROM users WHERE name = ?", (name,)).fetchone()
         if r is None:
@@ -1251,7 +922,7 @@ class Store:
                     (new_hash, r["id"], r["password_hash"]),
                 )
                 self._audit(c, "store", "user.rehash", r["name"])
-        return _user(r)
+        return to_user(r)
 
     # ---------------------------------------------------------------- tokens
 
@@ -1271,7 +942,7 @@ class Store:
             ).lastrowid
             self._audit(c, by, "token.create", new_id, {"name": name, "scope": scope})
             r = c.execute("SELECT * FROM tokens WHERE id = ?", (new_id,)).fetchone()
-        return _token(r), plaintext
+        return to_token(r), plaintext
 
     def verify_token(self, plaintext: str | None) -> Token | None:
         """The token's record when `plaintext` is a live (not revoked) token, else None.
@@ -1286,11 +957,15 @@ class Store:
         if not secrets.compare_digest(r["token_sha256"], digest):  # defence in depth
             return None
         now = self._clock()
-        if r["last_used_at"] is None or now - r["last_used_at"] >= TOKEN_TOUCH_INTERVAL_S:
+        # Touch at most once per interval per token, counting attempts, not successes: while
+        # the database is locked or full, requests must not each wait out busy_timeout here.
+        last = max(r["last_used_at"] or -math.inf, self._token_touched.get(r["id"], -math.inf))
+        if now - last >= TOKEN_TOUCH_INTERVAL_S:
+            self._token_touched[r["id"]] = now
             with suppress(StoreError), self._tx("touch token") as c:
                 c.execute("UPDATE tokens SET last_used_at = ? WHERE id = ?", (now, r["id"]))
-            return replace(_token(r), last_used_at=now)
-        return _token(r)
+                return replace(to_token(r), last_used_at=now)
+        return to_token(r)
 
     def revoke_token(self, token_id: int, *, by: str) -> Token:
         """Revoke a token (idempotent); `not_found` for an unknown id."""
@@ -1306,18 +981,18 @@ class Store:
                 )
                 self._audit(c, by, "token.revoke", token_id, {"name": r["name"]})
             r = c.execute("SELECT * FROM tokens WHERE id = ?", (token_id,)).fetchone()
-        return _token(r)
+        return to_token(r)
 
     def get_token(self, token_id: int) -> Token | None:
         with self._read("get token") as c:
             r = c.execute("SELECT * FROM tokens WHERE id = ?", (token_id,)).fetchone()
-        return None if r is None else _token(r)
+        return None if r is None else to_token(r)
 
     def list_tokens(self, *, include_revoked: bool = True) -> list[Token]:
         sql = "SELECT * FROM tokens" + ("" if include_revoked else " WHERE revoked_at IS NULL")
         with self._read("list tokens") as c:
             rows = c.execute(sql + " ORDER BY id").fetchall()
-        return [_token(r) for r in rows]
+        return [to_token(r) for r in rows]
 
     # ---------------------------------------------------------------- deviation samples
 
@@ -1356,7 +1031,7 @@ class Store:
                 {"compass_deg": row[1], "correction_deg": row[2], "deployment_id": deployment_id},
             )
             r = c.execute("SELECT * FROM deviation_samples WHERE id = ?", (new_id,)).fetchone()
-        return _sample(r)
+        return to_sample(r)
 
     def set_deviation_sample_excluded(
         self, sample_id: int, excluded: bool, *, by: str, reason: str | None = None
@@ -1378,7 +1053,7 @@ class Store:
                 {"excluded": bool(excluded), "reason": reason},
             )
             r = c.execute("SELECT * FROM deviation_samples WHERE id = ?", (sample_id,)).fetchone()
-        return _sample(r)
+        return to_sample(r)
 
     def list_deviation_samples(
         self,
@@ -1405,7 +1080,7 @@ class Store:
                 f"SELECT * FROM deviation_samples{w.sql()} ORDER BY id DESC LIMIT ? OFFSET ?",
                 (*w.args, limit, offset),
             ).fetchall()
-        return [_sample(r) for r in rows]
+        return [to_sample(r) for r in rows]
 
     # ---------------------------------------------------------------- alarms
 
@@ -1418,7 +1093,7 @@ class Store:
             ).lastrowid
             self._audit(c, by, "alarm.add", new_id, {"kind": kind, "message": message})
             r = c.execute("SELECT * FROM alarms WHERE id = ?", (new_id,)).fetchone()
-        return _alarm(r)
+        return to_alarm(r)
 
     def acknowledge_alarm(self, alarm_id: int, *, by: str, at: float | None = None) -> Alarm:
         """Acknowledge an alarm; the first acknowledgement stands (idempotent)."""
@@ -1435,7 +1110,7 @@ class Store:
                 )
                 self._audit(c, by, "alarm.acknowledge", alarm_id, {"kind": r["kind"]})
                 r = c.execute("SELECT * FROM alarms WHERE id = ?", (alarm_id,)).fetchone()
-        return _alarm(r)
+        return to_alarm(r)
 
     def list_alarms(
         self,
@@ -1461,7 +1136,7 @@ class Store:
                 f"SELECT * FROM alarms{w.sql()} ORDER BY id DESC LIMIT ? OFFSET ?",
                 (*w.args, limit, offset),
             ).fetchall()
-        return [_alarm(r) for r in rows]
+        return [to_alarm(r) for r in rows]
 
     # ---------------------------------------------------------------- audit
 
@@ -1497,4 +1172,4 @@ class Store:
                 f"SELECT * FROM audit{w.sql()} ORDER BY id DESC LIMIT ? OFFSET ?",
                 (*w.args, limit, offset),
             ).fetchall()
-        return [_audit(r) for r in rows]
+        return [to_audit(r) for r in rows]

@@ -1,0 +1,231 @@
+"""The store's rows as frozen dataclasses, and their construction from `sqlite3.Row`."""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+from dataclasses import dataclass
+from typing import Any, Final, Literal, cast
+
+ProposalStatus = Literal["proposed", "applied", "rejected", "superseded"]
+Role = Literal["viewer", "operator", "admin"]
+Scope = Literal["read", "operate", "admin"]
+PROPOSAL_STATUSES: Final = ("proposed", "applied", "rejected", "superseded")
+
+
+def loads_json(text: str | None) -> Any:
+    """A JSON column's value; None for NULL or (never written by the store) bad JSON."""
+    if text is None:
+        return None
+    try:
+        return json.loads(text)
+    except ValueError:
+        return None
+
+
+@dataclass(frozen=True, slots=True)
+class Proposal:
+    id: int
+    t: float
+    value_deg: float
+    status: ProposalStatus
+    reason: str | None
+    ref_az_deg: float | None
+    pointing_az_deg: float | None
+    compass_deg: float | None
+    lat: float | None
+    lon: float | None
+    alt_m: float | None
+    satellite_name: str | None
+    satellite_lon_deg: float | None
+    method: str | None
+    results: list[Any]
+    deployment_id: str | None
+    decided_by: str | None
+    decided_at: float | None
+    decision_reason: str | None
+    created_at: float
+
+
+@dataclass(frozen=True, slots=True)
+class Action:
+    id: int
+    t: float
+    author: str
+    role: str | None
+    action: str
+    target_id: str | None
+    value: Any
+    reason: str | None
+    remote_addr: str | None
+
+
+@dataclass(frozen=True, slots=True)
+class Setting:
+    key: str
+    value: Any
+    updated_by: str
+    updated_at: float
+
+
+@dataclass(frozen=True, slots=True)
+class User:
+    """A user as the rest of the program sees it; the password hash never leaves the store."""
+
+    id: int
+    name: str
+    role: Role
+    created_at: float
+    created_by: str
+    password_changed_at: float
+    disabled: bool
+    disabled_at: float | None
+
+
+@dataclass(frozen=True, slots=True)
+class Token:
+    """An API token's record; the plaintext is returned once by `create_token`, never stored."""
+
+    id: int
+    name: str
+    scope: Scope
+    created_at: float
+    created_by: str
+    last_used_at: float | None
+    revoked_at: float | None
+    revoked_by: str | None
+
+    @property
+    def revoked(self) -> bool:
+        return self.revoked_at is not None
+
+
+@dataclass(frozen=True, slots=True)
+class DeviationSample:
+    id: int
+    t: float
+    compass_deg: float
+    correction_deg: float
+    deployment_id: str | None
+    proposal_id: int | None
+    excluded: bool
+
+
+@dataclass(frozen=True, slots=True)
+class Alarm:
+    id: int
+    t: float
+    kind: str
+    message: str
+    acknowledged_by: str | None
+    acknowledged_at: float | None
+
+
+@dataclass(frozen=True, slots=True)
+class AuditEntry:
+    id: int
+    t: float
+    who: str
+    what: str
+    target: str | None
+    detail: dict[str, Any]
+
+
+# --------------------------------------------------------------------------------------------
+# from rows
+
+
+def to_proposal(r: sqlite3.Row) -> Proposal:
+    results = loads_json(r["results_json"])
+    return Proposal(
+        id=r["id"],
+        t=r["t"],
+        value_deg=r["value_deg"],
+        status=cast(ProposalStatus, r["status"]),
+        reason=r["reason"],
+        ref_az_deg=r["ref_az_deg"],
+        pointing_az_deg=r["pointing_az_deg"],
+        compass_deg=r["compass_deg"],
+        lat=r["lat"],
+        lon=r["lon"],
+        alt_m=r["alt_m"],
+        satellite_name=r["satellite_name"],
+        satellite_lon_deg=r["satellite_lon_deg"],
+        method=r["method"],
+        results=results if isinstance(results, list) else [],
+        deployment_id=r["deployment_id"],
+        decided_by=r["decided_by"],
+        decided_at=r["decided_at"],
+        decision_reason=r["decision_reason"],
+        created_at=r["created_at"],
+    )
+
+
+def to_action(r: sqlite3.Row) -> Action:
+    return Action(
+        r["id"],
+        r["t"],
+        r["author"],
+        r["role"],
+        r["action"],
+        r["target_id"],
+        loads_json(r["value_json"]),
+        r["reason"],
+        r["remote_addr"],
+    )
+
+
+def to_user(r: sqlite3.Row) -> User:
+    return User(
+        r["id"],
+        r["name"],
+        cast(Role, r["role"]),
+        r["created_at"],
+        r["created_by"],
+        r["password_changed_at"],
+        bool(r["disabled"]),
+        r["disabled_at"],
+    )
+
+
+def to_token(r: sqlite3.Row) -> Token:
+    return Token(
+        r["id"],
+        r["name"],
+        cast(Scope, r["scope"]),
+        r["created_at"],
+        r["created_by"],
+        r["last_used_at"],
+        r["revoked_at"],
+        r["revoked_by"],
+    )
+
+
+def to_sample(r: sqlite3.Row) -> DeviationSample:
+    return DeviationSample(
+        r["id"],
+        r["t"],
+        r["compass_deg"],
+        r["correction_deg"],
+        r["deployment_id"],
+        r["proposal_id"],
+        bool(r["excluded"]),
+    )
+
+
+def to_alarm(r: sqlite3.Row) -> Alarm:
+    return Alarm(
+        r["id"], r["t"], r["kind"], r["message"], r["acknowledged_by"], r["acknowledged_at"]
+    )
+
+
+def to_audit(r: sqlite3.Row) -> AuditEntry:
+    detail = loads_json(r["detail_json"])
+    return AuditEntry(
+        r["id"],
+        r["t"],
+        r["who"],
+        r["what"],
+        r["target"],
+        detail if isinstance(detail, dict) else {},
+    )
