@@ -658,3 +658,30 @@ def test_use_from_asyncio_with_one_writer_executor(store: Store) -> None:
 
     ids = asyncio.run(run())
     assert ids == sorted(ids)  # one writer thread: writes land in submission order
+
+
+def test_proposal_under_the_engines_id(store: Store) -> None:
+    assert store.max_proposal_id() == 0
+    p = store.add_proposal(proposal_id=41, t=1.0, value_deg=0.5)
+    assert p.id == 41 and store.get_proposal(41) == p
+    assert store.max_proposal_id() == 41
+    assert store.add_proposal(t=2.0, value_deg=0.6).id == 42  # numbering goes on from there
+    with pytest.raises(StoreError) as e:
+        store.add_proposal(proposal_id=41, t=3.0, value_deg=0.7)
+    assert e.value.kind == "conflict" and "41 already exists" in str(e.value)
+    for bad in (0, -3, True):
+        with pytest.raises(StoreError) as e:
+            store.add_proposal(proposal_id=bad, t=3.0, value_deg=0.7)
+        assert e.value.kind == "invalid"
+    assert store.count_proposals() == 2
+
+
+def test_counts_match_the_lists(store: Store) -> None:
+    for i in range(7):
+        store.record_action(author="kim" if i % 2 else "lee", action="note", t=float(i))
+    assert store.count_actions() == 7
+    assert store.count_actions(author="kim") == 3
+    assert store.count_actions(since_t=2.0, until_t=5.0) == 3
+    assert store.count_actions(action="approve") == 0
+    assert store.count_audit(what="action.") == 7
+    assert store.count_audit(who="kim") == len(store.list_audit(who="kim")) == 3

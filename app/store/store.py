@@ -442,15 +442,22 @@ class Store:
         decided_at: float | None = None,
         decision_reason: str | None = None,
         supersede_pending: bool = False,
+        proposal_id: int | None = None,
         by: str = "engine",
     ) -> Proposal:
         """Record a proposal with its inputs. A status other than `proposed` records a decision
         made at once (auto approval, a gate's rejection): `decided_by` defaults to `by`,
         `decided_at` to now. `supersede_pending` marks every older `proposed` row superseded in
-        the same transaction (one pending proposal at a time)."""
+        the same transaction (one pending proposal at a time). `proposal_id` stores the row
+        under the id the engine gave it (`conflict` if taken); by default the next free id."""
         if status not in PROPOSAL_STATUSES:
             raise StoreError(f"status={status!r}: not one of {PROPOSAL_STATUSES}", "invalid")
-        row = {
+        if proposal_id is not None and (
+            isinstance(proposal_id, bool) or not isinstance(proposal_id, int) or proposal_id < 1
+        ):
+            raise StoreError(f"proposal_id={proposal_id!r}: not a positive id", "invalid")
+        row: dict[str, Any] = {"id": proposal_id} if proposal_id is not None else {}
+        row |= {
             "t": _finite("t", t, required=True),
             "value_deg": _finite("value_deg", value_deg, required=True),
             "status": status,
@@ -480,6 +487,11 @@ class Store:
         cols = ", ".join(row)
         marks = ", ".join("?" for _ in row)
         with self._tx("add proposal") as c:
+            if (
+                proposal_id is not None
+                and c.execute("SELECT 1 FROM proposals WHERE id = ?", (proposal_id,)).fetchone()
+            ):
+                raise StoreError(f"proposal {proposal_id} already exists", "conflict")
             new_id = c.execute(
                 f"INSERT INTO proposals ({cols}) VALUES ({marks})", tuple(row.values())
             ).lastrowid
@@ -617,6 +629,11 @@ class Store:
             ).fetchone()
         return None if r is None else to_proposal(r)
 
+    def max_proposal_id(self) -> int:
+        """The highest proposal id stored; 0 when there is none (the engine numbers on)."""
+        with self._read("max proposal id") as c:
+            return int(c.execute("SELECT COALESCE(MAX(id), 0) FROM proposals").fetchone()[0])
+
     # ---------------------------------------------------------------- operator actions
 
     def record_action(
@@ -671,12 +688,7 @@ class Store:
     ) -> list[Action]:
         """Newest first; same paging as `list_proposals`."""
         limit, offset = _page(limit, offset)
-        w = _Where()
-        if author is not None:
-            w.add("author = ?", author)
-        if action is not None:
-            w.add("action = ?", action)
-        w.time_range(since_t, until_t)
+        w = self._action_where(author, action, since_t, until_t)
         w.before(before_id)
         with self._read("list actions") as c:
             rows = c.execute(
@@ -684,6 +696,30 @@ class Store:
                 (*w.args, limit, offset),
             ).fetchall()
         return [to_action(r) for r in rows]
+
+    def count_actions(
+        self,
+        *,
+        author: str | None = None,
+        action: str | None = None,
+        since_t: float | None = None,
+        until_t: float | None = None,
+    ) -> int:
+        w = self._action_where(author, action, since_t, until_t)
+        with self._read("count actions") as c:
+            return int(c.execute(f"SELECT COUNT(*) FROM actions{w.sql()}", w.args).fetchone()[0])
+
+    @staticmethod
+    def _action_where(
+        author: str | None, action: str | None, since_t: float | None, until_t: float | None
+    ) -> _Where:
+        w = _Where()
+        if author is not None:
+            w.add("author = ?", author)
+        if action is not None:
+            w.add("action = ?", action)
+        w.time_range(since_t, until_t)
+        return w
 
     # ---------------------------------------------------------------- settings
 
@@ -1155,6 +1191,36 @@ class Store:
         """Newest first. `what` matches exactly (`proposal.update`) or, ending in `.`, as a
         prefix (`proposal.`)."""
         limit, offset = _page(limit, offset)
+        w = self._audit_where(who, what, target, since_t, until_t)
+        w.before(before_id)
+        with self._read("list audit") as c:
+            rows = c.execute(
+                f"SELECT * FROM audit{w.sql()} ORDER BY id DESC LIMIT ? OFFSET ?",
+                (*w.args, limit, offset),
+            ).fetchall()
+        return [to_audit(r) for r in rows]
+
+    def count_audit(
+        self,
+        *,
+        who: str | None = None,
+        what: str | None = None,
+        target: str | int | None = None,
+        since_t: float | None = None,
+        until_t: float | None = None,
+    ) -> int:
+        w = self._audit_where(who, what, target, since_t, until_t)
+        with self._read("count audit") as c:
+            return int(c.execute(f"SELECT COUNT(*) FROM audit{w.sql()}", w.args).fetchone()[0])
+
+    @staticmethod
+    def _audit_where(
+        who: str | None,
+        what: str | None,
+        target: str | int | None,
+        since_t: float | None,
+        until_t: float | None,
+    ) -> _Where:
         w = _Where()
         if who is not None:
             w.add("who = ?", who)
@@ -1166,10 +1232,4 @@ class Store:
         if target is not None:
             w.add("target = ?", str(target))
         w.time_range(since_t, until_t)
-        w.before(before_id)
-        with self._read("list audit") as c:
-            rows = c.execute(
-                f"SELECT * FROM audit{w.sql()} ORDER BY id DESC LIMIT ? OFFSET ?",
-                (*w.args, limit, offset),
-            ).fetchall()
-        return [to_audit(r) for r in rows]
+        return w
