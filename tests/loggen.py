@@ -28,10 +28,20 @@ import math
 import random
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal, TypeVar
 
+from app.engine import (
+    AlarmRaised,
+    CorrectionApplied,
+    CorrectionProposed,
+    Engine,
+    Event,
+    HeadingOutput,
+)
 from app.nmea.build import sentence
 from app.nmea.sentences import GGA, HDG, HDM, HDT, PSATS, RMC, ParseResult
+
+_E = TypeVar("_E")
 
 UNIX_2026_12_01 = 1_796_083_200.0  # 2026-12-01T00:00:00Z
 
@@ -133,6 +143,7 @@ class Scenario:
     acu_tracks_while_driving: bool = False
     drive_speed_kn: float | None = None  # None: whatever covers the distance in drive_s
     gps_rmc: bool = True
+    round_values: bool = True  # False: typed values keep full precision (property tests)
     seed: int = 1
     compass_hz: float = 10.0
     acu_hz: float = 1.0
@@ -270,6 +281,9 @@ def generate(sc: Scenario) -> Log:
 
     seq = 0
 
+    def rnd(v: float, decimals: int) -> float:
+        return round(v, decimals) if sc.round_values else v
+
     def emit(tt: float, channel: str, body: str, value: ParseResult) -> None:
         nonlocal seq
         seq += 1
@@ -284,11 +298,11 @@ def generate(sc: Scenario) -> Log:
         reading = _w360(h + compass_error(i, since, h) + rng.gauss(0.0, sc.compass_noise_deg))
         dec = sc.compass_decimals
         if sc.compass_kind == "HDT":
-            v = round(reading, dec) % 360.0
+            v = rnd(reading, dec) % 360.0
             emit(tt, "compass", f"HCHDT,{v:.{dec}f},T", HDT("HC", v))
             continue
         decl = declination(lat, lon)
-        mag = round(_w360(reading - decl), dec) % 360.0
+        mag = rnd(_w360(reading - decl), dec) % 360.0
         if sc.compass_kind == "HDM":
             emit(tt, "compass", f"HCHDM,{mag:.{dec}f},M", HDM("HC", mag))
             continue
@@ -363,7 +377,7 @@ def generate(sc: Scenario) -> Log:
                 rel = _w360(rel + rng.choice((-1.0, 1.0)) * sc.spike_deg)
         else:
             rel = _w360(rng.uniform(0.0, 360.0))
-        rel = round(rel, 1) % 360.0
+        rel = rnd(rel, 1) % 360.0
         el_r = round(el + rng.gauss(0.0, sc.elevation_noise_deg), 1) if tgt.report_el else None
         if not (mode == "T" and lock):
             unlocked.append(tt)
@@ -445,3 +459,54 @@ def typed_events(log: Log) -> Iterator[tuple[float, str, ParseResult]]:
     for t, channel, value in log.records:
         if value is not None:
             yield t, channel, value
+
+
+# --------------------------------------------------------------------------------------------
+# Running the engine over a log (typed values: no text codec involved)
+
+
+@dataclass
+class Run:
+    engine: Engine
+    events: list[Event]
+
+    def of(self, cls: type[_E]) -> list[_E]:
+        return [e for e in self.events if isinstance(e, cls)]
+
+    @property
+    def applied(self) -> list[CorrectionApplied]:
+        return self.of(CorrectionApplied)
+
+    @property
+    def proposed(self) -> list[CorrectionProposed]:
+        return self.of(CorrectionProposed)
+
+    @property
+    def outputs(self) -> list[HeadingOutput]:
+        return self.of(HeadingOutput)
+
+    def alarms(self) -> set[str]:
+        return {e.alarm for e in self.of(AlarmRaised)}
+
+
+def run_engine(log: Log, engine: Engine | None = None, tick_s: float = 1.0, **kw: Any) -> Run:
+    """Feed the typed twin of the log to an engine (ticking once per second), keep all events."""
+    eng = engine if engine is not None else Engine(**kw)
+    events: list[Event] = []
+    next_tick: float | None = None
+    for t, channel, value in typed_events(log):
+        if next_tick is None:
+            next_tick = t + tick_s
+        elif t >= next_tick:
+            events.extend(eng.tick(t))
+            next_tick = t + tick_s
+        events.extend(eng.feed(t, channel, value))  # type: ignore[arg-type]
+    return Run(eng, events)
+
+
+def truth_for(log: Log, t: float) -> Truth | None:
+    """The deployment the vehicle stands at, at time t (None while driving)."""
+    for tr in log.truth:
+        if tr.t_stop <= t < tr.t_leave:
+            return tr
+    return None

@@ -46,8 +46,9 @@ applied / confirmed / rejected, an alarm). No I/O, no clock: time is whatever th
 
 5. Staleness (mode E). The applied correction goes stale when the vehicle moves (a new
    deployment: windows, results and proposals are dropped and calibration starts afresh), when
-   the compass jumps while the vehicle stands (spread in a window), when new results disagree
-   with it, when it is older than ``max_correction_age_s`` since last verified, or when it was
+   the compass jumps while the vehicle stands (spread in a window), when one new result differs
+   from it by more than follow_threshold + result_tolerance (0.8°) or a new correction differs
+   by more than follow_threshold and waits for approval, when it is older than ``max_correction_age_s`` since last verified, or when it was
    restored after a restart. A confirmation makes it fresh again.
 
 Output mode: V when the last compass sample gave no valid true heading (or the compass has
@@ -1212,6 +1213,16 @@ class Engine:
         self._counts["results"] += 1
         self._last_result = result
         self._restart_window()  # windows never overlap
+        a = self._applied
+        if (
+            a is not None
+            and a.stale is None
+            and a.source == "satellite"
+            and a.deployment == self._deployment
+            and abs(_wrap180(value - a.value_deg))
+            > cfg.follow_threshold_deg + cfg.result_tolerance_deg
+        ):
+            a.stale = "disagrees"  # not verified any more: E until the next correction
         results = self._results
         results.append(result)
         need = cfg.results_required

@@ -1,0 +1,349 @@
+"""The procedure and the safety gates, on logs from the independent generator (tests/loggen.py).
+
+Each test states a field situation, runs the engine over the generated log and checks what an
+operator would see: the corrections applied (against the generator's truth), the alarms, the
+output mode, and that nothing is applied when it is unsafe.
+"""
+
+from __future__ import annotations
+
+import math
+from statistics import fmean
+
+import pytest
+from loggen import (
+    AcuTarget,
+    Deployment,
+    Log,
+    Run,
+    Scenario,
+    generate,
+    run_engine,
+    truth_for,
+)
+
+from app.engine import CorrectionConfirmed, Engine, EngineConfig, HeadingOutput
+from app.geodesy import wrap180
+from app.satellites import resolve
+
+SOKCHO = (38.2, 128.6)
+
+
+def _dev(a: float, b: float = 0.0, c: float = 0.0, d: float = 0.0, e: float = 0.0):
+    """Deviation curve δ(h) = A + B sin h + C cos h + D sin 2h + E cos 2h (compass error)."""
+
+    def f(h: float) -> float:
+        r = math.radians(h)
+        return a + b * math.sin(r) + c * math.cos(r) + d * math.sin(2 * r) + e * math.cos(2 * r)
+
+    return f
+
+
+def _site(i: int) -> tuple[float, float]:
+    return SOKCHO[0] + 0.004 * i, SOKCHO[1] + 0.003 * i  # about 500 m apart
+
+
+def _assert_each_deployment_corrected(log: Log, run: Run, tol: float = 0.1) -> None:
+    for tr in log.truth:
+        applied = [a for a in run.applied if tr.t_stop <= a.t < tr.t_leave]
+        assert applied, f"nothing applied at the deployment stopping at {tr.t_stop}"
+        for a in applied:
+            err = wrap180(a.value_deg - tr.correction_at(a.t))
+            assert abs(err) <= tol, f"applied {a.value_deg:.3f}, truth {tr.correction_deg:.3f}"
+
+
+def _mean_output_error(log: Log, run: Run, t_from: float, t_to: float) -> float:
+    errs = [
+        wrap180(o.heading_deg - truth_for(log, o.t).heading_deg)  # type: ignore[union-attr,operator]
+        for o in run.outputs
+        if t_from <= o.t < t_to and o.heading_deg is not None
+    ]
+    assert errs
+    return fmean(errs)
+
+
+def test_three_heading_field_check() -> None:
+    """The published field check: the truck parked at three headings with a heading-dependent
+    compass deviation; the corrected heading is right at every one."""
+    dev = _dev(1.5, 2.0, -1.0, 0.5, 0.3)
+    deps = [Deployment(*_site(i), heading_deg=h) for i, h in enumerate((30.0, 150.0, 270.0))]
+    log = generate(Scenario(deps, deviation=dev, seed=3))
+    run = run_engine(log)
+    _assert_each_deployment_corrected(log, run)
+    # the three truths differ by more than the tolerance: the engine followed each deployment
+    truths = sorted(tr.correction_deg for tr in log.truth)
+    assert truths[-1] - truths[0] > 2.0
+    assert len(run.applied) == 3
+    for tr in log.truth:
+        a = next(a for a in run.applied if tr.t_stop <= a.t < tr.t_leave)
+        assert abs(_mean_output_error(log, run, a.t, tr.t_leave)) <= 0.1
+        # a fixed target at a known true azimuth, measured relative to the bow
+        target_true = 75.0
+        rel = target_true - tr.heading_deg
+        outs = [o for o in run.outputs if a.t <= o.t < tr.t_leave]
+        assert all(o.mode == "A" for o in outs)
+        residual = fmean(wrap180(o.heading_deg + rel - target_true) for o in outs)  # type: ignore[operator]
+        assert abs(residual) <= 0.1
+    # while moving between sites the correction is stale (mode E)
+    for start, end in log.drives:
+        modes = {o.mode for o in run.outputs if start + 1 < o.t < end}
+        assert modes == {"E"}
+
+
+def test_hdg_with_variation_field() -> None:
+    """An HDG compass whose variation field is always there (the value it got from the GPS)."""
+    deps = [Deployment(*_site(0), heading_deg=200.0), Deployment(*_site(1), heading_deg=80.0)]
+    log = generate(Scenario(deps, compass_kind="HDG", deviation=_dev(-2.0, 1.0), seed=5))
+    run = run_engine(log)
+    # the engine uses the sentence's variation (-9.3); truth is relative to the WMM (-9.336)
+    for tr in log.truth:
+        a = next(a for a in run.applied if tr.t_stop <= a.t < tr.t_leave)
+        expected = tr.correction_deg - (tr.variation_field_deg - tr.declination_deg)  # type: ignore[operator]
+        assert abs(a.value_deg - expected) <= 0.1
+        assert abs(_mean_output_error(log, run, a.t, tr.t_leave)) <= 0.1
+    snap = run.engine.snapshot()
+    assert snap.compass["kind"] == "HDG"
+    assert snap.compass["variation_source"] == "sentence"
+    assert snap.compass["variation_deg"] == pytest.approx(-9.3)
+
+
+def test_hdg_variation_lifetime_never_flips_a_window() -> None:
+    """The compass's variation field appears for 5 s and is gone for 20 s (its variation
+    lifetime), and carries -8.5° where the model says -9.34°: the engine keeps one variation,
+    so the windows, the results and the corrected heading stay right."""
+    deps = [Deployment(*_site(0), heading_deg=120.0, duration_s=300.0)]
+    sc = Scenario(
+        deps, compass_kind="HDG", hdg_variation="flicker", variation_field_deg=-8.5, seed=7
+    )
+    log = generate(sc)
+    run = run_engine(log)
+    tr = log.truth[0]
+    assert len(run.applied) == 1  # no second correction, no "disturbed" alarm
+    assert "compass_disturbed" not in run.alarms()
+    confirmed = run.of(CorrectionConfirmed)
+    assert len(confirmed) >= 5
+    # every output after the correction is right, with the field present or absent
+    a = run.applied[0]
+    assert abs(_mean_output_error(log, run, a.t, tr.t_leave)) <= 0.1
+    assert run.engine.snapshot().compass["variation_source"] == "sentence"
+
+
+def test_hdm_without_variation_uses_the_world_magnetic_model() -> None:
+    deps = [Deployment(*_site(0), heading_deg=300.0)]
+    log = generate(Scenario(deps, compass_kind="HDM", deviation=_dev(1.0), seed=11))
+    run = run_engine(log)
+    _assert_each_deployment_corrected(log, run)
+    snap = run.engine.snapshot()
+    assert snap.compass["variation_source"] == "wmm"
+    assert snap.compass["variation_deg"] == pytest.approx(-9.34, abs=0.01)
+    assert 0.25 < snap.compass["variation_uncertainty_deg"] < 0.4
+
+
+def test_hdm_in_a_log_without_unix_time_takes_the_date_from_rmc() -> None:
+    deps = [Deployment(*_site(0), heading_deg=300.0)]
+    log = generate(Scenario(deps, compass_kind="HDM", deviation=_dev(1.0), t0=1000.0, seed=11))
+    run = run_engine(log)
+    _assert_each_deployment_corrected(log, run)
+
+
+def test_hdm_without_any_date_gives_no_valid_heading_until_one_is_configured() -> None:
+    deps = [Deployment(*_site(0), heading_deg=300.0)]
+    sc = Scenario(deps, compass_kind="HDM", deviation=_dev(1.0), t0=1000.0, gps_rmc=False)
+    log = generate(sc)
+    run = run_engine(log)
+    assert run.applied == [] and run.proposed == []
+    assert {o.mode for o in run.outputs} == {"V"}
+    assert run.engine.snapshot().gate_counts.get("no_variation", 0) > 0
+    run = run_engine(log, config=EngineConfig(wmm_date="2026-12-01"))
+    _assert_each_deployment_corrected(log, run)
+
+
+def test_compass_step_mid_deployment_is_recorrected_within_60_s() -> None:
+    """The radar powers up and the compass jumps by -8°: the engine re-corrects within 60 s
+    and raises "compass disturbed"."""
+    step_at = 95.0
+    deps = [
+        Deployment(*_site(0), heading_deg=45.0, duration_s=220.0, compass_steps=[(step_at, -8.0)])
+    ]
+    log = generate(Scenario(deps, deviation=_dev(2.0), seed=13))
+    run = run_engine(log)
+    tr = log.truth[0]
+    t_step = tr.t_stop + step_at
+    first = [a for a in run.applied if a.t < t_step]
+    after = [a for a in run.applied if a.t >= t_step]
+    assert len(first) == 1 and abs(first[0].value_deg - tr.correction_deg) <= 0.1
+    assert after, "never re-corrected"
+    assert after[0].t - t_step <= 60.0
+    assert abs(after[0].value_deg - tr.correction_at(after[0].t)) <= 0.1
+    assert after[0].previous_deg == first[0].value_deg
+    assert "compass_disturbed" in run.alarms()
+    # between the jump and the re-correction the output is flagged stale (E), not verified
+    assert {o.mode for o in run.outputs if t_step + 12.0 < o.t < after[0].t} == {"E"}
+    # the output is right again after the re-correction
+    assert abs(_mean_output_error(log, run, after[0].t, tr.t_leave)) <= 0.1
+
+
+def test_acu_on_a_wrong_satellite_by_id() -> None:
+    """The ACU locks onto Koreasat 6 (116°E) and says so by its id only."""
+    deps = [Deployment(*_site(0), heading_deg=10.0, acu=AcuTarget(116.0, "KS6", None))]
+    log = generate(Scenario(deps, seed=17))
+    run = run_engine(log)
+    assert run.applied == [] and run.proposed == []
+    assert "wrong_satellite" in run.alarms()
+    snap = run.engine.snapshot()
+    assert snap.gate == "wrong_satellite"
+    assert snap.gate_counts["wrong_satellite"] > 100
+    assert "KS6" in next(a["message"] for a in snap.alarms if a["alarm"] == "wrong_satellite")
+    # the same log against Koreasat 6 as the configured satellite is fine
+    run = run_engine(log, satellite=resolve("KS6"))
+    assert len(run.applied) == 1
+
+
+def test_acu_on_a_wrong_satellite_by_elevation_alone() -> None:
+    """The ACU reports neither id nor longitude, but its elevation is AsiaSat 9's (122°E):
+    2.4° above Koreasat 5's from Sokcho."""
+    deps = [Deployment(*_site(0), heading_deg=10.0, acu=AcuTarget(122.0, None, None))]
+    log = generate(Scenario(deps, seed=19))
+    run = run_engine(log)
+    assert run.applied == [] and run.proposed == []
+    assert "elevation_mismatch" in run.alarms()
+    assert run.engine.snapshot().gate == "elevation_mismatch"
+
+
+def test_lock_lost_while_tracking() -> None:
+    drops = [(26.0, 28.0), (39.5, 40.5), (51.0, 53.0), (66.0, 67.0), (79.0, 80.0)]
+    deps = [Deployment(*_site(0), heading_deg=250.0, duration_s=200.0, lock_drops=drops)]
+    log = generate(Scenario(deps, deviation=_dev(-4.0), seed=23))
+    run = run_engine(log)
+    _assert_each_deployment_corrected(log, run)
+    assert run.engine.snapshot().gate_counts["acu_not_locked"] >= 10
+    for a in run.applied:
+        assert a.inputs is not None
+        for r in a.inputs.results:
+            assert not [u for u in log.unlocked_times if r.t_start <= u <= r.t_end]
+    # the window filling when the first drop came was thrown away: the first result starts
+    # after it, and each window of the first correction lies between two drops
+    first = run.applied[0].inputs
+    assert first is not None
+    assert first.results[0].t_start >= log.truth[0].t_stop + 28.0
+
+
+def test_tracking_while_driving_applies_nothing_on_the_move() -> None:
+    deps = [Deployment(*_site(i), heading_deg=h) for i, h in enumerate((90.0, 180.0))]
+    log = generate(Scenario(deps, acu_tracks_while_driving=True, drive_s=60.0, seed=29))
+    run = run_engine(log)
+    start, end = log.drives[0]
+    settle = EngineConfig().settle_s
+    for ev in run.applied + run.proposed:
+        assert not (start <= ev.t < end + settle + 10.0), "a correction from a moving window"
+        assert ev.inputs is not None
+        for r in ev.inputs.results:
+            assert r.t_start >= end + settle or r.t_end < start
+    _assert_each_deployment_corrected(log, run)
+    counts = run.engine.snapshot().gate_counts
+    assert counts["moving_sog"] > 0
+    steps = {e.step for e in run.events if hasattr(e, "step")}
+    assert {"moving", "settling"} <= steps
+
+
+def test_gps_silent_while_the_acu_tracks() -> None:
+    """At the second site the GPS says nothing: no position, no correction."""
+    deps = [
+        Deployment(*_site(0), heading_deg=90.0),
+        Deployment(*_site(1), heading_deg=200.0, gps_silent=[(0.0, 1e9)]),
+    ]
+    log = generate(Scenario(deps, seed=31))
+    run = run_engine(log)
+    first, second = log.truth
+    assert [a for a in run.applied if first.t_stop <= a.t < first.t_leave]
+    assert not [a for a in run.applied + run.proposed if a.t >= second.t_stop]
+    assert "no_fix" in run.alarms()
+    snap = run.engine.snapshot()
+    assert snap.gate == "fix_stale"
+    assert snap.mode == "E"  # the first site's correction, stale since the vehicle moved
+    assert snap.applied is not None and snap.applied["stale_reason"] == "moved"
+
+
+def test_gps_never_there() -> None:
+    deps = [Deployment(*_site(0), heading_deg=90.0, gps_silent=[(0.0, 1e9)])]
+    run = run_engine(generate(Scenario(deps, seed=37)))
+    assert run.applied == [] and run.proposed == []
+    assert run.engine.snapshot().gate == "no_fix"
+
+
+def test_noisy_pointing_with_occasional_spikes() -> None:
+    deps = [Deployment(*_site(0), heading_deg=333.0, duration_s=240.0)]
+    sc = Scenario(
+        deps, pointing_noise_deg=0.06, spike_prob=0.07, spike_deg=1.5, deviation=_dev(5.0), seed=41
+    )
+    log = generate(sc)
+    run = run_engine(log)
+    _assert_each_deployment_corrected(log, run)
+    assert run.engine.snapshot().gate_counts["pointing_spread"] > 0
+    for ev in run.applied + run.of(CorrectionConfirmed):
+        for r in ev.inputs.results:  # type: ignore[union-attr]
+            assert r.pointing_spread_deg <= 0.3
+
+
+def test_pointing_too_noisy_never_gives_a_correction() -> None:
+    deps = [Deployment(*_site(0), heading_deg=333.0, duration_s=150.0)]
+    log = generate(Scenario(deps, pointing_noise_deg=0.6, seed=43))
+    run = run_engine(log)
+    assert run.applied == [] and run.proposed == []
+    assert run.engine.snapshot().gate_counts["pointing_spread"] > 50
+
+
+def test_a_correction_over_25_degrees_is_only_proposed_with_an_alarm() -> None:
+    deps = [Deployment(*_site(0), heading_deg=100.0)]
+    log = generate(Scenario(deps, deviation=_dev(-31.0), seed=47))
+    run = run_engine(log)
+    assert run.applied == []
+    assert run.proposed and run.proposed[0].reason == "correction_too_large"
+    assert abs(run.proposed[0].value_deg - 31.0) <= 0.1
+    assert "correction_too_large" in run.alarms()
+    assert {o.mode for o in run.outputs} == {"E"}
+
+
+def test_heading_output_on_every_compass_sample() -> None:
+    deps = [Deployment(*_site(0), heading_deg=100.0, duration_s=90.0)]
+    log = generate(Scenario(deps, seed=53))
+    run = run_engine(log)
+    n_compass = sum(1 for _, ch, v in log.records if ch == "compass" and v is not None)
+    outs = run.outputs
+    assert len(outs) == n_compass
+    a = run.applied[0]
+    before = [o for o in outs if o.t < a.t]
+    after = [o for o in outs if o.t > a.t]
+    assert all(o.correction_deg is None and o.heading_deg == o.heading_raw_deg for o in before)
+    assert all(o.mode == "E" for o in before)
+    assert all(o.mode == "A" and o.correction_id == a.id for o in after)
+    for o in after:
+        assert o.heading_deg == pytest.approx((o.heading_raw_deg + a.value_deg) % 360.0)  # type: ignore[operator]
+        assert o.uncertainty_deg is not None and 0.0 < o.uncertainty_deg < 0.5
+    assert before[0].uncertainty_deg is not None and before[0].uncertainty_deg >= 5.0
+
+
+def test_compass_silence_gives_mode_v_and_an_alarm() -> None:
+    deps = [Deployment(*_site(0), heading_deg=100.0, duration_s=90.0)]
+    log = generate(Scenario(deps, seed=59))
+    eng = Engine()
+    run = run_engine(log, engine=eng)
+    t_end = log.records[-1][0]
+    events = eng.tick(t_end + 5.0)
+    assert eng.snapshot().mode == "V"
+    assert eng.snapshot().heading_deg is None
+    assert any(getattr(e, "alarm", None) == "compass_lost" for e in events)
+    assert run.applied  # it had a correction; it is kept for when the compass comes back
+    out = eng.feed(t_end + 6.0, "compass", next(v for _, ch, v in log.records if ch == "compass"))  # type: ignore[arg-type]
+    assert isinstance(out[-1], HeadingOutput) and out[-1].mode == "A"
+
+
+def test_correction_goes_stale_when_not_verified_for_too_long() -> None:
+    deps = [Deployment(*_site(0), heading_deg=100.0, duration_s=200.0, lock_drops=[(60.0, 1e9)])]
+    log = generate(Scenario(deps, seed=61))
+    run = run_engine(log, config=EngineConfig(max_correction_age_s=60.0))
+    a = run.applied[0]
+    assert {o.mode for o in run.outputs if a.t < o.t < a.t + 55.0} == {"A"}
+    assert {o.mode for o in run.outputs if o.t > a.t + 61.0} == {"E"}
+    snap = run.engine.snapshot()
+    assert snap.applied is not None and snap.applied["stale_reason"] == "aged"
