@@ -49,9 +49,6 @@ from app.store.rows import (
     AuditEntry,
     DeviationSample,
     Proposal,
-    ProposalStatus,
-    Role,
-    Scope,
     Setting,
     Token,
     User,
@@ -425,7 +422,7 @@ class Store:
         *,
         t: float,
         value_deg: float,
-        status: ProposalStatus = "proposed",
+        status: str = "proposed",
         reason: str | None = None,
         ref_az_deg: float | None = None,
         pointing_az_deg: float | None = None,
@@ -522,7 +519,7 @@ class Store:
         self,
         proposal_id: int,
         *,
-        status: ProposalStatus,
+        status: str,
         by: str,
         reason: str | None = None,
         at: float | None = None,
@@ -567,7 +564,7 @@ class Store:
 
     def _proposal_where(
         self,
-        status: ProposalStatus | Sequence[ProposalStatus] | None,
+        status: str | Sequence[str] | None,
         since_t: float | None,
         until_t: float | None,
         deployment_id: str | None,
@@ -587,7 +584,7 @@ class Store:
     def list_proposals(
         self,
         *,
-        status: ProposalStatus | Sequence[ProposalStatus] | None = None,
+        status: str | Sequence[str] | None = None,
         since_t: float | None = None,
         until_t: float | None = None,
         deployment_id: str | None = None,
@@ -610,7 +607,7 @@ class Store:
     def count_proposals(
         self,
         *,
-        status: ProposalStatus | Sequence[ProposalStatus] | None = None,
+        status: str | Sequence[str] | None = None,
         since_t: float | None = None,
         until_t: float | None = None,
         deployment_id: str | None = None,
@@ -820,7 +817,7 @@ class Store:
 
     # ---------------------------------------------------------------- users
 
-    def add_user(self, name: str, role: Role, password: str, *, by: str) -> User:
+    def add_user(self, name: str, role: str, password: str, *, by: str) -> User:
         """Create a user (argon2id hash). `conflict` if the name exists (case-insensitive);
         `invalid` for a bad role or a password the policy refuses."""
         _need("name", name)
@@ -878,7 +875,7 @@ class Store:
             if others == 0:
                 raise StoreError(f"user {r['name']!r} is the last enabled admin", "conflict")
 
-    def set_role(self, name: str, role: Role, *, by: str) -> User:
+    def set_role(self, name: str, role: str, *, by: str) -> User:
         """Change a user's role; refuses (`conflict`) to demote the last enabled admin."""
         _need("by", by)
         if role not in auth.ROLES:
@@ -962,7 +959,7 @@ class Store:
 
     # ---------------------------------------------------------------- tokens
 
-    def create_token(self, *, scope: Scope, name: str, by: str) -> tuple[Token, str]:
+    def create_token(self, *, scope: str, name: str, by: str) -> tuple[Token, str]:
         """A new API token: (its record, the plaintext). The plaintext is not kept — only its
         SHA-256 — so this is the one time it can be shown."""
         _need("name", name)
