@@ -381,6 +381,54 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 
 # --------------------------------------------------------------------------------------------
+# record
+
+
+def _add_record(sub: Any) -> None:
+    p = sub.add_parser(
+        "record",
+        help="record what the configured sources receive, as a recorded log",
+        description="Run the [[sources]] of a configuration and write every line they receive "
+        "as '<t> <channel> <sentence>' (the format replay reads), flushed line by line, until "
+        "--duration seconds pass or Ctrl-C.",
+    )
+    p.add_argument("--config", required=True, help="TOML configuration file")
+    p.add_argument("--out", required=True, metavar="LOG", help="log file to write (replaced)")
+    p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S s")
+    p.set_defaults(func=_cmd_record)
+
+
+def _cmd_record(args: argparse.Namespace) -> int:
+    import asyncio
+    import math
+
+    from app.config import ConfigError, load_config
+    from app.devices.record import record
+
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise UsageError("satcompass record: --duration must be a positive number")
+    try:
+        cfg = load_config(args.config)
+    except ConfigError as e:
+        raise UsageError(f"satcompass record: {e}") from None
+    if not cfg.sources:
+        raise UsageError(f"satcompass record: {args.config} configures no [[sources]]")
+    try:
+        out = open(args.out, "w", encoding="utf-8")  # noqa: SIM115 - closed below
+    except OSError as e:
+        print(f"satcompass record: {args.out}: {e.strerror or e}", file=sys.stderr)
+        return 1
+    with out:
+        writer = asyncio.run(record(cfg, out, args.duration))
+    per_source = ", ".join(f"{k} {v}" for k, v in sorted(writer.written.items())) or "nothing"
+    print(
+        f"satcompass record: {sum(writer.written.values())} lines ({per_source}) -> {args.out}",
+        file=sys.stderr,
+    )
+    return 0
+
+
+# --------------------------------------------------------------------------------------------
 # replay
 
 
@@ -461,6 +509,7 @@ _COMMANDS: tuple[Callable[[Any], None], ...] = (
     _add_user,
     _add_token,
     _add_simulate,
+    _add_record,
     _add_replay,
 )
 

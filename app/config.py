@@ -1,0 +1,490 @@
+"""Configuration: one TOML file, overridden by ``SATCOMPASS_*`` environment variables.
+
+``load_config(path)`` reads the file (or nothing: every key has a default), applies the
+environment (``SATCOMPASS_SERVER__PORT=9000``, ``SATCOMPASS_SATELLITE__NAME=KS6``,
+``SATCOMPASS_ENGINE__WINDOW_S=12``; lists such as ``SATCOMPASS_SOURCES`` only as a whole JSON
+value) and validates everything up front. A bad configuration is one :class:`ConfigError`
+whose message is a single line naming the key, e.g.
+``sources[1].baudrate: 4801 is not a standard baud rate (...)`` (indices count from 0).
+
+The annotated reference is ``docs/configuration.md``; ``docs/example.toml`` is a complete file.
+``[engine]`` is an open table handed to the engine unchanged (it validates its own keys).
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import json
+import os
+import re
+import tomllib
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic_settings import (
+    BaseSettings,
+    EnvSettingsSource,
+    PydanticBaseSettingsSource,
+    SettingsConfigDict,
+    SettingsError,
+)
+
+from app.satellites import Satellite, resolve
+
+ENV_PREFIX = "SATCOMPASS_"
+
+Role = Literal["compass", "gps", "acu"]
+Port = Annotated[int, Field(ge=0, le=65535)]
+STANDARD_BAUDRATES = (
+    300, 600, 1200, 2400, 4800, 9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600,
+)  # fmt: skip
+WRITABLE_KINDS = ("serial", "tcp", "tcp-server", "udp", "seatel")
+
+
+class ConfigError(Exception):
+    """A configuration that cannot be used; the message is one line naming the key."""
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+_NAME = r"^[A-Za-z0-9][A-Za-z0-9_.\-]{0,39}$"
+
+
+def _check_baudrate(v: int) -> int:
+    if v not in STANDARD_BAUDRATES:
+        raise ValueError(
+            f"{v} is not a standard baud rate ({', '.join(map(str, STANDARD_BAUDRATES))})"
+        )
+    return v
+
+
+def _check_stopbits(v: float) -> float:
+    if v not in (1, 1.5, 2):
+        raise ValueError(f"{v:g} stop bits: must be 1, 1.5 or 2")
+    return v
+
+
+# -------------------------------------------------------------------------------------------------
+# sections
+
+
+class ServerConfig(_Model):
+    host: str = "127.0.0.1"
+    port: Port = 8000
+
+
+class StoreConfig(_Model):
+    db: str = "var/satcompass.db"
+
+
+class SatelliteConfig(_Model):
+    name: str = "Koreasat 5"  # a catalog name or id, or a longitude ("116.0", "116E", 116.0)
+
+    @field_validator("name", mode="before")
+    @classmethod
+    def _name(cls, v: object) -> object:
+        if isinstance(v, int | float) and not isinstance(v, bool):
+            v = repr(float(v))
+        if isinstance(v, str):
+            resolve(v)  # raises ValueError naming what was not understood
+        return v
+
+    @property
+    def satellite(self) -> Satellite:
+        return resolve(self.name)
+
+
+# -------------------------------------------------------------------------------------------------
+# sources
+
+
+class _SourceBase(_Model):
+    name: str = Field(pattern=_NAME)
+    role: Role
+    allow_no_checksum: bool = False
+    max_len: int = Field(82, ge=16, le=4096)
+    no_data_timeout_s: float = Field(10.0, ge=0, le=3600)  # 0 = never recycle a silent link
+
+
+class _SerialParams(_Model):
+    baudrate: int = 4800
+    bytesize: Literal[5, 6, 7, 8] = 8
+    parity: Literal["N", "E", "O", "M", "S"] = "N"
+    stopbits: float = 1
+
+    @field_validator("baudrate")
+    @classmethod
+    def _baud(cls, v: int) -> int:
+        return _check_baudrate(v)
+
+    @field_validator("stopbits")
+    @classmethod
+    def _stop(cls, v: float) -> float:
+        return _check_stopbits(v)
+
+
+class SerialSourceConfig(_SourceBase, _SerialParams):
+    kind: Literal["serial"]
+    device: str = Field(min_length=1)
+    rtscts: bool = False
+    xonxoff: bool = False
+
+
+class TcpSourceConfig(_SourceBase):
+    kind: Literal["tcp"]
+    host: str = Field(min_length=1)
+    port: Port
+
+
+class TcpServerSourceConfig(_SourceBase):
+    kind: Literal["tcp-server"]
+    host: str = "0.0.0.0"
+    port: Port
+    max_peers: int = Field(8, ge=1, le=64)
+
+
+def _host_port(v: str) -> tuple[str, int]:
+    host, sep, port = v.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) <= 65535:
+        raise ValueError(f"{v!r} is not host:port")
+    return host, int(port)
+
+
+class UdpSourceConfig(_SourceBase):
+    kind: Literal["udp"]
+    port: Port
+    host: str = "0.0.0.0"  # bind address (unicast)
+    group: str | None = None  # IPv4 multicast group to join
+    interface: str = "0.0.0.0"  # interface address for the multicast membership
+    reply_to: str | None = None  # host:port for writes; default: the last sender
+
+    @field_validator("group")
+    @classmethod
+    def _group(cls, v: str | None) -> str | None:
+        if v is not None:
+            try:
+                ok = ipaddress.IPv4Address(v).is_multicast
+            except ValueError:
+                ok = False
+            if not ok:
+                raise ValueError(f"{v!r} is not an IPv4 multicast address (224.0.0.0/4)")
+        return v
+
+    @field_validator("interface")
+    @classmethod
+    def _interface(cls, v: str) -> str:
+        try:
+            ipaddress.IPv4Address(v)
+        except ValueError:
+            raise ValueError(f"{v!r} is not an IPv4 interface address") from None
+        return v
+
+    @field_validator("reply_to")
+    @classmethod
+    def _reply_to(cls, v: str | None) -> str | None:
+        if v is not None:
+            _host_port(v)
+        return v
+
+    @property
+    def reply_address(self) -> tuple[str, int] | None:
+        return None if self.reply_to is None else _host_port(self.reply_to)
+
+
+class GpsdSourceConfig(_SourceBase):
+    kind: Literal["gpsd"]
+    host: str = "127.0.0.1"
+    port: Port = 2947
+    device: str | None = None  # watch only this gpsd device (its path)
+
+    @field_validator("role")
+    @classmethod
+    def _role(cls, v: Role) -> Role:
+        if v == "acu":
+            raise ValueError("a gpsd source gives positions (gps) or headings (compass), not acu")
+        return v
+
+
+class LogSourceConfig(_SourceBase):
+    kind: Literal["log"]
+    role: Role | None = None  # type: ignore[assignment]  # None: play every channel
+    path: str = Field(min_length=1)
+    speed: float = Field(1.0, gt=0, le=10000)
+    loop: bool = False
+
+
+class SeaTelSourceConfig(_SourceBase, _SerialParams):
+    kind: Literal["seatel"]
+    role: Role = "acu"
+    device: str | None = None
+    host: str | None = None
+    port: Port | None = None
+    baudrate: int = 9600
+    poll_hz: float = Field(1.0, gt=0, le=10)
+    reply_timeout_s: float = Field(0.5, gt=0, le=10)
+    lock_threshold: float  # signal level at or above which the antenna counts as locked
+
+    @field_validator("role")
+    @classmethod
+    def _role(cls, v: Role) -> Role:
+        if v != "acu":
+            raise ValueError("a seatel source is an acu")
+        return v
+
+    @model_validator(mode="after")
+    def _where(self) -> SeaTelSourceConfig:
+        if (self.device is None) == (self.host is None or self.port is None):
+            raise ValueError("give either device (serial), or host and port (TCP)")
+        return self
+
+
+SourceConfig = Annotated[
+    SerialSourceConfig
+    | TcpSourceConfig
+    | TcpServerSourceConfig
+    | UdpSourceConfig
+    | GpsdSourceConfig
+    | LogSourceConfig
+    | SeaTelSourceConfig,
+    Field(discriminator="kind"),
+]
+SOURCE_KINDS = ("serial", "tcp", "tcp-server", "udp", "gpsd", "log", "seatel")
+
+
+# -------------------------------------------------------------------------------------------------
+# outputs
+
+HeadingSentence = Literal["HDT", "THS"]
+PassThrough = Literal["GGA", "RMC", "VTG", "GNS", "GLL"]
+
+
+def _both_headings() -> list[HeadingSentence]:
+    return ["HDT", "THS"]
+
+
+class OutputConfig(_Model):
+    """One consumer of the corrected heading."""
+
+    name: str = Field(pattern=_NAME)
+    kind: Literal["serial", "udp", "tcp-server"] | None = None
+    to_acu: str | None = None  # instead of kind: write back over the source of this name
+    device: str | None = None  # serial
+    baudrate: int = 4800
+    bytesize: Literal[5, 6, 7, 8] = 8
+    parity: Literal["N", "E", "O", "M", "S"] = "N"
+    stopbits: float = 1
+    host: str | None = None  # udp: destination; tcp-server: bind address
+    port: Port | None = None
+    rate_hz: float = Field(10.0, gt=0, le=50)
+    talker: str = Field("HE", pattern=r"^[A-Z]{2}$")
+    sentences: list[HeadingSentence] = Field(default_factory=_both_headings)
+    pass_through: list[PassThrough] = Field(default_factory=list)
+    decimals: Literal[1, 2] = 2
+
+    @field_validator("baudrate")
+    @classmethod
+    def _baud(cls, v: int) -> int:
+        return _check_baudrate(v)
+
+    @field_validator("stopbits")
+    @classmethod
+    def _stop(cls, v: float) -> float:
+        return _check_stopbits(v)
+
+    @field_validator("sentences", "pass_through")
+    @classmethod
+    def _unique(cls, v: list[str]) -> list[str]:
+        if len(set(v)) != len(v):
+            raise ValueError("lists a sentence twice")
+        return v
+
+    @model_validator(mode="after")
+    def _kind_fields(self) -> OutputConfig:
+        if self.to_acu is not None:
+            if self.kind is not None:
+                raise ValueError("give either kind or to_acu, not both")
+            return self
+        if self.kind is None:
+            raise ValueError("needs a kind (serial, udp, tcp-server) or to_acu")
+        if self.kind == "serial" and not self.device:
+            raise ValueError("a serial output needs device")
+        if self.kind == "udp" and (not self.host or not self.port):
+            raise ValueError("a udp output needs host and port (the destination)")
+        if self.kind == "tcp-server" and self.port is None:
+            raise ValueError("a tcp-server output needs port")
+        if not self.sentences and not self.pass_through:
+            raise ValueError("sends nothing: sentences and pass_through are both empty")
+        return self
+
+
+# -------------------------------------------------------------------------------------------------
+# the whole configuration
+
+EngineValue = bool | int | float | str
+
+
+class Config(BaseSettings):
+    model_config = SettingsConfigDict(
+        env_prefix=ENV_PREFIX,
+        env_nested_delimiter="__",
+        extra="forbid",
+        frozen=True,
+    )
+
+    method: Literal["look", "geodesic", "vincenty", "sphere"] = "look"
+    approval: Literal["auto", "manual"] = "auto"
+    server: ServerConfig = Field(default_factory=ServerConfig)
+    store: StoreConfig = Field(default_factory=StoreConfig)
+    satellite: SatelliteConfig = Field(default_factory=SatelliteConfig)
+    engine: dict[str, EngineValue] = Field(default_factory=dict)
+    sources: list[SourceConfig] = Field(default_factory=list)
+    outputs: list[OutputConfig] = Field(default_factory=list)
+
+    @classmethod
+    def settings_customise_sources(
+        cls,
+        settings_cls: type[BaseSettings],
+        init_settings: PydanticBaseSettingsSource,
+        env_settings: PydanticBaseSettingsSource,
+        dotenv_settings: PydanticBaseSettingsSource,
+        file_secret_settings: PydanticBaseSettingsSource,
+    ) -> tuple[PydanticBaseSettingsSource, ...]:
+        # the environment overrides the file (passed as init values); nothing else is read
+        return (_EnvSource(settings_cls), init_settings)
+
+    @model_validator(mode="after")
+    def _references(self) -> Config:
+        _check_names("sources", [s.name for s in self.sources])
+        _check_names("outputs", [o.name for o in self.outputs])
+        by_name = {s.name: s for s in self.sources}
+        for i, o in enumerate(self.outputs):
+            if o.to_acu is None:
+                continue
+            src = by_name.get(o.to_acu)
+            if src is None:
+                raise ValueError(f"outputs[{i}].to_acu: no source named {o.to_acu!r}")
+            if src.kind not in WRITABLE_KINDS:
+                raise ValueError(
+                    f"outputs[{i}].to_acu: source {o.to_acu!r} ({src.kind}) cannot be written to"
+                )
+            if src.role != "acu":
+                raise ValueError(
+                    f"outputs[{i}].to_acu: source {o.to_acu!r} has role {src.role}, not acu"
+                )
+        return self
+
+    def source(self, name: str) -> SourceConfig:
+        for s in self.sources:
+            if s.name == name:
+                return s
+        raise KeyError(name)
+
+
+def _check_names(section: str, names: list[str]) -> None:
+    seen: set[str] = set()
+    for i, n in enumerate(names):
+        if n in seen:
+            raise ValueError(f"{section}[{i}].name: {n!r} is used twice")
+        seen.add(n)
+
+
+def _scalar(v: object) -> object:
+    """An environment value for the open [engine] table: JSON numbers/booleans become values."""
+    if isinstance(v, str):
+        try:
+            j = json.loads(v)
+        except ValueError:
+            return v
+        if isinstance(j, bool | int | float):
+            return j
+    return v
+
+
+class _EnvSource(EnvSettingsSource):
+    def __call__(self) -> dict[str, Any]:
+        data = super().__call__()
+        engine = data.get("engine")
+        if isinstance(engine, dict):
+            data["engine"] = {k: _scalar(v) for k, v in engine.items()}
+        return data
+
+
+# -------------------------------------------------------------------------------------------------
+# loading
+
+
+def load_config(path: str | os.PathLike[str] | None) -> Config:
+    """The configuration from ``path`` (TOML; None: defaults only) and the environment.
+    Raises :class:`ConfigError` with a one-line message on any problem."""
+    data: dict[str, Any] = {}
+    if path is not None:
+        try:
+            with open(path, "rb") as f:
+                data = tomllib.load(f)
+        except FileNotFoundError:
+            raise ConfigError(f"{os.fspath(path)}: no such file") from None
+        except OSError as e:
+            raise ConfigError(f"{os.fspath(path)}: {e.strerror or e}") from None
+        except tomllib.TOMLDecodeError as e:
+            raise ConfigError(f"{os.fspath(path)}: not valid TOML: {e}") from None
+    try:
+        return Config(**data)
+    except ValidationError as e:
+        raise ConfigError(format_errors(e)) from None
+    except SettingsError as e:  # e.g. a SATCOMPASS_* list value that is not JSON
+        raise ConfigError(f"environment: {str(e).splitlines()[0]}") from None
+
+
+def format_errors(e: ValidationError) -> str:
+    """pydantic errors -> one line: ``key.path: message; other.key: message``."""
+    out = []
+    for err in e.errors(include_url=False):
+        raw_loc = err["loc"]
+        if raw_loc and raw_loc[0] == "engine" and raw_loc[-1] in ("bool", "int", "float", "str"):
+            out.append(f"{_loc(raw_loc[:-1])}: must be a number, a string or a boolean")
+            continue
+        loc = _loc(raw_loc)
+        msg = _message(err)
+        if err["type"] in ("union_tag_invalid", "union_tag_not_found"):
+            loc += ".kind"
+        out.append(f"{loc}: {msg}" if loc else msg)
+    return "; ".join(dict.fromkeys(out))
+
+
+def _loc(loc: tuple[int | str, ...]) -> str:
+    parts: list[str] = []
+    for i, item in enumerate(loc):
+        if isinstance(item, int):
+            parts.append(f"[{item}]")
+        elif (
+            i >= 2
+            and loc[i - 2] == "sources"
+            and isinstance(loc[i - 1], int)
+            and item in SOURCE_KINDS
+        ):
+            continue  # the discriminator tag pydantic inserts
+        else:
+            parts.append(("." if parts else "") + str(item))
+    return "".join(parts)
+
+
+def _message(err: Any) -> str:
+    kind = err["type"]
+    msg = str(err["msg"])
+    ctx = err.get("ctx") or {}
+    if kind in ("union_tag_invalid", "union_tag_not_found"):
+        tag = ctx.get("tag")
+        got = f"{tag!r} is" if tag is not None else "required; it is"
+        return f"{got} not one of {', '.join(SOURCE_KINDS)}"
+    if kind == "missing":
+        return "required"
+    if kind == "extra_forbidden":
+        return "unknown key"
+    msg = re.sub(r"^(Value|Assertion) error, ", "", msg)
+    if kind not in ("value_error", "assertion_error") and "input" in err:
+        shown = repr(err["input"])
+        if len(shown) <= 40 and not isinstance(err["input"], dict | list):
+            msg = f"{msg} (got {shown})"
+    return msg.splitlines()[0]

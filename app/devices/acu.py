@@ -1,0 +1,161 @@
+"""Poll-based ACU sources: an ACU that answers requests instead of streaming ``$PSATS``.
+
+The protocol itself (what to send, how to read the replies) is a sans-I/O class in its own
+module (``acu_seatel.py`` for Sea Tel DAC); adding another ACU is one module plus one line in
+:data:`POLL_PROTOCOLS`. :class:`PollSource` runs any of them over a serial port or a TCP
+connection: each poll cycle sends the protocol's requests one at a time (waiting for a reply,
+at most ``reply_timeout_s``), turns each completed status into a ``$PSATS`` line (so it records
+and replays like an NMEA ACU), and sends the corrected heading with the protocol's own command.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+from typing import Any, ClassVar, Protocol
+
+from app.devices.acu_seatel import AcuReply, SeaTelDac
+from app.devices.base import Link, Role, Sink, Source
+from app.devices.serial_port import Parity, open_serial, wait_for_node
+from app.devices.tcp import open_tcp
+from app.nmea.build import psats
+from app.nmea.parse import parse
+
+
+class PollProtocol(Protocol):
+    """What a poll-based ACU protocol module provides (sans-I/O)."""
+
+    name: ClassVar[str]
+    default_baudrate: ClassVar[int]
+
+    def poll_requests(self) -> list[bytes]: ...
+
+    def feed(self, data: bytes) -> list[AcuReply]: ...
+
+    def heading_command(self, heading_deg: float) -> bytes: ...
+
+
+POLL_PROTOCOLS: dict[str, type[SeaTelDac]] = {SeaTelDac.name: SeaTelDac}
+"""Protocol name (the source ``kind`` in the configuration) -> protocol class."""
+
+
+class PollSource(Source):
+    """An ACU polled over a serial port (``device``) or TCP (``host``/``port``)."""
+
+    def __init__(
+        self,
+        name: str,
+        role: Role | None,
+        sink: Sink,
+        *,
+        protocol: PollProtocol,
+        device: str | None = None,
+        host: str | None = None,
+        port: int | None = None,
+        baudrate: int | None = None,
+        bytesize: int = 8,
+        parity: Parity = "N",
+        stopbits: float = 1,
+        poll_hz: float = 1.0,
+        reply_timeout_s: float = 0.5,
+        **kw: Any,
+    ) -> None:
+        super().__init__(name, role, sink, **kw)
+        if (device is None) == (host is None or port is None):
+            raise ValueError("a poll source needs either device, or host and port")
+        if not poll_hz > 0:
+            raise ValueError(f"poll_hz {poll_hz!r} must be > 0")
+        self.kind = protocol.name
+        self._health.kind = protocol.name
+        self.protocol = protocol
+        self.device = device
+        self.host = host
+        self.port = port
+        self.serial_kw: dict[str, Any] = {
+            "baudrate": baudrate or protocol.default_baudrate,
+            "bytesize": bytesize,
+            "parity": parity,
+            "stopbits": stopbits,
+        }
+        self.poll_hz = poll_hz
+        self.reply_timeout_s = reply_timeout_s
+        self.replies = 0
+        self._reply = asyncio.Event()
+        where = device if device is not None else f"{host}:{port}"
+        self._health.detail.update({"address": where, "poll_hz": poll_hz, "replies": 0})
+
+    async def _open(self) -> Link:
+        if self.device is not None:
+            return await open_serial(self.device, **self.serial_kw)
+        assert self.host is not None and self.port is not None
+        return await open_tcp(self.host, self.port)
+
+    async def _wait_retry(self, delay: float) -> None:
+        if self.device is not None:
+            await wait_for_node(self.device, delay)
+        else:
+            await asyncio.sleep(delay)
+
+    async def _session(self, link: Link) -> None:
+        pump = asyncio.ensure_future(link.pump(self._on_bytes, self.no_data_timeout_s))
+        poll = asyncio.ensure_future(self._poll(link))
+        try:
+            done, _ = await asyncio.wait({pump, poll}, return_when=asyncio.FIRST_COMPLETED)
+        finally:
+            for t in (pump, poll):
+                t.cancel()
+            await asyncio.gather(pump, poll, return_exceptions=True)
+        for t in done:
+            t.result()  # re-raise what ended the session
+
+    async def _poll(self, link: Link) -> None:
+        loop = asyncio.get_running_loop()
+        period = 1.0 / self.poll_hz
+        next_cycle = loop.time()
+        while True:
+            for request in self.protocol.poll_requests():
+                self._reply.clear()
+                await link.write(request)
+                self._health.bytes_out += len(request)
+                with contextlib.suppress(TimeoutError):
+                    async with asyncio.timeout(self.reply_timeout_s):
+                        await self._reply.wait()
+            next_cycle += period
+            delay = next_cycle - loop.time()
+            if delay < 0:  # fell behind (slow replies): do not try to catch up
+                next_cycle = loop.time()
+                delay = 0
+            await asyncio.sleep(delay)
+
+    def _on_data(self, data: bytes, key: str) -> None:
+        for reply in self.protocol.feed(data):
+            self.replies += 1
+            self._reply.set()
+            if reply.reject is not None:
+                h = self._health
+                h.rejected[reply.reject] = h.rejected.get(reply.reject, 0) + 1
+            elif reply.status is not None:
+                try:
+                    line = psats(reply.status)
+                except ValueError as e:
+                    h = self._health
+                    h.rejected["seatel.value"] = h.rejected.get("seatel.value", 0) + 1
+                    h.error(f"status not representable: {e}")
+                    continue
+                self._deliver(line, parse(line))
+        self._health.detail["replies"] = self.replies
+
+    async def write_heading(self, heading_deg: float, nmea: bytes) -> bool:
+        """Send the heading with the ACU's own command (e.g. Sea Tel ``Baaaa``), not NMEA."""
+        return await self.write(self.protocol.heading_command(heading_deg))
+
+
+def make_poll_protocol(kind: str, **options: Any) -> PollProtocol:
+    """Instantiate the protocol registered under ``kind`` with its options."""
+    try:
+        cls = POLL_PROTOCOLS[kind]
+    except KeyError:
+        raise ValueError(
+            f"no poll protocol {kind!r} (known: {', '.join(POLL_PROTOCOLS)})"
+        ) from None
+    return cls(**options)
