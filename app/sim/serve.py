@@ -31,6 +31,7 @@ import contextlib
 import logging
 import os
 import select
+import socket
 import tty
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
@@ -42,7 +43,8 @@ from app.sim.simulator import ROLES, Line, Simulator, TruthSample
 
 log = logging.getLogger("satcompass.sim")
 
-_TCP_BACKLOG_LIMIT = 64 * 1024
+_TCP_BACKLOG_LIMIT = 64 * 1024  # bytes queued for a client beyond the kernel's buffer
+_TCP_SNDBUF = 16 * 1024
 _FED_HEADING_HOLD_S = 5.0
 
 
@@ -146,6 +148,10 @@ class SimulatorServer:
         task = asyncio.current_task()
         if task is not None:
             self._tasks.add(task)
+        sock = writer.get_extra_info("socket")
+        if sock is not None:  # a small kernel buffer: a client that stops reading shows soon
+            with contextlib.suppress(OSError):
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, _TCP_SNDBUF)
         self._clients[role].add(writer)
         self.counters.connections[role] += 1
         framer = Framer()
@@ -160,7 +166,7 @@ class SimulatorServer:
         finally:
             self._clients[role].discard(writer)
             writer.close()
-            with contextlib.suppress(Exception):
+            with contextlib.suppress(Exception, asyncio.CancelledError):
                 await writer.wait_closed()
             if task is not None:
                 self._tasks.discard(task)
@@ -224,7 +230,7 @@ class SimulatorServer:
                 if w.transport.get_write_buffer_size() > _TCP_BACKLOG_LIMIT:
                     log.warning("simulator: %s client not reading, dropped", role)
                     self.counters.dropped[role] += len(chunks)
-                    w.close()
+                    w.transport.abort()  # discard its backlog: closing would wait to flush it
                     self._clients[role].discard(w)
                     continue
                 w.write(data)
@@ -266,7 +272,7 @@ class SimulatorServer:
             server.close()
         for clients in self._clients.values():
             for w in clients:
-                w.close()
+                w.transport.abort()
         if self._tasks:  # closed writers end their readers; give them a moment
             _, pending = await asyncio.wait(set(self._tasks), timeout=1.0)
             for t in pending:
