@@ -1,0 +1,78 @@
+"""Properties of the procedure, checked with hypothesis on bounded generated logs."""
+
+from __future__ import annotations
+
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from loggen import Deployment, Scenario, generate, run_engine
+
+from app.engine import CorrectionApplied, CorrectionConfirmed, CorrectionProposed
+from app.geodesy import wrap180
+
+_SETTINGS = settings(
+    max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True
+)
+
+
+def _scenario(heading: float, seed: int, deviation: float, **kw: object) -> Scenario:
+    deps = [Deployment(38.2, 128.6, heading_deg=heading, duration_s=90.0, **kw)]  # type: ignore[arg-type]
+    return Scenario(deps, deviation=lambda h: deviation, seed=seed, round_values=False)
+
+
+@_SETTINGS
+@given(
+    heading=st.floats(0.0, 359.9),
+    shift=st.floats(-720.0, 720.0).filter(lambda c: abs(c) > 1e-3),
+    deviation=st.floats(-20.0, 20.0),
+    seed=st.integers(0, 10_000),
+)
+def test_adding_a_constant_to_the_true_heading_changes_nothing_but_the_heading(
+    heading: float, shift: float, deviation: float, seed: int
+) -> None:
+    a = run_engine(generate(_scenario(heading, seed, deviation)))
+    b = run_engine(generate(_scenario((heading + shift) % 360.0, seed, deviation)))
+    kinds_a = [type(e).__name__ for e in a.events]
+    kinds_b = [type(e).__name__ for e in b.events]
+    assert kinds_a == kinds_b  # the same events, at the same times
+    assert [e.t for e in a.events] == [e.t for e in b.events]
+    assert a.applied, "the scenario should calibrate"
+    for x, y in zip(a.applied, b.applied, strict=True):
+        assert abs(x.value_deg - y.value_deg) < 1e-6
+        assert abs(x.value_deg + deviation) < 0.1
+    for x, y in zip(a.outputs, b.outputs, strict=True):
+        assert x.mode == y.mode
+        assert (x.correction_deg is None) == (y.correction_deg is None)
+        if x.heading_deg is not None and y.heading_deg is not None:
+            assert abs(wrap180(y.heading_deg - x.heading_deg - shift)) < 1e-6
+    sa, sb = a.engine.snapshot(), b.engine.snapshot()
+    assert sa.gate_counts == sb.gate_counts and sa.step == sb.step
+
+
+_drop = st.tuples(st.floats(15.0, 85.0), st.floats(0.5, 6.0)).map(lambda p: (p[0], p[0] + p[1]))
+
+
+@_SETTINGS
+@given(
+    drops=st.lists(_drop, min_size=1, max_size=6),
+    lock_at=st.floats(15.0, 40.0),
+    seed=st.integers(0, 10_000),
+)
+def test_no_correction_ever_comes_from_a_window_holding_an_unlocked_sample(
+    drops: list[tuple[float, float]], lock_at: float, seed: int
+) -> None:
+    sc = _scenario(77.0, seed, 4.0, acu_track_at=12.0, acu_lock_at=lock_at, lock_drops=drops)
+    sc.round_values = True
+    log = generate(sc)
+    run = run_engine(log)
+    unlocked = log.unlocked_times
+    assert unlocked
+    used = [
+        e
+        for e in run.events
+        if isinstance(e, CorrectionApplied | CorrectionProposed | CorrectionConfirmed)
+    ]
+    for ev in used:
+        assert ev.inputs is not None
+        for r in ev.inputs.results:
+            inside = [u for u in unlocked if r.t_start <= u <= r.t_end]
+            assert not inside, f"window {r.t_start}..{r.t_end} holds unlocked samples {inside}"

@@ -1,0 +1,188 @@
+"""`satcompass replay LOG --json`: the DESIGN.md contract, options, bad input (exit 2)."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+from loggen import AcuTarget, Deployment, Log, Scenario, generate
+
+from app.cli import main
+
+KEYS = {"sentences", "rejected", "elapsed_s", "rate_per_s", "corrections", "final"}
+ENTRY_KEYS = {
+    "t",
+    "value_deg",
+    "status",
+    "reason",
+    "ref_az_deg",
+    "pointing_az_deg",
+    "compass_deg",
+    "lat",
+    "lon",
+}
+FINAL_KEYS = {"t", "heading_raw_deg", "heading_deg", "correction_deg", "mode", "state"}
+
+
+def _dev(h: float) -> float:
+    return 2.0 + 1.5 * math.sin(math.radians(h)) - 0.8 * math.cos(math.radians(2 * h))
+
+
+def _two_sites(**kw: object) -> Scenario:
+    deps = [Deployment(38.2, 128.6, 60.0), Deployment(38.204, 128.603, 240.0)]
+    return Scenario(deps, deviation=_dev, **kw)  # type: ignore[arg-type]
+
+
+@pytest.fixture(scope="module")
+def corrupted(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Log]:
+    log = generate(_two_sites(corrupt_prob=0.05, seed=101))
+    path = tmp_path_factory.mktemp("logs") / "two_sites.log"
+    text = "# two deployments, 5 % corrupted lines\n\n" + log.text() + "not a log line\n"
+    path.write_text(text, encoding="utf-8")
+    return path, log
+
+
+def _replay(capsys: pytest.CaptureFixture[str], *args: str) -> dict:  # type: ignore[type-arg]
+    rc = main(["replay", *args, "--json"])
+    out = capsys.readouterr()
+    assert rc == 0, out.err
+    lines = out.out.splitlines()
+    assert len(lines) == 1  # one JSON object
+    return json.loads(lines[0])  # type: ignore[no-any-return]
+
+
+def test_json_contract_and_corrections_within_a_tenth_of_truth(
+    corrupted: tuple[Path, Log], capsys: pytest.CaptureFixture[str]
+) -> None:
+    path, log = corrupted
+    out = _replay(capsys, str(path))
+    assert set(out) == KEYS
+    assert out["sentences"] == len(log.lines) + 1  # every record, plus the malformed line
+    n_corrupt = sum(1 for _, _, v in log.records if v is None)
+    assert n_corrupt > 100
+    # every corrupted line and the malformed one are rejected (a damaged line never passes)
+    assert out["rejected"] == n_corrupt + 1
+    assert out["elapsed_s"] > 0 and out["rate_per_s"] == pytest.approx(
+        out["sentences"] / out["elapsed_s"]
+    )
+    applied = [c for c in out["corrections"] if c["status"] == "applied"]
+    assert len(applied) == 2
+    for c, tr in zip(applied, log.truth, strict=True):
+        assert set(c) == ENTRY_KEYS
+        assert tr.t_stop < c["t"] < tr.t_leave
+        assert abs(c["value_deg"] - tr.correction_deg) <= 0.1
+        assert abs(c["lat"] - tr.lat) < 1e-4 and abs(c["lon"] - tr.lon) < 1e-4
+        assert c["value_deg"] == pytest.approx(
+            (c["ref_az_deg"] - c["pointing_az_deg"] - c["compass_deg"] + 180) % 360 - 180,
+            abs=0.02,
+        )
+    final = out["final"]
+    assert set(final) == FINAL_KEYS
+    assert final["mode"] == "A" and final["state"] == "monitoring"
+    assert final["correction_deg"] == applied[-1]["value_deg"]
+    assert final["t"] == pytest.approx(log.records[-1][0])
+    assert abs(final["heading_deg"] - 240.0) < 0.5
+
+
+def test_manual_approval_only_proposes(
+    corrupted: tuple[Path, Log], capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = _replay(capsys, str(corrupted[0]), "--approval", "manual")
+    statuses = {c["status"] for c in out["corrections"]}
+    assert "proposed" in statuses and "applied" not in statuses
+    # the first site's proposal is withdrawn when the vehicle drives off
+    rejected = [c for c in out["corrections"] if c["status"] == "rejected"]
+    assert rejected and rejected[0]["reason"] == "withdrawn: vehicle moved"
+    assert out["final"]["mode"] == "E" and out["final"]["state"] == "awaiting_approval"
+
+
+def test_satellite_option(corrupted: tuple[Path, Log], capsys: pytest.CaptureFixture[str]) -> None:
+    out = _replay(capsys, str(corrupted[0]), "--satellite", "Koreasat 6")
+    assert out["corrections"] == []
+    out = _replay(capsys, str(corrupted[0]), "--satellite", "113.0E")
+    assert len([c for c in out["corrections"] if c["status"] == "applied"]) == 2
+    assert main(["replay", str(corrupted[0]), "--satellite", "Nowhere-1", "--json"]) == 2
+    assert "Nowhere-1" in capsys.readouterr().err
+
+
+def test_method_option(corrupted: tuple[Path, Log], capsys: pytest.CaptureFixture[str]) -> None:
+    look = _replay(capsys, str(corrupted[0]))["corrections"][0]
+    sphere = _replay(capsys, str(corrupted[0]), "--method", "sphere")["corrections"][0]
+    diff = sphere["ref_az_deg"] - look["ref_az_deg"]
+    assert 0.005 < abs(diff) < 0.2  # the methods differ by a few hundredths here
+    assert sphere["value_deg"] - look["value_deg"] == pytest.approx(diff, abs=0.02)
+
+
+def test_config_file(
+    corrupted: tuple[Path, Log], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    default = _replay(capsys, str(corrupted[0]))["corrections"][0]
+    cfg = tmp_path / "engine.toml"
+    cfg.write_text("[server]\nport = 1\n\n[engine]\nwindow_samples = 5\nsettle_s = 5\n")
+    faster = _replay(capsys, str(corrupted[0]), "--config", str(cfg))["corrections"][0]
+    assert faster["t"] < default["t"] - 10.0  # windows of 5 samples fill twice as fast
+
+
+@pytest.mark.parametrize(
+    ("text", "named"),
+    [
+        ("[engine]\nwindow_size = 5\n", "window_size"),
+        ("[engine]\nmax_sog_kn = -1\n", "max_sog_kn"),
+        ("[engine\n", "TOML"),
+    ],
+)
+def test_bad_config_exits_2_naming_the_problem(
+    corrupted: tuple[Path, Log],
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    text: str,
+    named: str,
+) -> None:
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text(text)
+    assert main(["replay", str(corrupted[0]), "--config", str(cfg), "--json"]) == 2
+    err = capsys.readouterr()
+    assert named in err.err and err.out == ""
+    assert len(err.err.strip().splitlines()) == 1
+
+
+def test_missing_files_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["replay", str(tmp_path / "none.log"), "--json"]) == 2
+    assert "none.log" in capsys.readouterr().err
+    log = tmp_path / "a.log"
+    log.write_text("")
+    assert main(["replay", str(log), "--config", str(tmp_path / "none.toml")]) == 2
+    assert main(["replay", str(log), "--approval", "sometimes"]) == 2
+
+
+def test_empty_log(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "empty.log"
+    path.write_text("# nothing\n\n")
+    out = _replay(capsys, str(path))
+    assert out["sentences"] == 0 and out["corrections"] == []
+    assert out["final"]["mode"] == "V" and out["final"]["heading_deg"] is None
+
+
+def test_log_with_its_own_time_origin_and_a_wrong_satellite(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    deps = [
+        Deployment(38.2, 128.6, 60.0),
+        Deployment(38.204, 128.603, 240.0, acu=AcuTarget(116.0, "KS6", 116.0)),
+    ]
+    log = generate(Scenario(deps, deviation=_dev, t0=0.0, compass_kind="HDM", seed=103))
+    path = tmp_path / "origin0.log"
+    path.write_text(log.text())
+    out = _replay(capsys, str(path))
+    applied = [c for c in out["corrections"] if c["status"] == "applied"]
+    assert len(applied) == 1 and applied[0]["t"] < log.truth[0].t_leave
+    assert abs(applied[0]["value_deg"] - log.truth[0].correction_deg) <= 0.1
+    assert out["final"]["mode"] == "E"  # stale after the move, nothing at the wrong satellite
+
+
+def test_plain_output(corrupted: tuple[Path, Log], capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["replay", str(corrupted[0])]) == 0
+    out = capsys.readouterr().out
+    assert "applied" in out and "mode A" in out and "rejected" in out
