@@ -1,0 +1,200 @@
+"""Plain-language views of the runtime's dicts for the console templates.
+
+No heading math lives here (the runtime does it); these functions only choose words, units and
+number formats, and they never raise on a missing or odd field: the console shows "—" instead.
+"""
+
+from __future__ import annotations
+
+import math
+from datetime import UTC, datetime
+from typing import Any, Final
+
+MILS_PER_CIRCLE: Final = 6400.0
+
+MODE_WORDS: Final[dict[str, str]] = {
+    "A": "satellite-verified",
+    "E": "stale/estimated",
+    "M": "manual",
+    "V": "no heading",
+}
+
+# Fallback words for gates the runtime names without a reason.
+GATE_WORDS: Final[dict[str, str]] = {
+    "vehicle_moving": "vehicle moving",
+    "moving": "vehicle moving",
+    "acu_not_locked": "ACU not locked",
+    "acu_not_tracking": "ACU not tracking",
+    "acu_stale": "no recent ACU status",
+    "acu_missing": "no ACU status",
+    "wrong_satellite": "wrong satellite",
+    "no_fix": "no GPS fix",
+    "gps_stale": "GPS position stale",
+    "compass_stale": "compass heading stale",
+    "compass_missing": "no compass heading",
+    "compass_disturbed": "compass disturbed",
+    "pointing_unstable": "antenna pointing not steady (±0.3° window)",
+    "results_spread": "results disagree (±0.3°)",
+    "implausible_correction": "implausible correction size",
+    "awaiting_approval": "waiting for an operator's approval",
+}
+
+ALARM_WORDS: Final[dict[str, str]] = {
+    "compass_disturbed": "Compass disturbed",
+    "wrong_satellite": "Wrong satellite",
+    "implausible_correction": "Implausible correction",
+}
+
+STATUS_WORDS: Final[dict[str, str]] = {
+    "proposed": "waiting for approval",
+    "applied": "applied",
+    "rejected": "rejected",
+    "superseded": "superseded",
+}
+
+
+def num(value: Any) -> float | None:
+    """A finite float, or None (for anything missing, non-numeric, NaN or infinite)."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return None
+    f = float(value)
+    return f if math.isfinite(f) else None
+
+
+def mode_word(mode: Any) -> str:
+    return MODE_WORDS.get(str(mode), "no heading")
+
+
+def mode_key(mode: Any) -> str:
+    """A, E, M or V (anything else is V)."""
+    return str(mode) if str(mode) in MODE_WORDS else "V"
+
+
+def deg(value: Any, digits: int = 1) -> str:
+    """``201.3°`` or ``—``."""
+    f = num(value)
+    return "—" if f is None else f"{f:.{digits}f}°"
+
+
+def bearing(value: Any, units: str = "deg") -> str:
+    """A heading/azimuth in [0, 360): ``201.3°`` or, in mils, ``3579 mil``."""
+    f = num(value)
+    if f is None:
+        return "—"
+    f %= 360.0
+    if units == "mil":
+        return f"{round(f * MILS_PER_CIRCLE / 360.0) % 6400:04d} mil"
+    return f"{f:05.1f}°"
+
+
+def signed(value: Any, units: str = "deg") -> str:
+    """A correction: ``+2.2°`` / ``-0.4°`` or ``+39 mil``."""
+    f = num(value)
+    if f is None:
+        return "—"
+    if units == "mil":
+        return f"{f * MILS_PER_CIRCLE / 360.0:+.0f} mil"
+    return f"{f:+.1f}°"
+
+
+def age(value: Any) -> str:
+    f = num(value)
+    if f is None:
+        return "—"
+    if f < 10:
+        return f"{f:.1f} s"
+    if f < 3600:
+        return f"{f:.0f} s"
+    return f"{f / 3600:.1f} h"
+
+
+def parse_time(value: Any) -> datetime | None:
+    """An ISO-8601 string (``Z`` allowed) or UNIX seconds -> aware UTC datetime, else None."""
+    if isinstance(value, str) and value:
+        try:
+            dt = datetime.fromisoformat(value.replace("Z", "+00:00"))
+        except ValueError:
+            return None
+        return dt if dt.tzinfo else dt.replace(tzinfo=UTC)
+    f = num(value)
+    if f is None:
+        return None
+    try:
+        return datetime.fromtimestamp(f, UTC)
+    except (OverflowError, OSError, ValueError):
+        return None
+
+
+def clock(value: Any) -> str:
+    """``2026-12-12 05:41:22`` UTC, or ``—``."""
+    dt = parse_time(value)
+    return "—" if dt is None else dt.astimezone(UTC).strftime("%Y-%m-%d %H:%M:%S")
+
+
+def epoch(value: Any) -> float | None:
+    dt = parse_time(value)
+    return None if dt is None else dt.timestamp()
+
+
+def gate_text(status: dict[str, Any]) -> str | None:
+    """Why the procedure is held right now, in words, or None when nothing blocks."""
+    blocking = status.get("blocking")
+    if not isinstance(blocking, dict):
+        return None
+    gate = str(blocking.get("gate") or "")
+    reason = blocking.get("reason")
+    if gate == "wrong_satellite":
+        got_acu, got_sat = status.get("acu"), status.get("satellite")
+        acu: dict[str, Any] = got_acu if isinstance(got_acu, dict) else {}
+        sat: dict[str, Any] = got_sat if isinstance(got_sat, dict) else {}
+        reported = acu.get("sat_id") or (
+            f"{acu['sat_lon_deg']:.1f}°E" if num(acu.get("sat_lon_deg")) is not None else None
+        )
+        configured = sat.get("name") or (
+            f"{sat['lon_deg']:.1f}°E" if num(sat.get("lon_deg")) is not None else None
+        )
+        if reported and configured:
+            return f"wrong satellite: ACU reports {reported}, configured {configured}"
+    if isinstance(reason, str) and reason:
+        return reason
+    return GATE_WORDS.get(gate, gate.replace("_", " ") or "held")
+
+
+def alarm_title(kind: Any) -> str:
+    k = str(kind)
+    return ALARM_WORDS.get(k, k.replace("_", " ").capitalize() or "Alarm")
+
+
+def status_word(status: Any) -> str:
+    return STATUS_WORDS.get(str(status), str(status or "—"))
+
+
+def fill(part: Any, whole: Any) -> str:
+    """``7/10`` or ``—``."""
+    p, w = num(part), num(whole)
+    if p is None or w is None:
+        return "—"
+    return f"{int(p)}/{int(w)}"
+
+
+def percent(part: Any, whole: Any) -> int:
+    p, w = num(part), num(whole)
+    if p is None or not w:
+        return 0
+    return max(0, min(100, round(100 * p / w)))
+
+
+def parse_heading_value(text: str) -> tuple[float | None, str | None]:
+    """An operator-typed correction in (-180, 180] -> (value, None) or (None, message)."""
+    s = text.strip().replace("°", "").replace(",", ".")
+    if not s:
+        return None, "Enter a correction in degrees, e.g. 2.5 or -1.2."
+    try:
+        value = float(s)
+    except ValueError:
+        return None, f"“{text.strip()}” is not a number of degrees."
+    if not math.isfinite(value):
+        return None, "The correction must be a finite number of degrees."
+    if not -180.0 < value <= 180.0:
+        return None, "The correction must be greater than −180° and at most 180°."
+    return value, None

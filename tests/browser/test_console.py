@@ -1,0 +1,270 @@
+"""The operator console in a real Chromium against a real server (see conftest.py).
+
+The tests share one server and run in file order: sign-in, live heading, a manual-mode
+proposal accepted (and audited), override validation and confirmation, a viewer's refusals,
+the night palette, then screenshots of every page.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+
+import pytest
+from console_support import ARTIFACTS, ROOT, Watch, csp_violations, login, shot
+from playwright.sync_api import Browser, Page, expect
+
+pytestmark = pytest.mark.browser
+
+PAGES = ("/", "/history", "/devices", "/settings", "/users", "/tokens")
+
+# Largest relative luminance (0 black .. 1 white) of any text or background in the night palette.
+NIGHT_MAX_LUMINANCE = 0.3
+LUMINANCE_JS = """
+() => {
+  function lin(c) { c /= 255; return c <= 0.03928 ? c / 12.92 : Math.pow((c + 0.055) / 1.055, 2.4); }
+  function lum(s) {
+    const m = s.match(/rgba?\\((\\d+), (\\d+), (\\d+)(?:, ([\\d.]+))?\\)/);
+    if (!m || (m[4] !== undefined && parseFloat(m[4]) === 0)) return 0;
+    return 0.2126 * lin(+m[1]) + 0.7152 * lin(+m[2]) + 0.0722 * lin(+m[3]);
+  }
+  let worst = [0, ''];
+  for (const el of document.querySelectorAll('body, body *')) {
+    const cs = getComputedStyle(el);
+    if (cs.display === 'none' || cs.visibility === 'hidden') continue;
+    for (const prop of ['color', 'backgroundColor', 'borderTopColor', 'fill', 'stroke']) {
+      const v = lum(cs[prop]);
+      if (v > worst[0]) worst = [v, el.tagName + (el.id ? '#' + el.id : '') + '.' + el.className + ' ' + prop + ' ' + cs[prop]];
+    }
+  }
+  return worst;
+}
+"""
+
+
+def _csrf(page: Page) -> str:
+    headers = page.locator("body").get_attribute("hx-headers")
+    assert headers, "the signed-in page carries its CSRF token for htmx"
+    return str(json.loads(headers)["X-CSRF-Token"])
+
+
+def _actions_total(page: Page) -> int:
+    got = page.request.get("/api/v1/actions?limit=1")
+    assert got.ok, got.status
+    return int(got.json()["total"])
+
+
+def test_sign_in_and_live_heading_arrives(page: Page, watch: Watch) -> None:
+    first = page.goto("/")
+    assert first is not None
+    assert "/login" in page.url  # signed out: the console sends you to sign in
+    login(page)
+    response = page.goto("/")
+    assert response is not None
+    csp = response.headers.get("content-security-policy", "")
+    assert "script-src 'self'" in csp and "style-src 'self'" in csp and "default-src 'none'" in csp
+    assert "unsafe-inline" not in csp and "unsafe-eval" not in csp
+
+    expect(page.locator("#link-state")).to_have_text(re.compile("^live"), timeout=10_000)
+    raw, rose = page.locator("#ro-raw"), page.locator("#rose-raw")
+    readouts, angles = set(), set()
+    for _ in range(30):
+        readouts.add(raw.text_content())
+        angles.add(rose.get_attribute("transform"))
+        page.wait_for_timeout(100)
+    assert len(readouts - {"—"}) >= 3, f"the raw heading readout did not move: {readouts}"
+    assert len(angles) >= 3, f"the rose's compass needle did not turn: {angles}"
+    assert re.fullmatch(r"\d{3}\.\d°", raw.text_content() or ""), raw.text_content()
+
+    # one EventSource for the whole page, and it is the console's own stream
+    assert page.evaluate("window.__eventSources") == ["/console/stream"]
+    hz = float(page.locator("#rate").get_attribute("data-hz") or 0)
+    ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    (ARTIFACTS / "sse_rate.json").write_text(json.dumps({"heading_updates_per_s": hz}))
+    assert csp_violations(page) == []
+
+
+def test_manual_mode_proposal_is_accepted_and_audited(page: Page, watch: Watch) -> None:
+    login(page)
+    card = page.locator("#proposal-panel [data-proposal-id]")
+    expect(card).to_be_visible(timeout=30_000)
+    pid = card.get_attribute("data-proposal-id")
+    expect(page.locator("#proposal-panel")).to_contain_text(f"Correction #{pid}")
+
+    page.get_by_role("button", name="Accept…").click()
+    # the heading fire control receives changes only after a second, explicit step
+    expect(page.locator("#confirm-title")).to_have_text(f"Apply correction #{pid}?")
+    expect(page.locator("#ro-mode")).not_to_have_text("satellite-verified")
+    page.locator("#confirm-yes").click()
+    expect(page.locator("#flash")).to_contain_text(f"Correction #{pid} applied by admin")
+    expect(page.locator("#ro-mode")).to_have_text("satellite-verified", timeout=10_000)
+    expect(page.locator("#recent-panel")).to_contain_text("admin", timeout=10_000)
+
+    page.goto("/history?kind=actions")
+    row = page.locator("#history-table tbody tr").filter(has_text=re.compile(r"accept|approve"))
+    expect(row.first).to_contain_text("admin")
+    expect(row.first).to_contain_text(str(pid))
+    page.goto("/history")
+    applied = page.locator("#history-table tbody tr").filter(has_text="applied")
+    expect(applied.first).to_contain_text("admin")
+    assert csp_violations(page) == []
+
+
+def test_invalid_override_shows_its_error_and_changes_nothing(page: Page, watch: Watch) -> None:
+    login(page)
+    before = _actions_total(page)
+    mode_before = page.locator("#ro-mode").text_content()
+
+    page.locator("#override-value").fill("200")
+    page.locator("#override-submit").click()
+    expect(page.locator("#override-value-error")).to_contain_text("at most 180°")
+    expect(page.locator("#override-reason-error")).to_contain_text("reason")
+    expect(page.locator("#override-value")).to_have_attribute("aria-invalid", "true")
+    expect(page.locator("#override-value")).to_have_value("200")  # kept for correcting
+
+    page.locator("#override-value").fill("-180")
+    page.locator("#override-reason").fill("swung the compass")
+    page.locator("#override-submit").click()
+    expect(page.locator("#override-value-error")).to_contain_text("greater than −180°")
+
+    page.locator("#override-value").fill("two")
+    page.locator("#override-submit").click()
+    expect(page.locator("#override-value-error")).to_contain_text("not a number")
+    expect(page.locator("#confirm-title")).to_have_count(0)
+
+    assert _actions_total(page) == before
+    expect(page.locator("#ro-mode")).to_have_text(mode_before or "")
+    assert csp_violations(page) == []
+
+
+def test_override_takes_a_confirmation_step(page: Page, watch: Watch) -> None:
+    login(page)
+    before = _actions_total(page)
+    page.locator("#override-value").fill("1.5")
+    page.locator("#override-reason").fill("checked against the lighthouse")
+    page.locator("#override-submit").click()
+    expect(page.locator("#confirm-title")).to_have_text("Set a manual correction?")
+    expect(page.locator("#confirm-lines")).to_contain_text("+1.5°")
+    page.locator("#confirm-cancel").click()  # cancel: nothing happens
+    expect(page.locator("#override-value")).to_be_visible()
+    assert _actions_total(page) == before
+
+    page.locator("#override-value").fill("1.5")
+    page.locator("#override-reason").fill("checked against the lighthouse")
+    page.locator("#override-submit").click()
+    page.locator("#confirm-yes").click()
+    expect(page.locator("#flash")).to_contain_text("Manual correction +1.5° set by admin")
+    expect(page.locator("#ro-mode")).to_have_text("manual", timeout=10_000)
+    expect(page.locator("#ro-correction")).to_have_text("+1.5°", timeout=10_000)
+    assert _actions_total(page) == before + 1
+
+
+def test_viewer_sees_no_action_and_is_refused(
+    page: Page, watch: Watch, browser: Browser, server: str
+) -> None:
+    login(page)
+    page.goto("/users")
+    page.get_by_label("Name", exact=True).fill("watcher")
+    page.get_by_label("Role", exact=True).select_option("viewer")
+    page.get_by_label(re.compile("^Password")).fill("watcher-pw-1")
+    page.get_by_role("button", name="Add user").click()
+    expect(page.locator(".flash")).to_contain_text("User watcher (viewer) added")
+
+    context = browser.new_context(base_url=server, viewport={"width": 1280, "height": 800})
+    try:
+        viewer = context.new_page()
+        viewer_watch = Watch(server)
+        viewer.on("request", lambda r: viewer_watch.requests.append(r.url))
+        login(viewer, "watcher", "watcher-pw-1")
+        expect(viewer.locator("#link-state")).to_have_text(re.compile("^live"), timeout=10_000)
+        expect(viewer.locator("#proposal-panel")).to_be_visible()
+        assert viewer.locator("main button").count() == 0, "a viewer gets no action buttons"
+        assert viewer.locator("main form").count() == 0
+        assert viewer.locator("#override-value").count() == 0
+        expect(viewer.get_by_role("link", name="Users")).to_have_count(0)
+
+        csrf = _csrf(viewer)
+        forged = {
+            "/console/override": {"value_deg": "5", "reason": "forged", "confirm": "yes"},
+            "/console/clear": {"confirm": "yes"},
+            "/console/proposals/1/accept": {"confirm": "yes"},
+            "/console/proposals/1/reject": {"reason": "forged"},
+            "/console/alarms/1/ack": {},
+            "/console/sim/radar": {"on": "1"},
+            "/settings": {"approval": "auto"},
+            "/users": {"name": "mallory", "role": "admin", "password": "mallory-pw-1"},
+            "/tokens": {"name": "mallory", "scope": "admin"},
+        }
+        before = _actions_total(viewer)
+        for url, form in forged.items():
+            got = viewer.request.post(
+                url, form={**form, "csrf_token": csrf}, headers={"X-CSRF-Token": csrf}
+            )
+            assert got.status == 403, f"{url}: {got.status}"
+        api = viewer.request.post(
+            "/api/v1/corrections/override",
+            data={"value_deg": 5.0, "reason": "forged"},
+            headers={"X-CSRF-Token": csrf},
+        )
+        assert api.status == 403
+        assert _actions_total(viewer) == before
+        assert viewer_watch.outside() == []
+        assert csp_violations(viewer) == []
+    finally:
+        context.close()
+
+    # and an operator's form without the CSRF token is refused too
+    no_csrf = page.request.post("/console/override", form={"value_deg": "1", "reason": "x"})
+    assert no_csrf.status == 403
+
+
+def test_night_palette_applies_before_first_paint(page: Page, watch: Watch) -> None:
+    login(page)
+    page.get_by_role("link", name="Night").click()
+    expect(page.locator("html")).to_have_class(re.compile(r"\bpalette-night\b"))
+    assert page.evaluate("getComputedStyle(document.body).backgroundColor") == "rgb(0, 0, 0)"
+    # the server renders the class into the HTML itself, so the next page never flashes white
+    html = page.request.get("/history").text()
+    assert '<html lang="en" class="palette-night"' in html
+    assert '<meta name="color-scheme" content="dark">' in html
+    for path in ("/", "/history", "/devices", "/settings"):
+        page.goto(path)
+        page.wait_for_timeout(300)
+        worst, where = page.evaluate(LUMINANCE_JS)
+        assert worst <= NIGHT_MAX_LUMINANCE, f"{path}: too bright for night: {where} ({worst:.2f})"
+    page.get_by_role("link", name="Day").click()
+    expect(page.locator("html")).to_have_class(re.compile(r"\bpalette-day\b"))
+    assert csp_violations(page) == []
+
+
+def test_every_page_renders_day_and_night(page: Page, watch: Watch, server: str) -> None:
+    login(page)
+    csv = page.request.get("/history/corrections.csv")
+    assert csv.ok and csv.headers["content-type"].startswith("text/csv")
+    lines = csv.text().splitlines()
+    assert lines[0].startswith("id,t,time_utc,value_deg,status")
+    assert len(lines) >= 2, "the accepted correction is in the export"
+
+    for palette in ("day", "night"):
+        page.context.add_cookies([{"name": "palette", "value": palette, "url": server}])
+        for path in PAGES:
+            response = page.goto(path)
+            assert response is not None and response.ok, path
+            assert "content-security-policy" in response.headers
+            if path == "/":
+                expect(page.locator("#link-state")).to_have_text(re.compile("^live"))
+                page.wait_for_timeout(600)
+            elif path == "/devices":
+                expect(page.locator(".sentences li").first).to_be_visible(timeout=10_000)
+            elif path == "/history":
+                expect(page.locator("svg.plot")).to_have_count(2)
+            name = "live" if path == "/" else path.strip("/")
+            shot(page, f"{name}-{palette}")
+            if path == "/" and palette == "day":
+                page.screenshot(path=str(ROOT / "docs" / "console.png"))
+            assert csp_violations(page) == [], path
+    page.context.add_cookies([{"name": "palette", "value": "day", "url": server}])
+    page.goto("/")
+    page.get_by_role("button", name="Sign out").click()
+    page.wait_for_url("**/login")
+    shot(page, "login-day")
