@@ -1,33 +1,124 @@
-"""The ASGI application: FastAPI with the console (web/) and the REST API (api/).
-
-Placeholder until the runtime lands: serves the console's landing page saying what runs.
-"""
+"""The ASGI application: FastAPI with the REST API (app/api) and the console (app/web), over
+one :class:`app.runtime.Runtime` started and stopped with the server's lifespan."""
 
 from __future__ import annotations
 
+import contextlib
+import logging
+import os
+from collections.abc import AsyncIterator, Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 from fastapi import FastAPI, Request
-from fastapi.responses import HTMLResponse, JSONResponse
-from fastapi.templating import Jinja2Templates
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from app.api.routes import router as api_router
+from app.api.security import ApiError
+from app.config import Config, load_config
+from app.runtime import Runtime, RuntimeError_
 
 ROOT = Path(__file__).resolve().parent.parent
-TEMPLATES = Jinja2Templates(directory=str(ROOT / "templates"))
+log = logging.getLogger("satcompass.server")
+
+
+def _field_of(loc: Sequence[Any]) -> str:
+    parts = [str(p) for p in loc if p not in ("body", "query", "path")]
+    return ".".join(parts) if parts else ".".join(str(p) for p in loc)
 
 
 def create_app(
-    simulate: str | None = None, config_path: str | None = None, db_path: str | None = None
+    simulate: str | None = None,
+    config_path: str | None = None,
+    db_path: str | None = None,
+    *,
+    config: Config | None = None,
+    env: Mapping[str, str] | None = None,
+    sim_speed: float = 1.0,
 ) -> FastAPI:
-    application = FastAPI(title="satcompass", version="0.1.0")
+    cfg = config if config is not None else load_config(config_path)
+    runtime = Runtime(
+        cfg,
+        db_path=db_path,
+        simulate=simulate,
+        env=env if env is not None else os.environ,
+        sim_speed=sim_speed,
+    )
 
-    @application.get("/", response_class=HTMLResponse)
-    def index(request: Request) -> HTMLResponse:
-        return TEMPLATES.TemplateResponse(
-            request, "index.html", {"simulate": simulate, "config_path": config_path}
+    @contextlib.asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        await runtime.start()
+        try:
+            yield
+        finally:
+            await runtime.stop()
+
+    application = FastAPI(
+        title="satcompass",
+        version="0.1.0",
+        summary="Compass heading corrected from a tracked geostationary satellite",
+        lifespan=lifespan,
+    )
+    application.state.runtime = runtime
+
+    @application.exception_handler(ApiError)
+    async def _api_error(request: Request, exc: ApiError) -> JSONResponse:
+        headers = {"WWW-Authenticate": "Bearer"} if exc.status_code == 401 else None
+        return JSONResponse(exc.body(), status_code=exc.status_code, headers=headers)
+
+    @application.exception_handler(RuntimeError_)
+    async def _runtime_error(request: Request, exc: RuntimeError_) -> JSONResponse:
+        body: dict[str, Any] = {"error": exc.code, "detail": exc.message}
+        if exc.field:
+            body["field"] = exc.field
+        return JSONResponse(body, status_code=exc.status)
+
+    @application.exception_handler(RequestValidationError)
+    async def _invalid(request: Request, exc: RequestValidationError) -> JSONResponse:
+        errors = exc.errors()
+        first = errors[0] if errors else {"loc": (), "msg": "invalid request"}
+        field = _field_of(first.get("loc", ()))
+        msg = str(first.get("msg", "invalid"))
+        return JSONResponse(
+            {
+                "error": "invalid",
+                "detail": f"{field}: {msg}" if field else msg,
+                "field": field,
+                "errors": [
+                    {"field": _field_of(e.get("loc", ())), "message": str(e.get("msg"))}
+                    for e in errors
+                ],
+            },
+            status_code=422,
         )
 
-    @application.get("/api/v1/healthz")
-    def healthz() -> JSONResponse:
-        return JSONResponse({"status": "ok"})
+    @application.exception_handler(StarletteHTTPException)
+    async def _http(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+        code = {404: "not_found", 405: "method_not_allowed"}.get(exc.status_code, "error")
+        return JSONResponse(
+            {"error": code, "detail": str(exc.detail)},
+            status_code=exc.status_code,
+            headers=getattr(exc, "headers", None),
+        )
 
+    application.include_router(api_router)
+    _mount_console(application)
     return application
+
+
+def _mount_console(application: FastAPI) -> None:
+    """The operator console (app/web): its routes, static files and security headers."""
+    from fastapi.staticfiles import StaticFiles
+
+    try:
+        from app.web import routes as web_routes
+    except ImportError as e:  # the console is part of the product: say loudly what is missing
+        log.error("console not available: %s", e)
+        return
+    application.include_router(web_routes.router)
+    install = getattr(web_routes, "install", None)
+    if install is not None:
+        install(application)
+    application.mount("/static", StaticFiles(directory=str(ROOT / "static")), name="static")

@@ -1,0 +1,358 @@
+"""REST API v1 under /api/v1. Thin: validate, call the runtime, serialise.
+
+Authorisation: `read` for everything that only looks, `operate` for acting on corrections and
+alarms (and the simulator's demo controls), `admin` for settings. See app/api/security.py.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import math
+from collections.abc import AsyncIterator
+from datetime import datetime
+from typing import Annotated, Any, Literal
+
+from fastapi import APIRouter, Depends, Query, Request, WebSocket, WebSocketDisconnect
+from fastapi.responses import JSONResponse, PlainTextResponse
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+from sse_starlette.sse import EventSourceResponse
+
+from app import auth
+from app.api.security import (
+    SESSION_COOKIE,
+    ApiError,
+    Need,
+    Principal,
+    remote_of,
+)
+
+router = APIRouter(prefix="/api/v1")
+
+Read = Annotated[Principal, Depends(Need("read"))]
+Operate = Annotated[Principal, Depends(Need("operate"))]
+Admin = Annotated[Principal, Depends(Need("admin"))]
+
+STREAM_KEEPALIVE_S = 15.0
+STREAM_SEND_TIMEOUT_S = 5.0
+
+
+def _rt(request: Request) -> Any:
+    return request.app.state.runtime
+
+
+# ------------------------------------------------------------------------------------ bodies
+
+
+class _Body(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class RejectBody(_Body):
+    reason: str = Field(min_length=1, max_length=500)
+
+    @field_validator("reason")
+    @classmethod
+    def _not_blank(cls, v: str) -> str:
+        if not v.strip():
+            raise ValueError("reason must not be blank")
+        return v.strip()
+
+
+class OverrideBody(RejectBody):
+    value_deg: float
+
+    @field_validator("value_deg")
+    @classmethod
+    def _in_range(cls, v: float) -> float:
+        if not math.isfinite(v) or not -180.0 < v <= 180.0:
+            raise ValueError("value_deg must be in (-180, 180]")
+        return v
+
+
+class ClearBody(_Body):
+    reason: str | None = Field(default=None, max_length=500)
+
+
+class SettingsBody(_Body):
+    satellite: str | None = Field(default=None, description="catalog name/id or a longitude")
+    method: Literal["look", "geodesic", "vincenty", "sphere"] | None = None
+    approval: Literal["auto", "manual"] | None = None
+    thresholds: dict[str, float | int | bool] | None = None
+
+
+class DriveBody(_Body):
+    heading_deg: float | None = Field(default=None, ge=0.0, lt=360.0)
+    distance_m: float = Field(default=2000.0, gt=0.0, le=200_000.0)
+
+
+class RadarBody(_Body):
+    on: bool
+
+
+class SatelliteBody(_Body):
+    available: bool
+
+
+# ------------------------------------------------------------------------------------ reads
+
+
+@router.get("/heading", summary="The corrected heading now")
+def get_heading(request: Request, _: Read) -> dict[str, Any]:
+    result: dict[str, Any] = _rt(request).heading()
+    return result
+
+
+@router.get("/status", summary="Procedure state, gates, device and output health")
+def get_status(request: Request, _: Read) -> dict[str, Any]:
+    result: dict[str, Any] = _rt(request).status()
+    return result
+
+
+@router.get("/corrections", summary="Proposals and corrections, newest first")
+def list_corrections(
+    request: Request,
+    _: Read,
+    limit: Annotated[int, Query(ge=1, le=1000)] = 50,
+    offset: Annotated[int, Query(ge=0)] = 0,
+    since: datetime | None = None,
+    until: datetime | None = None,
+    status: Literal["proposed", "applied", "rejected", "superseded"] | None = None,
+) -> dict[str, Any]:
+    result: dict[str, Any] = _rt(request).corrections(
+        limit=limit,
+        offset=offset,
+        since=since.timestamp() if since else None,
+        until=until.timestamp() if until else None,
+        status=status,
+    )
+    return result
+
+
+@router.get("/corrections/{correction_id}", summary="One correction with all its inputs")
+def get_correction(request: Request, correction_id: int, _: Read) -> dict[str, Any]:
+    found: dict[str, Any] | None = _rt(request).correction(correction_id)
+    if found is None:
+        raise ApiError(404, "not_found", f"no correction {correction_id}")
+    return found
+
+
+@router.get("/actions", summary="Operator actions (the audit trail), newest first")
+def list_actions(
+    request: Request,
+    _: Read,
+    limit: Annotated[int, Query(ge=1, le=1000)] = 50,
+    offset: Annotated[int, Query(ge=0)] = 0,
+    since: datetime | None = None,
+    until: datetime | None = None,
+) -> dict[str, Any]:
+    result: dict[str, Any] = _rt(request).actions(
+        limit=limit,
+        offset=offset,
+        since=since.timestamp() if since else None,
+        until=until.timestamp() if until else None,
+    )
+    return result
+
+
+@router.get("/satellites", summary="The satellite catalog")
+def list_satellites(request: Request, _: Read) -> list[dict[str, Any]]:
+    result: list[dict[str, Any]] = _rt(request).satellites()
+    return result
+
+
+# ------------------------------------------------------------------------------------ actions
+
+
+@router.post("/corrections/{correction_id}/accept", summary="Accept a proposed correction")
+async def accept(request: Request, correction_id: int, p: Operate) -> dict[str, Any]:
+    result: dict[str, Any] = await _rt(request).accept(correction_id, p.name, remote_of(request))
+    return result
+
+
+@router.post("/corrections/{correction_id}/reject", summary="Reject a proposed correction")
+async def reject(
+    request: Request, correction_id: int, body: RejectBody, p: Operate
+) -> dict[str, Any]:
+    result: dict[str, Any] = await _rt(request).reject(
+        correction_id, p.name, body.reason, remote_of(request)
+    )
+    return result
+
+
+@router.post("/corrections/override", summary="Set a manual correction (output mode M)")
+async def override(request: Request, body: OverrideBody, p: Operate) -> dict[str, Any]:
+    result: dict[str, Any] = await _rt(request).override(
+        body.value_deg, p.name, body.reason, remote_of(request)
+    )
+    return result
+
+
+@router.post("/corrections/clear", summary="Clear the correction (heading uncorrected)")
+async def clear(request: Request, p: Operate, body: ClearBody | None = None) -> dict[str, Any]:
+    result: dict[str, Any] = await _rt(request).clear(
+        p.name, (body.reason if body else None), remote_of(request)
+    )
+    return result
+
+
+@router.post("/alarms/{alarm_id}/ack", summary="Acknowledge an alarm")
+async def ack_alarm(request: Request, alarm_id: int, p: Operate) -> dict[str, Any]:
+    result: dict[str, Any] = await _rt(request).ack_alarm(alarm_id, p.name, remote_of(request))
+    return result
+
+
+@router.get("/settings", summary="Satellite, method, approval mode, thresholds")
+def get_settings(request: Request, _: Admin) -> dict[str, Any]:
+    result: dict[str, Any] = _rt(request).settings()
+    return result
+
+
+@router.put("/settings", summary="Change settings (admin)")
+async def put_settings(request: Request, body: SettingsBody, p: Admin) -> dict[str, Any]:
+    changes = body.model_dump(exclude_none=True)
+    if not changes:
+        raise ApiError(422, "invalid", "no setting given", field="body")
+    result: dict[str, Any] = await _rt(request).put_settings(changes, p.name, remote_of(request))
+    return result
+
+
+# ------------------------------------------------------------------------------------ simulator
+
+
+def _simulator(request: Request) -> Any:
+    sim = _rt(request).simulator
+    if sim is None:
+        raise ApiError(404, "not_found", "the demo controls exist only in simulate mode")
+    return sim
+
+
+@router.get("/sim", summary="Simulator truth (simulate mode only)")
+def sim_status(request: Request, _: Read) -> dict[str, Any]:
+    result: dict[str, Any] = _simulator(request).status()
+    return result
+
+
+@router.post("/sim/drive", summary="Drive to a new site and heading (simulate mode only)")
+async def sim_drive(request: Request, body: DriveBody, p: Operate) -> dict[str, Any]:
+    result: dict[str, Any] = await _rt(request).sim_action(
+        "drive",
+        p.name,
+        remote_of(request),
+        heading_deg=body.heading_deg,
+        distance_m=body.distance_m,
+    )
+    return result
+
+
+@router.post("/sim/radar", summary="Radar power on/off (simulate mode only)")
+async def sim_radar(request: Request, body: RadarBody, p: Operate) -> dict[str, Any]:
+    result: dict[str, Any] = await _rt(request).sim_action(
+        "radar", p.name, remote_of(request), on=body.on
+    )
+    return result
+
+
+@router.post("/sim/satellite", summary="Lose or restore the satellite (simulate mode only)")
+async def sim_satellite(request: Request, body: SatelliteBody, p: Operate) -> dict[str, Any]:
+    result: dict[str, Any] = await _rt(request).sim_action(
+        "satellite", p.name, remote_of(request), available=body.available
+    )
+    return result
+
+
+# ------------------------------------------------------------------------------------ streams
+
+
+@router.get("/stream", summary="Server-Sent Events: heading (≤10 Hz), status, proposals, alarms")
+async def stream(request: Request, _: Read) -> EventSourceResponse:
+    runtime = _rt(request)
+
+    async def events() -> AsyncIterator[dict[str, str]]:
+        async with runtime.subscribe() as sub:
+            async for event, data in sub:
+                if await request.is_disconnected():
+                    break
+                yield {"event": event, "data": json.dumps(data, separators=(",", ":"))}
+
+    return EventSourceResponse(
+        events(), ping=int(STREAM_KEEPALIVE_S), send_timeout=STREAM_SEND_TIMEOUT_S
+    )
+
+
+@router.websocket("/ws")
+async def websocket(ws: WebSocket) -> None:
+    """The same events as /stream, as JSON text frames {"event": ..., "data": ...}.
+
+    Credentials: `Authorization: Bearer` header, `?token=` (browsers cannot set headers on a
+    WebSocket), or the console's session cookie. Closes with 1008 when refused."""
+    runtime = ws.app.state.runtime
+    store = runtime.store
+    token = ws.query_params.get("token")
+    header = ws.headers.get("authorization", "")
+    if header.lower().startswith("bearer "):
+        token = header[7:].strip()
+    allowed = False
+    if token:
+        t = store.verify_token(token)
+        allowed = t is not None and auth.allows(t.scope, "read")
+    else:
+        cookie = ws.cookies.get(SESSION_COOKIE)
+        allowed = (
+            bool(cookie) and auth.session_user(store, runtime.session_secret, cookie) is not None
+        )
+    if not allowed:
+        await ws.close(code=1008, reason="unauthorized")
+        return
+    await ws.accept()
+    async with runtime.subscribe() as sub:
+        receiver = asyncio.create_task(_drain(ws))
+        try:
+            while not receiver.done():
+                item = await sub.next(within_s=STREAM_KEEPALIVE_S)
+                if item is None:
+                    if sub.closed:
+                        break
+                    continue
+                event, data = item
+                await asyncio.wait_for(
+                    ws.send_text(json.dumps({"event": event, "data": data})),
+                    STREAM_SEND_TIMEOUT_S,
+                )
+        except (WebSocketDisconnect, TimeoutError, RuntimeError):
+            pass
+        finally:
+            receiver.cancel()
+    try:
+        await ws.close()
+    except RuntimeError:
+        pass
+
+
+async def _drain(ws: WebSocket) -> None:
+    try:
+        while True:
+            await ws.receive_text()
+    except (WebSocketDisconnect, RuntimeError):
+        return
+
+
+# ------------------------------------------------------------------------------------ service
+
+
+@router.get("/healthz", summary="Liveness: the process answers")
+def healthz() -> dict[str, str]:
+    return {"status": "ok"}
+
+
+@router.get("/readyz", summary="Readiness: the engine runs and the store answers")
+def readyz(request: Request) -> JSONResponse:
+    ready, detail = _rt(request).ready()
+    return JSONResponse({"ready": ready, **detail}, status_code=200 if ready else 503)
+
+
+@router.get("/metrics", summary="Prometheus text exposition", response_class=PlainTextResponse)
+def metrics(request: Request) -> PlainTextResponse:
+    return PlainTextResponse(
+        _rt(request).metrics_text(), media_type="text/plain; version=0.0.4; charset=utf-8"
+    )

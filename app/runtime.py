@@ -1,0 +1,1013 @@
+"""The one place that wires things: sources -> engine -> store, outputs and live broadcast.
+
+Theory of operation
+-------------------
+Everything runs on one asyncio event loop, and nothing on the heading path ever waits:
+
+* **In.** Each device source (app/devices) calls :meth:`Runtime._on_received` for every line it
+  frames, on the loop. The line goes straight into the engine (sans-I/O, microseconds), so a
+  compass sentence becomes a corrected heading with no queue hop.
+* **Out.** The engine's events are handled at once: a heading goes to every output consumer
+  (non-blocking sends; app/outputs) and to the broadcast hub (coalesced per client;
+  app/broadcast); proposals, corrections, alarms and operator actions are queued for the store.
+* **Store.** One writer thread owns the SQLite connection's writes (:class:`_Writer`); the loop
+  hands it work and never waits for it — except an operator's action, whose HTTP answer waits
+  until the action is durably committed (that is what "acknowledged" means). A failing store
+  (locked, full, read-only) is counted, reported in /status and /readyz, and never stops the
+  heading output.
+* **Tick.** Every 20 ms the outputs get a chance to send what is due; every second the engine
+  gets a clock tick (staleness, silent devices) and the status is published when it changed.
+
+Proposal ids are the engine's; the store keeps them as its row ids, and the engine starts
+numbering after the largest id in the store, so an id names one correction for good.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import concurrent.futures
+import contextlib
+import logging
+import math
+import os
+import sys
+import time
+from collections import deque
+from collections.abc import Callable, Mapping
+from dataclasses import asdict
+from datetime import UTC, datetime
+from typing import Any, TypeVar
+
+from app import auth, satellites
+from app.broadcast import Hub, Subscription
+from app.config import Config, OutputConfig
+from app.devices import Received, Source, build_sources
+from app.engine import (
+    Accept,
+    AckAlarm,
+    ActionError,
+    AlarmCleared,
+    AlarmRaised,
+    Clear,
+    CorrectionApplied,
+    CorrectionConfirmed,
+    CorrectionInputs,
+    CorrectionProposed,
+    CorrectionRejected,
+    Engine,
+    EngineConfig,
+    Event,
+    HeadingOutput,
+    OperatorAction,
+    OperatorActionEvent,
+    Override,
+    Reject,
+    StateChanged,
+)
+from app.nmea.sentences import GGA, GLL, GNS, RMC, VTG
+from app.outputs import (
+    CallbackTransport,
+    Output,
+    SerialTransport,
+    TcpServerTransport,
+    Transport,
+    UdpTransport,
+)
+from app.store import Store, StoreError
+
+log = logging.getLogger("satcompass.runtime")
+
+T = TypeVar("T")
+
+OUTPUT_TICK_S = 0.02
+ENGINE_TICK_S = 1.0
+STATUS_MIN_INTERVAL_S = 0.5
+
+_PASSTHROUGH_TYPES: dict[type, str] = {GGA: "GGA", RMC: "RMC", VTG: "VTG", GNS: "GNS", GLL: "GLL"}
+
+
+class RuntimeError_(Exception):
+    """Base of the errors the faces map to HTTP answers."""
+
+    status = 400
+    code = "error"
+
+    def __init__(self, message: str, field: str | None = None) -> None:
+        super().__init__(message)
+        self.message = message
+        self.field = field
+
+
+class Conflict(RuntimeError_):
+    status, code = 409, "conflict"
+
+
+class NotFound(RuntimeError_):
+    status, code = 404, "not_found"
+
+
+class Invalid(RuntimeError_):
+    status, code = 422, "invalid"
+
+
+class Unavailable(RuntimeError_):
+    status, code = 503, "unavailable"
+
+
+def iso(t: float | None) -> str | None:
+    if t is None:
+        return None
+    return datetime.fromtimestamp(t, UTC).isoformat(timespec="milliseconds").replace("+00:00", "Z")
+
+
+# --------------------------------------------------------------------------------------------
+# the store's writer thread
+
+
+class _Writer:
+    """Runs store calls on one thread, in order. Failures are counted and remembered."""
+
+    def __init__(self) -> None:
+        self._pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="store-writer")
+        self.pending = 0
+        self.failures = 0
+        self.last_error: str | None = None
+        self.last_error_t: float | None = None
+        self.ok_since: float | None = time.time()
+
+    def submit(self, fn: Callable[[], T]) -> concurrent.futures.Future[T]:
+        self.pending += 1
+
+        def run() -> T:
+            try:
+                result = fn()
+            except Exception as e:
+                self.failures += 1
+                self.last_error = (
+                    str(e) if isinstance(e, StoreError) else f"{type(e).__name__}: {e}"
+                )
+                self.last_error_t = time.time()
+                self.ok_since = None
+                log.error("store: %s", self.last_error)
+                raise
+            else:
+                if self.ok_since is None:
+                    self.ok_since = time.time()
+                return result
+            finally:
+                self.pending -= 1
+
+        return self._pool.submit(run)
+
+    def fire(self, fn: Callable[[], object]) -> None:
+        """Submit and do not wait; the failure (if any) is counted by ``submit``."""
+        fut = self.submit(fn)
+        fut.add_done_callback(lambda f: f.exception())  # retrieve, so nothing is logged twice
+
+    @property
+    def healthy(self) -> bool:
+        return self.ok_since is not None
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=True, cancel_futures=False)
+
+
+# --------------------------------------------------------------------------------------------
+# the runtime
+
+
+class Runtime:
+    def __init__(
+        self,
+        config: Config,
+        *,
+        db_path: str | None = None,
+        simulate: str | None = None,
+        env: Mapping[str, str] | None = None,
+        clock: Callable[[], float] = time.time,
+        sim_speed: float = 1.0,
+        sim_seed: int = 0,
+    ) -> None:
+        self.config = config
+        self.db_path = db_path or config.store.db
+        self.simulate = simulate
+        self._env = env if env is not None else os.environ
+        self._clock = clock
+        self._sim_speed = sim_speed
+        self._sim_seed = sim_seed
+        self.hub = Hub()
+        self.store: Store = None  # type: ignore[assignment]  # set by start()
+        self.session_secret = ""
+        self.engine: Engine = None  # type: ignore[assignment]  # set by start()
+        self.sources: list[Source] = []
+        self.outputs: list[Output] = []
+        self.simulator: Any = None  # app.sim.simulator.Controls in simulate mode
+        self._sim_server: Any = None
+        self._writer = _Writer()
+        self._tasks: list[asyncio.Task[None]] = []
+        self._started = False
+        self._status_dirty = True
+        self._status_published = 0.0
+        self._engine_errors = 0
+        self._engine_last_error: str | None = None
+        self._heading: HeadingOutput | None = None
+        self._latency_ns: deque[int] = deque(maxlen=4096)
+        self._monitor_hubs: dict[str, Hub] = {}
+        self._start_t = clock()
+        self._admin_password: str | None = None
+        self._settings_overrides: dict[str, Any] = {}
+
+    # ------------------------------------------------------------------------ life cycle
+
+    async def start(self) -> None:
+        if self._started:
+            return
+        self._started = True
+        os.makedirs(os.path.dirname(os.path.abspath(self.db_path)), exist_ok=True)
+        self.store = Store(self.db_path)
+        self._admin_password = auth.bootstrap_admin(self.store, self._env)
+        if self._admin_password is not None:
+            banner = (
+                "\n"
+                "  satcompass: first start - created user 'admin' with password\n"
+                f"      {self._admin_password}\n"
+                "  (shown once; change it in the console, or set SATCOMPASS_ADMIN_PASSWORD on the\n"
+                "  first start instead)\n"
+            )
+            print(banner, file=sys.stderr, flush=True)
+        self.session_secret = auth.session_secret(self.store)
+        self._settings_overrides = self._load_settings()
+        self.engine = self._build_engine()
+        last = self.store.last_applied_correction()
+        if last is not None and -180.0 < last.value_deg <= 180.0:
+            self._handle(self.engine.restore(last.value_deg, last.t, last.id))
+        source_cfgs = list(self.config.sources)
+        output_cfgs = list(self.config.outputs)
+        if self.simulate:
+            source_cfgs, output_cfgs = await self._start_simulator(source_cfgs, output_cfgs)
+        self.sources = build_sources(source_cfgs, self._on_received)
+        by_name = {s.name: s for s in self.sources}
+        for oc in output_cfgs:
+            self.outputs.append(self._build_output(oc, by_name))
+        for o in self.outputs:
+            try:
+                await o.transport.start()
+            except OSError as e:
+                o.health.last_error = f"start: {e}"
+                log.error("output %s: %s", o.name, e)
+        for s in self.sources:
+            s.start()
+        self._tasks.append(asyncio.create_task(self._ticker(), name="runtime-ticker"))
+        log.info(
+            "runtime started: %d sources, %d outputs, db %s%s",
+            len(self.sources),
+            len(self.outputs),
+            self.db_path,
+            f", simulator {self.simulate}" if self.simulate else "",
+        )
+
+    async def stop(self) -> None:
+        if not self._started:
+            return
+        self._started = False
+        self.hub.close_all()
+        for h in self._monitor_hubs.values():
+            h.close_all()
+        for t in self._tasks:
+            t.cancel()
+        for t in self._tasks:
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await t
+        self._tasks.clear()
+        for s in self.sources:
+            with contextlib.suppress(Exception):
+                await asyncio.wait_for(s.stop(), 3.0)
+        for o in self.outputs:
+            with contextlib.suppress(Exception):
+                await asyncio.wait_for(o.transport.stop(), 3.0)
+        if self._sim_server is not None:
+            with contextlib.suppress(Exception):
+                await asyncio.wait_for(self._sim_server.stop(), 3.0)
+        await asyncio.get_running_loop().run_in_executor(None, self._writer.close)
+        if self.store is not None:
+            self.store.close()
+
+    # ------------------------------------------------------------------------ building
+
+    def _load_settings(self) -> dict[str, Any]:
+        """Settings changed through the API (admin) override the configuration file."""
+        out: dict[str, Any] = {}
+        for key in ("satellite", "method", "approval", "thresholds"):
+            try:
+                v = self.store.get_setting(key)
+            except StoreError as e:
+                log.error("settings: %s", e)
+                continue
+            if v is not None:
+                out[key] = v
+        return out
+
+    def _engine_config(self) -> EngineConfig:
+        values: dict[str, Any] = dict(self.config.engine)
+        values.update(self._settings_overrides.get("thresholds", {}))
+        return EngineConfig.from_mapping(values)
+
+    def _satellite(self) -> satellites.Satellite:
+        spec = self._settings_overrides.get("satellite", self.config.satellite.name)
+        return satellites.resolve(str(spec))
+
+    def _build_engine(self) -> Engine:
+        try:
+            next_id = self.store.max_proposal_id() + 1
+        except StoreError as e:
+            log.error("store: %s", e)
+            next_id = 1
+        return Engine(
+            self._engine_config(),
+            self._satellite(),
+            self._settings_overrides.get("method", self.config.method),
+            self._settings_overrides.get("approval", self.config.approval),
+            next_id=next_id,
+        )
+
+    async def _start_simulator(
+        self, source_cfgs: list[Any], output_cfgs: list[OutputConfig]
+    ) -> tuple[list[Any], list[OutputConfig]]:
+        """Serve the simulated devices on 127.0.0.1 and connect to them as to real ones."""
+        from app.config import TcpSourceConfig
+        from app.sim.serve import SimulatorServer
+        from app.sim.simulator import Controls, Simulator
+
+        assert self.simulate is not None
+        sim = Simulator(self.simulate, seed=self._sim_seed)
+        self._sim_server = SimulatorServer(sim, speed=self._sim_speed)
+        addrs = await self._sim_server.serve_tcp("127.0.0.1", 0)
+        await self._sim_server.start()
+        self.simulator = Controls(sim)
+        sources = [
+            TcpSourceConfig.model_validate(
+                {
+                    "name": f"sim-{role}",
+                    "role": role,
+                    "kind": "tcp",
+                    "host": host,
+                    "port": port,
+                    "no_data_timeout_s": 5,
+                }
+            )  # fmt: skip
+            for role, (host, port) in addrs.items()
+        ]
+        outputs = list(output_cfgs)
+        # the corrected heading goes back to the simulated ACU, as it would to a real one
+        outputs.append(
+            OutputConfig.model_validate(
+                {"name": "sim-acu-heading", "to_acu": "sim-acu", "sentences": ["HDT"]}
+            )
+        )
+        log.info("simulator %s serving %s", self.simulate, addrs)
+        return source_cfgs + sources, outputs
+
+    def _build_output(self, oc: OutputConfig, sources: dict[str, Source]) -> Output:
+        transport: Transport
+        if oc.to_acu is not None:
+            src = sources[oc.to_acu]
+            transport = CallbackTransport(f"to {src.name}", self._writer_to(src))
+        elif oc.kind == "udp":
+            assert oc.host is not None and oc.port is not None
+            transport = UdpTransport(oc.host, oc.port)
+        elif oc.kind == "tcp-server":
+            assert oc.port is not None
+            transport = TcpServerTransport(oc.host or "0.0.0.0", oc.port)
+        else:
+            assert oc.device is not None
+            transport = SerialTransport(
+                oc.device,
+                oc.baudrate,
+                bytesize=oc.bytesize,
+                parity=oc.parity,
+                stopbits=oc.stopbits,
+            )
+        return Output(
+            oc.name,
+            transport,
+            sentences=oc.sentences,
+            talker=oc.talker,
+            rate_hz=oc.rate_hz,
+            passthrough=oc.pass_through,
+        )
+
+    def _writer_to(self, src: Source) -> Callable[[bytes], None]:
+        """Writes to a source's link without waiting; a write still in flight drops the next."""
+        busy: list[asyncio.Task[bool]] = []
+
+        def send(data: bytes) -> None:
+            if busy and not busy[0].done():
+                return
+            busy[:] = [asyncio.get_running_loop().create_task(src.write(data))]
+
+        return send
+
+    # ------------------------------------------------------------------------ the hot path
+
+    def _on_received(self, rec: Received) -> None:
+        t0 = time.perf_counter_ns()
+        try:
+            events = self.engine.feed(rec.t_received, rec.role, rec.result)
+        except Exception as e:  # the engine must not raise; if it does, count and go on
+            self._engine_errors += 1
+            self._engine_last_error = f"{type(e).__name__}: {e}"
+            log.exception("engine failed on %r", rec.raw_line)
+            events = []
+        if events:
+            self._handle(events)
+        kind = _PASSTHROUGH_TYPES.get(type(rec.result))
+        if kind is not None:
+            for o in self.outputs:
+                o.offer_sentence(kind, rec.raw_line)
+        self._latency_ns.append(time.perf_counter_ns() - t0)
+        hub = self._monitor_hubs.get(rec.source_name)
+        if hub is not None and hub.clients:
+            rejected = getattr(rec.result, "reason", None)
+            hub.publish(
+                "sentence",
+                {
+                    "t": iso(rec.t_received),
+                    "source": rec.source_name,
+                    "line": rec.raw_line,
+                    "ok": rejected is None,
+                    "reason": rejected,
+                },
+            )
+
+    def _handle(self, events: list[Event]) -> None:
+        for ev in events:
+            try:
+                self._handle_one(ev)
+            except Exception as e:
+                self._engine_errors += 1
+                self._engine_last_error = f"{type(e).__name__}: {e}"
+                log.exception("handling %r", ev)
+
+    def _handle_one(self, ev: Event) -> None:
+        if isinstance(ev, HeadingOutput):
+            self._heading = ev
+            for o in self.outputs:
+                o.offer_heading(ev.heading_deg, ev.mode)
+            self.hub.publish("heading", self._heading_dict(ev))
+            return
+        self._status_dirty = True
+        if isinstance(ev, StateChanged):
+            return
+        if isinstance(ev, CorrectionProposed):
+            self._persist_proposal(ev.id, ev.t, ev.value_deg, "proposed", ev.reason, ev.inputs)
+            self.hub.publish("proposal", self._proposal_event(ev.id, ev.value_deg, "proposed", ev))
+        elif isinstance(ev, CorrectionApplied):
+            self._persist_applied(ev)
+            self.hub.publish("correction", self._proposal_event(ev.id, ev.value_deg, "applied", ev))
+        elif isinstance(ev, CorrectionRejected):
+            status = "rejected" if ev.author != "engine" else "superseded"
+            store = self.store
+            self._writer.fire(
+                lambda: store.update_proposal(ev.id, status=status, by=ev.author, reason=ev.reason)
+            )
+            self.hub.publish("correction", self._proposal_event(ev.id, ev.value_deg, status, ev))
+        elif isinstance(ev, CorrectionConfirmed):
+            self.hub.publish(
+                "correction", self._proposal_event(ev.id, ev.value_deg, "confirmed", ev)
+            )
+        elif isinstance(ev, AlarmRaised):
+            store = self.store
+            self._writer.fire(lambda: store.add_alarm(t=ev.t, kind=ev.alarm, message=ev.message))
+            self.hub.publish(
+                "alarm",
+                {"alarm": ev.alarm, "message": ev.message, "latched": ev.latched, "t": iso(ev.t)},
+            )
+        elif isinstance(ev, AlarmCleared):
+            self.hub.publish(
+                "alarm",
+                {"alarm": ev.alarm, "cleared": True, "reason": ev.reason, "author": ev.author,
+                 "t": iso(ev.t)},
+            )  # fmt: skip
+        elif isinstance(ev, OperatorActionEvent):
+            self.hub.publish("action", {k: v for k, v in asdict(ev).items()} | {"t": iso(ev.t)})
+
+    def _persist_proposal(
+        self,
+        pid: int,
+        t: float,
+        value: float,
+        status: str,
+        reason: str | None,
+        inputs: CorrectionInputs | None,
+        decided_by: str | None = None,
+    ) -> None:
+        store = self.store
+        kw: dict[str, Any] = {}
+        if inputs is not None:
+            kw = {
+                "ref_az_deg": inputs.ref_az_deg,
+                "pointing_az_deg": inputs.pointing_az_deg,
+                "compass_deg": inputs.compass_deg,
+                "lat": inputs.lat,
+                "lon": inputs.lon,
+                "alt_m": inputs.alt_m,
+                "satellite_name": inputs.satellite,
+                "satellite_lon_deg": inputs.sat_lon_deg,
+                "method": inputs.method,
+                "results": [asdict(r) for r in inputs.results],
+            }
+        deployment = str(self.engine.snapshot().deployment) if self.engine else None
+        self._writer.fire(
+            lambda: store.add_proposal(
+                proposal_id=pid,
+                t=t,
+                value_deg=value,
+                status=status,
+                reason=reason,
+                deployment_id=deployment,
+                decided_by=decided_by,
+                **kw,
+            )
+        )
+
+    def _persist_applied(self, ev: CorrectionApplied) -> None:
+        store = self.store
+        if ev.source == "restored":
+            return
+        if ev.source == "override" or ev.inputs is not None and ev.author == "engine":
+            # applied at once: an override, or an automatic approval (no pending row exists)
+            self._persist_proposal(
+                ev.id, ev.t, ev.value_deg, "applied",
+                ev.reason or ("override" if ev.source == "override" else "auto approval"),
+                ev.inputs, decided_by=ev.author,
+            )  # fmt: skip
+        else:
+            self._writer.fire(
+                lambda: store.update_proposal(
+                    ev.id, status="applied", by=ev.author, reason=ev.reason
+                )
+            )
+
+    # ------------------------------------------------------------------------ ticking
+
+    async def _ticker(self) -> None:
+        loop = asyncio.get_running_loop()
+        next_engine = loop.time() + ENGINE_TICK_S
+        while True:
+            await asyncio.sleep(OUTPUT_TICK_S)
+            for o in self.outputs:
+                o.tick()
+            now = loop.time()
+            if now >= next_engine:
+                next_engine = now + ENGINE_TICK_S
+                try:
+                    self._handle(self.engine.tick(self._clock()))
+                except Exception as e:
+                    self._engine_errors += 1
+                    self._engine_last_error = f"{type(e).__name__}: {e}"
+                    log.exception("engine tick")
+            if self._status_dirty and now - self._status_published >= STATUS_MIN_INTERVAL_S:
+                self._status_dirty = False
+                self._status_published = now
+                if self.hub.clients:
+                    self.hub.publish("status", self.status())
+
+    # ------------------------------------------------------------------------ reads
+
+    def _heading_dict(self, h: HeadingOutput | None) -> dict[str, Any]:
+        snap_pos = None
+        st = self.engine.snapshot()
+        if st.position is not None:
+            p = st.position
+            snap_pos = {
+                "lat": p["lat"],
+                "lon": p["lon"],
+                "alt_m": p["alt_m"],
+                "sog_kn": p.get("sog_kn"),
+                "age_s": max(0.0, self._clock() - p["t"]),
+            }
+        state = st.step
+        if h is None:
+            return {
+                "time": iso(self._clock()),
+                "age_s": None,
+                "heading_deg": None,
+                "heading_raw_deg": None,
+                "correction_deg": None,
+                "mode": "V",
+                "uncertainty_deg": None,
+                "correction_id": None,
+                "state": state,
+                "position": snap_pos,
+            }
+        return {
+            "time": iso(h.t),
+            "age_s": max(0.0, self._clock() - h.t),
+            "heading_deg": h.heading_deg,
+            "heading_raw_deg": h.heading_raw_deg,
+            "correction_deg": h.correction_deg,
+            "mode": h.mode,
+            "uncertainty_deg": h.uncertainty_deg,
+            "correction_id": h.correction_id,
+            "state": state,
+            "position": snap_pos,
+        }
+
+    def heading(self) -> dict[str, Any]:
+        h = self._heading
+        d = self._heading_dict(h)
+        # a heading older than the compass timeout is no heading (the engine's tick says so
+        # too, within a second; this answers exactly)
+        if h is not None and d["age_s"] is not None:
+            if d["age_s"] > self.engine.config.compass_timeout_s:
+                d.update(heading_deg=None, heading_raw_deg=None, mode="V", uncertainty_deg=None)
+        return d
+
+    def status(self) -> dict[str, Any]:
+        st = self.engine.snapshot()
+        now = self._clock()
+        acu = None
+        if st.acu is not None:
+            acu = dict(st.acu)
+            acu["age_s"] = max(0.0, now - acu["t"]) if acu.get("t") is not None else None
+            acu["t"] = iso(acu.get("t"))
+        last = st.last_result
+        reference = last.ref_az_deg if last is not None else None
+        pointing = acu.get("pointing_deg") if acu else None
+        expected_el = last.expected_elevation_deg if last is not None else None
+        proposal = None
+        if st.proposal is not None:
+            proposal = dict(st.proposal) | {"status": "proposed", "t": iso(st.proposal["t"])}
+        return {
+            "state": st.step,
+            "step": st.step_text,
+            "window": {"fill": st.window_fill, "size": st.window_size},
+            "results": {
+                "count": len(st.results),
+                "needed": st.results_required,
+                "values_deg": list(st.results),
+            },
+            "blocking": {"gate": st.gate, "reason": st.gate_text} if st.gate else None,
+            "gate_counts": st.gate_counts,
+            "reference_az_deg": reference,
+            "pointing_az_deg": pointing,
+            "expected_elevation_deg": expected_el,
+            "heading": self.heading(),
+            "applied": st.applied,
+            "acu": acu,
+            "compass": st.compass,
+            "position": st.position,
+            "satellite": st.satellite,
+            "method": st.method,
+            "approval": st.approval,
+            "deployment": st.deployment,
+            "proposal": proposal,
+            "alarms": [dict(a) | {"t": iso(a["t"])} for a in st.alarms],
+            "counts": st.counts,
+            "rejected_by_reason": st.rejected_by_reason,
+            "sources": {s.name: s.health() for s in self.sources},
+            "outputs": {o.name: o.health_dict() for o in self.outputs},
+            "store": self._store_health(),
+            "engine_errors": self._engine_errors,
+            "simulate": (
+                {"scenario": self.simulate, "truth": self.simulator.status()}
+                if self.simulator is not None
+                else None
+            ),
+        }
+
+    def _store_health(self) -> dict[str, Any]:
+        w = self._writer
+        return {
+            "ok": w.healthy,
+            "pending_writes": w.pending,
+            "failures": w.failures,
+            "last_error": w.last_error,
+            "last_error_t": iso(w.last_error_t),
+        }
+
+    def ready(self) -> tuple[bool, dict[str, Any]]:
+        ok = self._started and self.engine is not None and self._writer.healthy
+        return ok, {"engine": self.engine is not None, "store": self._store_health()}
+
+    def _proposal_event(self, pid: int, value: float, status: str, ev: Any) -> dict[str, Any]:
+        out: dict[str, Any] = {"id": pid, "value_deg": value, "status": status, "t": iso(ev.t)}
+        for k in ("reason", "author", "source"):
+            if hasattr(ev, k):
+                out[k] = getattr(ev, k)
+        inputs = getattr(ev, "inputs", None)
+        if inputs is not None:
+            out["inputs"] = inputs.as_dict()
+        return out
+
+    def _row(self, p: Any) -> dict[str, Any]:
+        d = asdict(p)
+        for k in ("t", "decided_at", "created_at"):
+            if k in d and isinstance(d[k], float):
+                d[k + "_iso"] = iso(d[k])
+        return d
+
+    def corrections(
+        self,
+        *,
+        limit: int = 50,
+        offset: int = 0,
+        since: float | None = None,
+        until: float | None = None,
+        status: str | None = None,
+    ) -> dict[str, Any]:
+        try:
+            items = self.store.list_proposals(
+                limit=limit, offset=offset, since_t=since, until_t=until, status=status
+            )
+            total = self.store.count_proposals(since_t=since, until_t=until, status=status)
+        except StoreError as e:
+            raise Unavailable(f"store: {e}") from None
+        return {"items": [self._row(p) for p in items], "total": total}
+
+    def correction(self, correction_id: int) -> dict[str, Any] | None:
+        try:
+            p = self.store.get_proposal(correction_id)
+        except StoreError as e:
+            raise Unavailable(f"store: {e}") from None
+        return None if p is None else self._row(p)
+
+    def actions(
+        self,
+        *,
+        limit: int = 50,
+        offset: int = 0,
+        since: float | None = None,
+        until: float | None = None,
+    ) -> dict[str, Any]:
+        try:
+            items = self.store.list_actions(
+                limit=limit, offset=offset, since_t=since, until_t=until
+            )
+            total = self.store.count_actions(since_t=since, until_t=until)
+        except StoreError as e:
+            raise Unavailable(f"store: {e}") from None
+        return {"items": [self._row(a) for a in items], "total": total}
+
+    def satellites(self) -> list[dict[str, Any]]:
+        return [s.as_dict() for s in satellites.CATALOG]
+
+    def settings(self) -> dict[str, Any]:
+        e = self.engine
+        return {
+            "satellite": e.satellite.as_dict(),
+            "method": e.method,
+            "approval": e.approval,
+            "thresholds": e.config.as_dict(),
+        }
+
+    # ------------------------------------------------------------------------ streams
+
+    def subscribe(self, kinds: list[str] | None = None) -> Subscription:
+        sub = self.hub.subscribe(kinds)
+        # a new client starts with the current picture, not a blank until the next change
+        sub._offer("status", self.status(), True)
+        sub._offer("heading", self.heading(), True)
+        return sub
+
+    def monitor(self, source_name: str) -> Subscription:
+        if source_name not in {s.name for s in self.sources}:
+            raise NotFound(f"no source named {source_name!r}")
+        hub = self._monitor_hubs.setdefault(source_name, Hub())
+        return hub.subscribe()
+
+    # ------------------------------------------------------------------------ actions
+
+    async def _act(
+        self,
+        action: OperatorAction,
+        *,
+        author: str,
+        remote: str | None,
+        name: str,
+        target: int | str | None = None,
+        value: Any = None,
+        reason: str | None = None,
+        role: str | None = None,
+    ) -> dict[str, Any]:
+        try:
+            events = self.engine.operator(self._clock(), action)
+        except ActionError as e:
+            cls = Conflict if e.http_status == 409 else Invalid
+            raise cls(e.message) from None
+        self._handle(events)
+        store = self.store
+        fut = self._writer.submit(
+            lambda: store.record_action(
+                author=author,
+                action=name,
+                role=role,
+                target_id=target,
+                value=value,
+                reason=reason,
+                remote_addr=remote,
+                t=self._clock(),
+            )
+        )
+        try:
+            recorded = await asyncio.wrap_future(fut)
+        except StoreError as e:
+            raise Unavailable(
+                f"the action was carried out but could not be recorded: {e}"
+            ) from None
+        return {"action": self._row(recorded), "heading": self.heading(), "status": self.status()}
+
+    async def accept(
+        self, proposal_id: int, author: str, remote: str | None, role: str | None = None
+    ) -> dict[str, Any]:
+        return await self._act(
+            Accept(proposal_id, author), author=author, remote=remote, name="accept",
+            target=proposal_id, role=role,
+        )  # fmt: skip
+
+    async def reject(
+        self,
+        proposal_id: int,
+        author: str,
+        reason: str,
+        remote: str | None,
+        role: str | None = None,
+    ) -> dict[str, Any]:
+        return await self._act(
+            Reject(proposal_id, author, reason), author=author, remote=remote, name="reject",
+            target=proposal_id, reason=reason, role=role,
+        )  # fmt: skip
+
+    async def override(
+        self,
+        value_deg: float,
+        author: str,
+        reason: str,
+        remote: str | None,
+        role: str | None = None,
+    ) -> dict[str, Any]:
+        if not (math.isfinite(value_deg) and -180.0 < value_deg <= 180.0):
+            raise Invalid("value_deg must be in (-180, 180]", field="value_deg")
+        return await self._act(
+            Override(value_deg, author, reason), author=author, remote=remote, name="override",
+            value=value_deg, reason=reason, role=role,
+        )  # fmt: skip
+
+    async def clear(
+        self, author: str, reason: str | None, remote: str | None, role: str | None = None
+    ) -> dict[str, Any]:
+        return await self._act(
+            Clear(author, reason), author=author, remote=remote, name="clear", reason=reason,
+            role=role,
+        )  # fmt: skip
+
+    async def ack_alarm(
+        self, alarm: str, author: str, remote: str | None, role: str | None = None
+    ) -> dict[str, Any]:
+        return await self._act(
+            AckAlarm(alarm, author), author=author, remote=remote, name="ack_alarm", target=alarm,
+            role=role,
+        )  # fmt: skip
+
+    async def put_settings(
+        self, changes: dict[str, Any], author: str, remote: str | None
+    ) -> dict[str, Any]:
+        """Validate every change first (nothing applied if one is bad), then apply and persist."""
+        new_sat = None
+        if "satellite" in changes:
+            try:
+                new_sat = satellites.resolve(str(changes["satellite"]))
+            except ValueError as e:
+                raise Invalid(str(e), field="satellite") from None
+        new_cfg = None
+        if "thresholds" in changes:
+            merged = dict(self._settings_overrides.get("thresholds", {}))
+            merged.update(changes["thresholds"])
+            values = dict(self.config.engine) | merged
+            try:
+                new_cfg = EngineConfig.from_mapping(values)
+            except (ValueError, TypeError) as e:
+                raise Invalid(str(e), field="thresholds") from None
+            changes = changes | {"thresholds": merged}
+        events: list[Event] = []
+        if new_sat is not None:
+            events += self.engine.set_satellite(new_sat)
+        if "method" in changes:
+            events += self.engine.set_method(changes["method"])
+        if "approval" in changes:
+            events += self.engine.set_approval(changes["approval"])
+        if new_cfg is not None:
+            events += self.engine.set_config(new_cfg)
+        self._handle(events)
+        self._settings_overrides.update(changes)
+        store = self.store
+
+        def persist() -> None:
+            for k, v in changes.items():
+                store.put_setting(k, v, by=author)
+            store.record_action(
+                author=author, action="settings", value=changes, remote_addr=remote, t=self._clock()
+            )
+
+        try:
+            await asyncio.wrap_future(self._writer.submit(persist))
+        except StoreError as e:
+            raise Unavailable(f"settings applied but not saved: {e}") from None
+        self._status_dirty = True
+        return self.settings()
+
+    async def sim_action(
+        self, what: str, author: str, remote: str | None, **params: Any
+    ) -> dict[str, Any]:
+        sim = self.simulator
+        if sim is None:
+            raise NotFound("the demo controls exist only in simulate mode")
+        result: Any = None
+        try:
+            if what == "drive":
+                result = sim.drive_to(params.get("heading_deg"), params.get("distance_m", 2000.0))
+            elif what == "radar":
+                sim.radar(bool(params["on"]))
+            elif what == "satellite":
+                if params["available"]:
+                    sim.restore_satellite()
+                else:
+                    sim.lose_satellite()
+            else:
+                raise Invalid(f"unknown demo control {what!r}")
+        except ValueError as e:
+            raise Invalid(str(e)) from None
+        store = self.store
+        self._writer.fire(
+            lambda: store.record_action(
+                author=author, action=f"sim.{what}", value=params, remote_addr=remote,
+                t=self._clock(),
+            )
+        )  # fmt: skip
+        return {"ok": True, "result": result, "truth": sim.status()}
+
+    # ------------------------------------------------------------------------ metrics
+
+    def metrics_text(self) -> str:
+        lines: list[str] = []
+
+        def metric(name: str, kind: str, help_: str, samples: list[tuple[str, float]]) -> None:
+            lines.append(f"# HELP satcompass_{name} {help_}")
+            lines.append(f"# TYPE satcompass_{name} {kind}")
+            for labels, v in samples:
+                lines.append(f"satcompass_{name}{labels} {v}")
+
+        def lbl(**kv: str) -> str:
+            inner = ",".join(f'{k}="{_esc(v)}"' for k, v in kv.items())
+            return "{" + inner + "}"
+
+        health = [(s.name, s.health()) for s in self.sources]
+        metric("source_up", "gauge", "1 when the source's link is up",
+               [(lbl(source=n), 1.0 if h.get("state") == "up" else 0.0) for n, h in health])  # fmt: skip
+        metric("source_rate_per_second", "gauge", "sentences per second (sliding)",
+               [(lbl(source=n), float(h.get("rate_per_s") or 0.0)) for n, h in health])  # fmt: skip
+        metric("source_accepted_total", "counter", "sentences accepted",
+               [(lbl(source=n), float(h.get("accepted") or 0)) for n, h in health])  # fmt: skip
+        rejected = []
+        for n, h in health:
+            for reason, count in (h.get("rejected") or {}).items():
+                rejected.append((lbl(source=n, reason=reason), float(count)))
+        metric("source_rejected_total", "counter", "lines rejected, by reason", rejected)
+        st = self.engine.snapshot()
+        metric("engine_sentences_total", "counter", "sentences fed to the engine",
+               [("", float(st.counts.get("sentences", 0)))])  # fmt: skip
+        metric("engine_gate_total", "counter", "ACU samples blocked, by gate",
+               [(lbl(gate=g), float(c)) for g, c in st.gate_counts.items()])  # fmt: skip
+        lat = sorted(self._latency_ns)
+        if lat:
+            q = [(0.5, lat[len(lat) // 2]), (0.99, lat[min(len(lat) - 1, int(len(lat) * 0.99))])]
+            metric("engine_latency_seconds", "summary",
+                   "time from a framed line to its events handled (last 4096 lines)",
+                   [(lbl(quantile=str(k)), v / 1e9) for k, v in q])  # fmt: skip
+        metric("engine_errors_total", "counter", "engine exceptions (should stay 0)",
+               [("", float(self._engine_errors))])  # fmt: skip
+        metric("stream_clients", "gauge", "live stream clients", [("", float(self.hub.clients))])
+        metric("stream_dropped_clients_total", "counter", "stream clients dropped as too slow",
+               [("", float(self.hub.dropped_clients))])  # fmt: skip
+        metric("store_failures_total", "counter", "failed store writes",
+               [("", float(self._writer.failures))])  # fmt: skip
+        metric("output_sentences_total", "counter", "sentences sent, per output",
+               [(lbl(output=o.name), float(o.health.sent_sentences)) for o in self.outputs])  # fmt: skip
+        mode = self.heading()["mode"]
+        metric("heading_mode", "gauge", "1 for the current output mode",
+               [(lbl(mode=m), 1.0 if m == mode else 0.0) for m in "AEMV"])  # fmt: skip
+        return "\n".join(lines) + "\n"
+
+
+def _esc(v: str) -> str:
+    return v.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n")
+
+
+async def wait_for(predicate: Callable[[], bool], timeout_s: float, step_s: float = 0.02) -> bool:
+    """Poll ``predicate`` until true or ``timeout_s`` passes (for tests and startup checks)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        await asyncio.sleep(step_s)
+    return predicate()
