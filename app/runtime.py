@@ -223,8 +223,7 @@ class Runtime:
         if self._started:
             return
         self._started = True
-        os.makedirs(os.path.dirname(os.path.abspath(self.db_path)), exist_ok=True)
-        self.store = Store(self.db_path)
+        self.store = Store(self.db_path)  # creates its directory
         self._admin_password = auth.bootstrap_admin(self.store, self._env)
         if self._admin_password is not None:
             banner = (
@@ -354,7 +353,7 @@ class Runtime:
                     "port": port,
                     "no_data_timeout_s": 5,
                 }
-            )  # fmt: skip
+            )
             for role, (host, port) in addrs.items()
         ]
         outputs = list(output_cfgs)
@@ -534,7 +533,7 @@ class Runtime:
         store = self.store
         if ev.source == "restored":
             return
-        if ev.source == "override" or ev.inputs is not None and ev.author == "engine":
+        if ev.source == "override" or (ev.inputs is not None and ev.author == "engine"):
             # applied at once: an override, or an automatic approval (no pending row exists)
             self._persist_proposal(
                 ev.id, ev.t, ev.value_deg, "applied",
@@ -618,9 +617,12 @@ class Runtime:
         d = self._heading_dict(h)
         # a heading older than the compass timeout is no heading (the engine's tick says so
         # too, within a second; this answers exactly)
-        if h is not None and d["age_s"] is not None:
-            if d["age_s"] > self.engine.config.compass_timeout_s:
-                d.update(heading_deg=None, heading_raw_deg=None, mode="V", uncertainty_deg=None)
+        if (
+            h is not None
+            and d["age_s"] is not None
+            and (d["age_s"] > self.engine.config.compass_timeout_s)
+        ):
+            d.update(heading_deg=None, heading_raw_deg=None, mode="V", uncertainty_deg=None)
         return d
 
     def status(self) -> dict[str, Any]:

@@ -7,6 +7,7 @@ alarms (and the simulator's demo controls), `admin` for settings. See app/api/se
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import math
 from collections.abc import AsyncIterator
@@ -323,10 +324,8 @@ async def websocket(ws: WebSocket) -> None:
             pass
         finally:
             receiver.cancel()
-    try:
+    with contextlib.suppress(RuntimeError):
         await ws.close()
-    except RuntimeError:
-        pass
 
 
 async def _drain(ws: WebSocket) -> None:

@@ -27,9 +27,11 @@ by :mod:`app.nmea.build` reads back bit-for-bit.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from functools import reduce
 from operator import xor
+from typing import Any, TypeVar
 
 from app.nmea.sentences import (
     GGA,
@@ -92,6 +94,26 @@ def _hex_table() -> dict[str, int]:
 
 _HEX = _hex_table()
 
+_T = TypeVar("_T")
+
+
+def _maker(cls: type[_T]) -> Callable[..., _T]:
+    """A constructor for one of the frozen, slotted sentence dataclasses that gives exactly
+    ``cls(*args)`` but sets the slots through their descriptors: the generated ``__init__`` of a
+    frozen dataclass goes through ``object.__setattr__`` per field, which is about half of the
+    cost of decoding a short sentence. (Built with ``exec`` the way ``dataclasses`` builds
+    ``__init__``; tests check it against ``cls(*args)`` for every type.)"""
+    names = [f.name for f in dataclasses.fields(cls)]  # type: ignore[arg-type]
+    ns: dict[str, Any] = {"_new": object.__new__, "_cls": cls}
+    body = [f"def make({', '.join(names)}):", "    o = _new(_cls)"]
+    for i, name in enumerate(names):
+        ns[f"_s{i}"] = getattr(cls, name).__set__
+        body.append(f"    _s{i}(o, {name})")
+    body.append("    return o")
+    exec("\n".join(body), ns)
+    make: Callable[..., _T] = ns["make"]
+    return make
+
 # ----------------------------------------------------------------------------------------------
 # field readers (each raises _Bad; '' means "field empty" and gives None where that is allowed)
 
@@ -104,39 +126,53 @@ def _num(s: str, name: str) -> float | None:
     """Plain signed decimal, or None if empty."""
     if not s:
         return None
-    t = s[1:] if s[0] == "-" else s
-    if not t.replace(".", "", 1).isdigit():
-        raise _Bad("bad_number", f"{name} {s!r} is not a decimal number")
-    return float(s)
+    if (s[1:] if s[0] == "-" else s).replace(".", "", 1).isdigit():
+        return float(s)
+    raise _Bad("bad_number", f"{name} {s!r} is not a decimal number")
+
+
+def _not_nonneg(s: str, name: str) -> _Bad:
+    """The error for a non-empty field that is not an unsigned decimal."""
+    if s[0] == "-" and s[1:].replace(".", "", 1).isdigit():
+        return _Bad("out_of_range", f"{name} {s} is negative")
+    return _Bad("bad_number", f"{name} {s!r} is not a decimal number")
+
+
+# The readers below inline their fast path (a valid field costs one str.replace, one isdigit
+# and one float) and build the error only on failure: this is the codec's hot loop.
 
 
 def _nonneg(s: str, name: str) -> float | None:
     """Unsigned decimal (>= 0), or None if empty."""
+    if s.replace(".", "", 1).isdigit():
+        return float(s)
     if not s:
         return None
-    if not s.replace(".", "", 1).isdigit():
-        if s[0] == "-" and s[1:].replace(".", "", 1).isdigit():
-            raise _Bad("out_of_range", f"{name} {s} is negative")
-        raise _Bad("bad_number", f"{name} {s!r} is not a decimal number")
-    return float(s)
+    raise _not_nonneg(s, name)
 
 
 def _angle(s: str, name: str) -> float | None:
     """Direction in [0, 360), or None if empty."""
-    v = _nonneg(s, name)
-    if v is not None and v >= 360.0:
+    if s.replace(".", "", 1).isdigit():
+        v = float(s)
+        if v < 360.0:
+            return v
         raise _Bad("out_of_range", f"{name} {s} is not in [0, 360)")
-    return v
+    if not s:
+        return None
+    raise _not_nonneg(s, name)
 
 
 def _req_angle(s: str, name: str) -> float:
+    """Direction in [0, 360), required."""
+    if s.replace(".", "", 1).isdigit():
+        v = float(s)
+        if v < 360.0:
+            return v
+        raise _Bad("out_of_range", f"{name} {s} is not in [0, 360)")
     if not s:
         raise _Bad("missing_field", f"{name} is empty")
-    v = _nonneg(s, name)
-    assert v is not None
-    if v >= 360.0:
-        raise _Bad("out_of_range", f"{name} {s} is not in [0, 360)")
-    return v
+    raise _not_nonneg(s, name)
 
 
 def _ranged(s: str, name: str, lo: float, hi: float) -> float | None:
@@ -148,19 +184,20 @@ def _ranged(s: str, name: str, lo: float, hi: float) -> float | None:
 
 def _signed_ew(v: str, h: str, name: str) -> float | None:
     """Magnitude in [0, 180] with an E/W letter -> signed, east positive; both empty -> None."""
-    if not v:
-        if h:
-            raise _Bad("missing_field", f"{name} letter {h!r} without a value")
-        return None
-    x = _nonneg(v, name)
-    assert x is not None
-    if x > 180.0:
-        raise _Bad("out_of_range", f"{name} {v} is beyond 180")
-    if h == "E":
-        return x
-    if h == "W":
-        return -x
-    raise _Bad("bad_unit", f"{name} direction {h!r} is not E or W")
+    if v.replace(".", "", 1).isdigit():
+        x = float(v)
+        if x > 180.0:
+            raise _Bad("out_of_range", f"{name} {v} is beyond 180")
+        if h == "E":
+            return x
+        if h == "W":
+            return -x
+        raise _Bad("bad_unit", f"{name} direction {h!r} is not E or W")
+    if v:
+        raise _not_nonneg(v, name)
+    if h:
+        raise _Bad("missing_field", f"{name} letter {h!r} without a value")
+    return None
 
 
 def _int(s: str, name: str, lo: int, hi: int) -> int | None:
@@ -174,30 +211,34 @@ def _int(s: str, name: str, lo: int, hi: int) -> int | None:
     return n
 
 
+_P10: tuple[int, ...] = tuple(10**k for k in range(12))
+
+
 def _time(s: str) -> float | None:
     """hhmmss or hhmmss.s... -> UTC seconds of day (an exact decimal division)."""
     if not s:
         return None
-    n = len(s)
-    if (
-        n < 6
-        or not s[:6].isdigit()
-        or (n > 6 and (n < 8 or n > 16 or s[6] != "." or not s[7:].isdigit()))
-    ):
-        raise _Bad("bad_time", f"time {s!r} is not hhmmss(.ss)")
-    hh = int(s[0:2])
-    mm = int(s[2:4])
-    ss = int(s[4:6])
-    if hh > 23 or mm > 59 or ss > 60:  # 60: a leap second
-        raise _Bad("bad_time", f"time {s} is out of range")
-    whole = hh * 3600 + mm * 60 + ss
-    if n == 6:
-        return float(whole)
-    p: int = 10 ** (n - 7)
-    return (whole * p + int(s[7:])) / p
+    head = s[:6]
+    if len(head) == 6 and head.isdigit():
+        v = int(head)
+        hh = v // 10000
+        mm = v // 100 % 100
+        ss = v % 100
+        if hh < 24 and mm < 60 and ss <= 60:  # 60: a leap second
+            whole = hh * 3600 + mm * 60 + ss
+            n = len(s)
+            if n == 6:
+                return float(whole)
+            frac = s[7:]
+            if s[6] == "." and frac.isdigit() and n <= 17:
+                p = _P10[n - 7]
+                return (whole * p + int(frac)) / p
+        else:
+            raise _Bad("bad_time", f"time {s} is out of range")
+    raise _Bad("bad_time", f"time {s!r} is not hhmmss(.ss)")
 
 
-_MONTH_DAYS = (31, 28, 31, 30, 31, 30, 31, 31, 30, 31, 30, 31)
+_MONTH_DAYS = (0, 31, 28, 31, 30, 31, 30, 31, 31, 30, 31, 30, 31)
 
 
 def _date(s: str) -> tuple[int, int, int] | None:
@@ -206,59 +247,55 @@ def _date(s: str) -> tuple[int, int, int] | None:
         return None
     if len(s) != 6 or not s.isdigit():
         raise _Bad("bad_date", f"date {s!r} is not ddmmyy")
-    d = int(s[0:2])
-    m = int(s[2:4])
-    y = int(s[4:6])
+    v = int(s)
+    d = v // 10000
+    m = v // 100 % 100
+    y = v % 100
     year = 1900 + y if y >= 80 else 2000 + y
     if not 1 <= m <= 12:
         raise _Bad("bad_date", f"date {s}: no month {m}")
-    last = _MONTH_DAYS[m - 1]
-    if m == 2 and year % 4 == 0 and (year % 100 != 0 or year % 400 == 0):
-        last = 29
-    if not 1 <= d <= last:
-        raise _Bad("bad_date", f"date {s}: no day {d} in month {m}")
-    return (year, m, d)
+    if 1 <= d <= _MONTH_DAYS[m] or (
+        m == 2 and d == 29 and year % 4 == 0 and (year % 100 != 0 or year % 400 == 0)
+    ):
+        return (year, m, d)
+    raise _Bad("bad_date", f"date {s}: no day {d} in month {m}")
 
 
-def _coord(v: str, h: str, ndeg: int, pos: str, neg: str, reason: str, maxdeg: int) -> float | None:
-    """(d)ddmm(.m...) with a hemisphere letter -> signed degrees; both empty -> None."""
+def _coord(v: str, h: str, w: int, pos: str, neg: str, reason: str, maxdeg: int) -> float | None:
+    """(d)ddmm(.m...) with a hemisphere letter -> signed degrees; both empty -> None.
+    ``w`` is the count of integer digits: 4 for latitude (ddmm), 5 for longitude (dddmm)."""
     if not v:
         if h:
             raise _Bad(reason, f"hemisphere {h!r} without a value")
         return None
     n = len(v)
-    w = ndeg + 2  # integer digits: degrees then two of minutes
-    if (
-        n < w
-        or not v[:w].isdigit()
-        or (n > w and (n == w + 1 or n > w + 11 or v[w] != "." or not v[w + 1 :].isdigit()))
-    ):
-        raise _Bad(reason, f"{v!r} is not {'d' * ndeg}mm.m...")
-    deg = int(v[:ndeg])
-    mins = int(v[ndeg:w])
-    if mins > 59:
-        raise _Bad(reason, f"{v}: minutes {mins} > 59")
-    if n > w:
-        p: int = 10 ** (n - w - 1)
-        total = (deg * 60 + mins) * p + int(v[w + 1 :])
-        value = total / (60 * p)
-    else:
-        value = (deg * 60 + mins) / 60
-    if value > maxdeg:
-        raise _Bad(reason, f"{v} is beyond {maxdeg}°")
-    if h == pos:
-        return value
-    if h == neg:
-        return -value
-    raise _Bad(reason, f"hemisphere {h!r} is not {pos} or {neg}")
+    head = v[:w]
+    frac = v[w + 1 :]
+    if head.isdigit() and len(head) == w and (n == w or (v[w] == "." and frac.isdigit())):
+        deg, mins = divmod(int(head), 100)
+        if mins > 59:
+            raise _Bad(reason, f"{v}: minutes {mins} > 59")
+        if n > w:
+            p: int = _P10[n - w - 1] if n - w - 1 < 12 else 10 ** (n - w - 1)
+            value = ((deg * 60 + mins) * p + int(frac)) / (60 * p)
+        else:
+            value = (deg * 60 + mins) / 60
+        if value > maxdeg:
+            raise _Bad(reason, f"{v} is beyond {maxdeg}°")
+        if h == pos:
+            return value
+        if h == neg:
+            return -value
+        raise _Bad(reason, f"hemisphere {h!r} is not {pos} or {neg}")
+    raise _Bad(reason, f"{v!r} is not {'d' * (w - 2)}mm.m...")
 
 
 def _lat(v: str, h: str) -> float | None:
-    return _coord(v, h, 2, "N", "S", "bad_lat", 90)
+    return _coord(v, h, 4, "N", "S", "bad_lat", 90)
 
 
 def _lon(v: str, h: str) -> float | None:
-    return _coord(v, h, 3, "E", "W", "bad_lon", 180)
+    return _coord(v, h, 5, "E", "W", "bad_lon", 180)
 
 
 def _status(s: str, name: str = "status") -> bool:
@@ -301,11 +338,24 @@ def _station(s: str) -> None:
 # ----------------------------------------------------------------------------------------------
 # decoders: (talker, fields including the address at [0]) -> typed value
 
+_new_hdg = _maker(HDG)
+_new_hdm = _maker(HDM)
+_new_hdt = _maker(HDT)
+_new_ths = _maker(THS)
+_new_gga = _maker(GGA)
+_new_rmc = _maker(RMC)
+_new_gns = _maker(GNS)
+_new_gll = _maker(GLL)
+_new_vtg = _maker(VTG)
+_new_psats = _maker(PSATS)
+_new_xdr = _maker(XDR)
+_new_txt = _maker(TXT)
+
 
 def _hdg(t: str, f: list[str]) -> HDG:
     if len(f) != 6:
         raise _count("HDG", f, "5")
-    return HDG(
+    return _new_hdg(
         t,
         _req_angle(f[1], "heading"),
         _signed_ew(f[2], f[3], "deviation"),
@@ -319,7 +369,7 @@ def _hdm(t: str, f: list[str]) -> HDM:
     h = _req_angle(f[1], "heading")
     if f[2] != "M":
         raise _Bad("bad_unit", f"HDM reference {f[2]!r}, expected 'M'")
-    return HDM(t, h)
+    return _new_hdm(t, h)
 
 
 def _hdt(t: str, f: list[str]) -> HDT:
@@ -328,7 +378,7 @@ def _hdt(t: str, f: list[str]) -> HDT:
     h = _req_angle(f[1], "heading")
     if f[2] != "T":
         raise _Bad("bad_unit", f"HDT reference {f[2]!r}, expected 'T'")
-    return HDT(t, h)
+    return _new_hdt(t, h)
 
 
 _THS_MODES: dict[str, ThsMode] = {"A": "A", "E": "E", "M": "M", "S": "S", "V": "V"}
@@ -343,15 +393,15 @@ def _ths(t: str, f: list[str]) -> THS:
         raise _Bad("bad_mode", f"THS mode {f[2]!r} is not A, E, M, S or V")
     if h is None and mode != "V":
         raise _Bad("missing_field", f"THS heading empty with mode {mode}")
-    return THS(t, h, mode)
+    return _new_ths(t, h, mode)
 
 
 def _gga(t: str, f: list[str]) -> GGA:
     if len(f) != 15:
         raise _count("GGA", f, "14")
     time_s = _time(f[1])
-    lat = _lat(f[2], f[3])
-    lon = _lon(f[4], f[5])
+    lat = _coord(f[2], f[3], 4, "N", "S", "bad_lat", 90)
+    lon = _coord(f[4], f[5], 5, "E", "W", "bad_lon", 180)
     q = f[6]
     if len(q) != 1 or not q.isdigit():
         raise _Bad("bad_mode", f"GGA quality {q!r} is not one digit")
@@ -363,7 +413,7 @@ def _gga(t: str, f: list[str]) -> GGA:
     _unit(f[12], "M", sep, "geoid separation unit")
     _nonneg(f[13], "age of differential data")
     _station(f[14])
-    return GGA(t, time_s, lat, lon, int(q), sats, hdop, alt, sep)
+    return _new_gga(t, time_s, lat, lon, int(q), sats, hdop, alt, sep)
 
 
 def _rmc(t: str, f: list[str]) -> RMC:
@@ -372,8 +422,8 @@ def _rmc(t: str, f: list[str]) -> RMC:
         raise _count("RMC", f, "11, 12 (NMEA 2.3) or 13 (NMEA 4.1)")
     time_s = _time(f[1])
     valid = _status(f[2])
-    lat = _lat(f[3], f[4])
-    lon = _lon(f[5], f[6])
+    lat = _coord(f[3], f[4], 4, "N", "S", "bad_lat", 90)
+    lon = _coord(f[5], f[6], 5, "E", "W", "bad_lon", 180)
     sog = _nonneg(f[7], "speed over ground")
     cog = _angle(f[8], "course over ground")
     date = _date(f[9])
@@ -381,7 +431,7 @@ def _rmc(t: str, f: list[str]) -> RMC:
     mode = _mode(f[12]) if n > 12 else None
     if n == 14:
         _nav_status(f[13])
-    return RMC(t, time_s, valid, lat, lon, sog, cog, date, var, mode)
+    return _new_rmc(t, time_s, valid, lat, lon, sog, cog, date, var, mode)
 
 
 def _gns(t: str, f: list[str]) -> GNS:
@@ -389,8 +439,8 @@ def _gns(t: str, f: list[str]) -> GNS:
     if n != 13 and n != 14:
         raise _count("GNS", f, "12 or 13 (NMEA 4.1)")
     time_s = _time(f[1])
-    lat = _lat(f[2], f[3])
-    lon = _lon(f[4], f[5])
+    lat = _coord(f[2], f[3], 4, "N", "S", "bad_lat", 90)
+    lon = _coord(f[4], f[5], 5, "E", "W", "bad_lon", 180)
     mode = f[6]
     if not mode or len(mode) > 8 or not _POS_MODES.issuperset(mode):
         raise _Bad("bad_mode", f"GNS mode {mode!r} is not 1-8 letters of ADEFMNPRS")
@@ -402,17 +452,17 @@ def _gns(t: str, f: list[str]) -> GNS:
     _station(f[12])
     if n == 14:
         _nav_status(f[13])
-    return GNS(t, time_s, lat, lon, mode, sats, hdop, alt, sep)
+    return _new_gns(t, time_s, lat, lon, mode, sats, hdop, alt, sep)
 
 
 def _gll(t: str, f: list[str]) -> GLL:
     n = len(f)
     if n != 7 and n != 8:
         raise _count("GLL", f, "6 or 7 (NMEA 2.3)")
-    return GLL(
+    return _new_gll(
         t,
-        _lat(f[1], f[2]),
-        _lon(f[3], f[4]),
+        _coord(f[1], f[2], 4, "N", "S", "bad_lat", 90),
+        _coord(f[3], f[4], 5, "E", "W", "bad_lon", 180),
         _time(f[5]),
         _status(f[6]),
         _mode(f[7]) if n == 8 else None,
@@ -431,7 +481,7 @@ def _vtg(t: str, f: list[str]) -> VTG:
     _unit(f[6], "N", sog_kn, "speed (knots)")
     sog_kmh = _nonneg(f[7], "speed (km/h)")
     _unit(f[8], "K", sog_kmh, "speed (km/h)")
-    return VTG(t, cog_t, cog_m, sog_kn, sog_kmh, _mode(f[9]) if n == 10 else None)
+    return _new_vtg(t, cog_t, cog_m, sog_kn, sog_kmh, _mode(f[9]) if n == 10 else None)
 
 
 _ACU_MODES: dict[str, AcuMode] = {"I": "I", "S": "S", "T": "T", "B": "B", "W": "W"}
@@ -447,7 +497,7 @@ def _psats(t: str, f: list[str]) -> PSATS:
     lock = f[3]
     if lock != "0" and lock != "1":
         raise _Bad("bad_status", f"PSATS lock {lock!r} is not 0 or 1")
-    return PSATS(
+    return _new_psats(
         time_s,
         mode,
         lock == "1",
@@ -473,7 +523,7 @@ def _xdr(t: str, f: list[str]) -> XDR:
         if len(unit) > 1 or (unit and not unit.isalpha()):
             raise _Bad("bad_unit", f"XDR unit {unit!r} is not one letter")
         out.append((kind, _num(f[i + 1], "XDR value"), unit, f[i + 3]))
-    return XDR(t, tuple(out))
+    return _new_xdr(t, tuple(out))
 
 
 def _unescape(text: str) -> str:
@@ -500,7 +550,7 @@ def _txt(t: str, f: list[str]) -> TXT:
     if number > total:
         raise _Bad("out_of_range", f"TXT number {number} > total {total}")
     text = f[4]
-    return TXT(t, total, number, ident, _unescape(text) if "^" in text else text)
+    return _new_txt(t, total, number, ident, _unescape(text) if "^" in text else text)
 
 
 _Decoder = Callable[[str, list[str]], ParseResult]
@@ -546,50 +596,64 @@ def _address(addr: str) -> tuple[str, str, _Decoder | None] | None:
 
 
 def checksum_of(body: str) -> int:
-    """XOR of the characters of ``body`` (everything between the start character and ``*``)."""
-    return reduce(xor, body.encode("ascii"), 0)
+    """XOR of the characters of ``body`` (everything between the start character and ``*``).
+
+    Computed by folding the bytes as one integer onto itself (halving the width each step):
+    seven big-integer operations instead of one Python-level XOR per character."""
+    b = body.encode("ascii")
+    n = len(b)
+    x = int.from_bytes(b, "little")
+    if n > 32:
+        if n > 128:
+            return reduce(xor, b, 0)
+        x ^= x >> 512
+        x ^= x >> 256
+    x ^= x >> 128
+    x ^= x >> 64
+    x ^= x >> 32
+    x ^= x >> 16
+    x ^= x >> 8
+    return x & 0xFF
 
 
 def parse(line: str, *, allow_no_checksum: bool = False) -> ParseResult:
     """Decode one NMEA line (without CR LF). Never raises."""
     try:
-        return _parse(line, allow_no_checksum)
+        if not line:
+            return Rejected("empty", "empty line", line)
+        c = line[0]
+        if c != "$" and c != "!":
+            return Rejected("no_start", f"begins with {c!r}, not $ or !", line)
+        if not (line.isascii() and line.isprintable()):
+            return Rejected("non_ascii", "holds a character outside printable ASCII", line)
+        star = line.find("*")
+        if star < 0:
+            if not allow_no_checksum:
+                return Rejected("no_checksum", "no *hh checksum", line)
+            body = line[1:]
+        else:
+            given = _HEX.get(line[star + 1 :])
+            if given is None:
+                return Rejected(
+                    "bad_checksum",
+                    f"checksum field {line[star + 1 :]!r} is not two hex digits",
+                    line,
+                )
+            body = line[1:star]
+            computed = checksum_of(body)
+            if computed != given:
+                return Rejected(
+                    "checksum", f"computed {computed:02X}, sentence says {line[star + 1 :]}", line
+                )
+        fields = body.split(",")
+        addr = _ADDR.get(fields[0]) or _address(fields[0])
+        if addr is None:
+            return Rejected("bad_address", f"address {fields[0]!r} is not ttSSS or P...", line)
+        decoder = addr[2]
+        if decoder is None:
+            return Unknown(addr[0], addr[1])
+        return decoder(addr[0], fields)
     except _Bad as e:
         return Rejected(e.reason, e.detail, line)
     except Exception as e:  # a defect, but bad input must never escape the codec
         return Rejected("internal", f"{type(e).__name__}: {e}", str(line))
-
-
-def _parse(line: str, allow_no_checksum: bool) -> ParseResult:
-    if not line:
-        return Rejected("empty", "empty line", line)
-    c = line[0]
-    if c != "$" and c != "!":
-        return Rejected("no_start", f"begins with {c!r}, not $ or !", line)
-    if not (line.isascii() and line.isprintable()):
-        return Rejected("non_ascii", "holds a character outside printable ASCII", line)
-    star = line.find("*")
-    if star < 0:
-        if not allow_no_checksum:
-            return Rejected("no_checksum", "no *hh checksum", line)
-        body = line[1:]
-    else:
-        given = _HEX.get(line[star + 1 :])
-        if given is None:
-            return Rejected(
-                "bad_checksum", f"checksum field {line[star + 1 :]!r} is not two hex digits", line
-            )
-        body = line[1:star]
-        computed = reduce(xor, body.encode("ascii"), 0)
-        if computed != given:
-            return Rejected(
-                "checksum", f"computed {computed:02X}, sentence says {line[star + 1 :]}", line
-            )
-    fields = body.split(",")
-    addr = _address(fields[0])
-    if addr is None:
-        return Rejected("bad_address", f"address {fields[0]!r} is not ttSSS or P...", line)
-    talker, kind, decoder = addr
-    if decoder is None:
-        return Unknown(talker, kind)
-    return decoder(talker, fields)

@@ -15,6 +15,7 @@ from __future__ import annotations
 import heapq
 import math
 import random
+from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -120,8 +121,16 @@ class TruthSample:
 
 class Simulator:
     def __init__(
-        self, scenario: Scenario | str | Path, seed: int = 0, *, truth_interval_s: float = 1.0
+        self,
+        scenario: Scenario | str | Path,
+        seed: int = 0,
+        *,
+        truth_interval_s: float = 1.0,
+        truth_limit: int = 86_400,
     ) -> None:
+        """``scenario``: a :class:`Scenario`, a bundled name or a TOML path. The truth is
+        recorded every ``truth_interval_s``; at most ``truth_limit`` samples are kept between
+        :meth:`take_truth` calls (the oldest go first)."""
         self.scenario = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
         self.seed = seed
         sc = self.scenario
@@ -151,7 +160,7 @@ class Simulator:
         self._next_deployment = len(sc.deployments)
         self._k = {"compass": 0, "gps": 0, "acu": 0, "truth": 0}
         self.truth_interval_s = truth_interval_s
-        self._truth: list[TruthSample] = []
+        self._truth: deque[TruthSample] = deque(maxlen=truth_limit)
         self.controls = Controls(self)
 
     def _rng(self, name: str) -> random.Random:
@@ -212,7 +221,8 @@ class Simulator:
 
     def take_truth(self) -> list[TruthSample]:
         """The truth samples recorded since the last call."""
-        out, self._truth = self._truth, []
+        out = list(self._truth)
+        self._truth.clear()
         return out
 
     def iter_lines(self, duration_s: float, chunk_s: float = 60.0) -> Iterator[Line]:
