@@ -114,6 +114,7 @@ def _maker(cls: type[_T]) -> Callable[..., _T]:
     make: Callable[..., _T] = ns["make"]
     return make
 
+
 # ----------------------------------------------------------------------------------------------
 # field readers (each raises _Bad; '' means "field empty" and gives None where that is allowed)
 
@@ -353,14 +354,22 @@ _new_txt = _maker(TXT)
 
 
 def _hdg(t: str, f: list[str]) -> HDG:
+    # The compass's 10 Hz sentence, the hottest path: the common forms are decoded inline and
+    # anything else goes through the general readers (which also produce the reasons).
     if len(f) != 6:
         raise _count("HDG", f, "5")
-    return _new_hdg(
-        t,
-        _req_angle(f[1], "heading"),
-        _signed_ew(f[2], f[3], "deviation"),
-        _signed_ew(f[4], f[5], "variation"),
-    )
+    _, h, d, dh, v, vh = f
+    if h.replace(".", "", 1).isdigit() and (heading := float(h)) < 360.0:
+        pass
+    else:
+        heading = _req_angle(h, "heading")
+    dev: float | None
+    if dh == "E" and d.replace(".", "", 1).isdigit() and (east := float(d)) <= 180.0:
+        dev = east
+    else:
+        dev = _signed_ew(d, dh, "deviation") if d or dh else None
+    var = None if not v and not vh else _signed_ew(v, vh, "variation")
+    return _new_hdg(t, heading, dev, var)
 
 
 def _hdm(t: str, f: list[str]) -> HDM:
@@ -626,24 +635,24 @@ def parse(line: str, *, allow_no_checksum: bool = False) -> ParseResult:
             return Rejected("no_start", f"begins with {c!r}, not $ or !", line)
         if not (line.isascii() and line.isprintable()):
             return Rejected("non_ascii", "holds a character outside printable ASCII", line)
-        star = line.find("*")
-        if star < 0:
-            if not allow_no_checksum:
-                return Rejected("no_checksum", "no *hh checksum", line)
+        if line[-3:-2] == "*":  # the usual place of the checksum field
+            given = _HEX.get(line[-2:])
+            body = line[1:-3]
+        elif "*" in line:
+            given = None
+        elif allow_no_checksum:
+            given = -1
             body = line[1:]
         else:
-            given = _HEX.get(line[star + 1 :])
-            if given is None:
-                return Rejected(
-                    "bad_checksum",
-                    f"checksum field {line[star + 1 :]!r} is not two hex digits",
-                    line,
-                )
-            body = line[1:star]
+            return Rejected("no_checksum", "no *hh checksum", line)
+        if given is None:
+            cs = line[line.find("*") + 1 :]
+            return Rejected("bad_checksum", f"checksum field {cs!r} is not two hex digits", line)
+        if given >= 0:
             computed = checksum_of(body)
             if computed != given:
                 return Rejected(
-                    "checksum", f"computed {computed:02X}, sentence says {line[star + 1 :]}", line
+                    "checksum", f"computed {computed:02X}, sentence says {line[-2:]}", line
                 )
         fields = body.split(",")
         addr = _ADDR.get(fields[0]) or _address(fields[0])
