@@ -309,8 +309,17 @@ def summary(runs: list[Run]) -> str:
     residual = [x for _, p in measured for x in p.residual]
     raw = [x for _, p in measured for x in p.raw]
     limit = 3 * runs[0].window_s + 2.0 if runs else math.nan
+    lock_started = [(r, p) for r, p in measured if not p.starts_with_step]
+    step_started = [(r, p) for r, p in measured if p.starts_with_step]
+
+    def missed(pairs: list[tuple[Run, Phase]]) -> int:
+        missed_ids = {id(p) for _, p in misses}
+        return sum(1 for _, p in pairs if id(p) in missed_ids)
+
     lines = [
-        f"- phases measured: {len(measured)}; targets missed: {len(misses)}",
+        f"- phases measured: {len(measured)}; targets missed: {len(misses)} "
+        f"(phases starting with a lock: {missed(lock_started)} of {len(lock_started)}; "
+        f"phases starting with a radar step: {missed(step_started)} of {len(step_started)})",
         f"- worst |applied − true| over all measured phases: {max(worst):.3f}° "
         f"(target ≤ {TOLERANCE_DEG}°)"
         if worst
@@ -382,7 +391,7 @@ def report(runs: list[Run], command: str, seeds: int) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="bench.accuracy", description=__doc__.splitlines()[0])
-    ap.add_argument("--seeds", type=int, default=3, help="seeds 0..N-1 per scenario (3)")
+    ap.add_argument("--seeds", type=int, default=5, help="seeds 0..N-1 per scenario (5)")
     ap.add_argument("--scenario", action="append", help="only these scenarios (no doc written)")
     ap.add_argument("--no-write", action="store_true", help=f"do not write docs/{DOC.name}")
     args = ap.parse_args(argv)
@@ -391,7 +400,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     names = args.scenario or list_scenarios()
     runs = [run_scenario(n, s) for n in names for s in range(args.seeds)]
     command = ".venv/bin/python -m bench.accuracy" + (
-        f" --seeds {args.seeds}" if args.seeds != 3 else ""
+        f" --seeds {args.seeds}" if args.seeds != 5 else ""
     )
     misses = table(runs, only_misses=True)
     out = "## accuracy\n\n" + summary(runs) + "\nmissed:\n" + misses + "\nseed 0:\n"
