@@ -547,6 +547,22 @@ class Runtime:
                 )
             )
 
+    def _refresh_heading(self) -> None:
+        """After an action or a settings change, the heading with the new correction goes out
+        at once rather than with the next compass sample."""
+        h = self._heading
+        if h is None:
+            return
+        st = self.engine.snapshot()
+        if (st.heading_deg, st.mode, st.correction_id) == (h.heading_deg, h.mode, h.correction_id):
+            return
+        self._handle_one(
+            HeadingOutput(
+                h.t, st.heading_raw_deg, st.heading_deg, st.correction_deg, st.mode,
+                st.uncertainty_deg, st.correction_id,
+            )
+        )  # fmt: skip
+
     # ------------------------------------------------------------------------ ticking
 
     async def _ticker(self) -> None:
@@ -798,6 +814,7 @@ class Runtime:
             cls = Conflict if e.http_status == 409 else Invalid
             raise cls(e.message) from None
         self._handle(events)
+        self._refresh_heading()
         store = self.store
         fut = self._writer.submit(
             lambda: store.record_action(
@@ -901,6 +918,7 @@ class Runtime:
         if new_cfg is not None:
             events += self.engine.set_config(new_cfg)
         self._handle(events)
+        self._refresh_heading()
         self._settings_overrides.update(changes)
         store = self.store
 
