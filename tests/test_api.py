@@ -75,7 +75,7 @@ LEVEL = {"viewer": 0, "read": 0, "operator": 1, "operate": 1, "admin": 2}
 
 
 def test_anonymous_is_401_everywhere_but_service_endpoints(server: Server) -> None:
-    for path in READING + ["/api/v1/settings"]:
+    for path in [*READING, "/api/v1/settings"]:
         r = httpx.get(server.base + path)
         assert r.status_code == 401, path
         assert r.json()["error"] == "unauthorized"
