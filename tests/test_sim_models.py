@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 import statistics
 from functools import reduce
@@ -285,3 +286,23 @@ def test_wrong_satellite_is_reported_truthfully_by_the_acu() -> None:
     locked6 = [p for p in on_ks6 if isinstance(p, PSATS) and p.tracking_locked]
     assert locked6 and all(p.sat_id == "KS6" and p.sat_lon_deg == 116.0 for p in locked6)
     assert all(isinstance(p, PSATS) and p.tracking_locked and p.sat_id == "KS5" for p in on_ks5)
+
+
+def test_the_variation_field_always_never_or_flickering() -> None:
+    def fields(variation: str) -> list[float | None]:
+        data = {**TOUR, "compass": {"variation_field": variation}, "event": []}
+        sim = Simulator(parse_scenario(data, "tour"), seed=0)
+        out = []
+        for _, _, line in sim.step_until(120.0):
+            v = parse(line)
+            if isinstance(v, HDG):
+                assert v.deviation_deg == 0.0  # Maretron-like: its own table already applied
+                out.append(v.variation_deg)
+        return out
+
+    assert all(v is not None for v in fields("always"))
+    assert all(v is None for v in fields("never"))
+    flicker = fields("flicker")
+    present = [v is not None for v in flicker]
+    switches = sum(1 for a, b in itertools.pairwise(present) if a != b)
+    assert any(present) and not all(present) and switches >= 4

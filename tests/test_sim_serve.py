@@ -111,6 +111,36 @@ def test_tcp_servers_carry_each_devices_sentences_and_the_acu_takes_a_fed_headin
     _run(main)
 
 
+def test_a_control_changes_what_the_served_acu_sends() -> None:
+    async def main() -> None:
+        sim = Simulator("demo", seed=0)
+        sim.step_until(45.0)  # start from a tracking, locked antenna
+        async with SimulatorServer(sim, speed=10.0) as server:
+            addrs = await server.serve_tcp("127.0.0.1", {"acu": 0})
+            reader, writer = await asyncio.open_connection(*addrs["acu"])
+            await server.start()
+            framer = Framer()
+
+            async def next_psats() -> PSATS:
+                while True:
+                    for x in framer.feed(await reader.read(4096)):
+                        v = parse(x)
+                        if isinstance(v, PSATS):
+                            return v
+
+            assert (await next_psats()).tracking_locked
+            sim.controls.lose_satellite()
+            # the scenario starts at 01:00:00 UTC: skip what was sent before the control
+            control_tod = 3600.0 + sim.now
+            v = await next_psats()
+            while v.time_s is not None and v.time_s <= control_tod:
+                v = await next_psats()
+            assert not v.locked
+            writer.close()
+
+    _run(main)
+
+
 def test_a_tcp_client_that_stops_reading_is_dropped_and_the_others_go_on() -> None:
     async def main() -> None:
         async with SimulatorServer(Simulator("field-check", seed=0), speed=1000.0) as server:
