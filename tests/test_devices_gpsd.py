@@ -136,15 +136,20 @@ def test_gpsd_tpv_becomes_gga_and_rmc_values() -> None:
                 src = GpsdSource("gps", "gps", got.append, host="127.0.0.1", port=port)
                 src.start()
                 try:
+                    # gpsd reports a TPV per cycle; the first ones may precede its 3D fix
                     await until(
-                        lambda: any(isinstance(r.result, RMC) and r.result.date for r in got), 8
+                        lambda: (
+                            any(isinstance(r.result, RMC) and r.result.date for r in got)
+                            and any(isinstance(r.result, GGA) and r.result.alt_m for r in got)
+                        ),
+                        8,
                     )
                     h = src.health()
                 finally:
                     await src.stop()
         finally:
             await dev.close()
-        g = next(r.result for r in got if isinstance(r.result, GGA))
+        g = next(r.result for r in got if isinstance(r.result, GGA) and r.result.alt_m)
         m = next(r.result for r in got if isinstance(r.result, RMC) and r.result.date)
         assert got[0].raw_line.startswith("$GNGGA,") and got[0].role == "gps"
         assert abs(g.lat_deg - 37.20576) < 1e-7 and abs(g.lon_deg - 129.390945) < 1e-7  # type: ignore[operator]

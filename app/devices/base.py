@@ -244,45 +244,108 @@ class Link(ABC):
         """Close without waiting long for the peer (a stale handle must not hang us)."""
 
 
-class StreamLink(Link):
-    """A link over an asyncio stream pair (serial port, TCP client)."""
+WRITE_BUFFER_LIMIT = 64 * 1024  # bytes queued for a peer that is not reading: give up writing
+
+
+class ProtocolLink(asyncio.Protocol, Link):
+    """A link that is its own asyncio protocol (serial port, TCP client, TCP server peer).
+
+    Bytes are handed on from ``data_received`` directly (no task switch per chunk). The no-data
+    timeout is one timer per timeout period, not one per chunk: each chunk only stores its
+    arrival time, and the timer re-arms itself for the remainder when data came meanwhile.
+    """
 
     def __init__(
-        self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter, key: str = ""
-    ) -> None:
-        self.reader = reader
-        self.writer = writer
+        self, key: str = "", on_end: Callable[[ProtocolLink, Exception], None] | None = None
+    ):
         self.key = key
+        self.on_end = on_end
+        self.transport: asyncio.BaseTransport | None = None
+        self._loop = asyncio.get_running_loop()
+        self._ended: asyncio.Future[None] = self._loop.create_future()
+        self._lost: asyncio.Future[None] = self._loop.create_future()
+        self._on_data: OnData | None = None
+        self._pending: list[bytes] = []
+        self._last = self._loop.time()
+        self._timeout = 0.0
+        self._timer: asyncio.TimerHandle | None = None
+
+    # -- asyncio.Protocol -----------------------------------------------------------------------
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        self.transport = transport
+        self._last = self._loop.time()
+
+    def data_received(self, data: bytes) -> None:
+        self._last = self._loop.time()
+        if self._on_data is None:
+            self._pending.append(data)
+        else:
+            self._on_data(data, self.key)
+
+    def eof_received(self) -> bool:
+        self._end(LinkClosed("closed by peer"))
+        return False
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        self._end(exc if exc is not None else LinkClosed("closed by peer"))
+        if not self._lost.done():
+            self._lost.set_result(None)
+
+    # -- Link -------------------------------------------------------------------------------------
+
+    def attach(self, on_data: OnData, no_data_timeout_s: float) -> None:
+        """Start delivering (what arrived before is delivered now) and arm the timeout."""
+        self._on_data = on_data
+        pending, self._pending = self._pending, []
+        for data in pending:
+            on_data(data, self.key)
+        if no_data_timeout_s > 0 and not self._ended.done():
+            self._timeout = no_data_timeout_s
+            self._timer = self._loop.call_at(self._last + no_data_timeout_s, self._check)
 
     async def pump(self, on_data: OnData, no_data_timeout_s: float) -> None:
-        loop = asyncio.get_running_loop()
-        timeout = no_data_timeout_s if no_data_timeout_s > 0 else None
-        try:
-            async with asyncio.timeout(None if timeout is None else loop.time() + timeout) as cm:
-                while True:
-                    data = await self.reader.read(4096)
-                    if not data:
-                        raise LinkClosed("closed by peer")
-                    if timeout is not None:
-                        cm.reschedule(loop.time() + timeout)
-                    on_data(data, self.key)
-        except TimeoutError:
-            raise NoData(f"no data for {no_data_timeout_s:g} s") from None
+        self.attach(on_data, no_data_timeout_s)
+        await asyncio.shield(self._ended)
+
+    def _check(self) -> None:
+        due = self._last + self._timeout
+        if self._loop.time() >= due:
+            self._timer = None
+            self._end(NoData(f"no data for {self._timeout:g} s"))
+        else:
+            self._timer = self._loop.call_at(due, self._check)
+
+    def _end(self, exc: Exception) -> None:
+        if self._timer is not None:
+            self._timer.cancel()
+            self._timer = None
+        if not self._ended.done():
+            self._ended.set_exception(exc)
+            self._ended.exception()  # mark retrieved: a peer link is never awaited
+            if self.on_end is not None:
+                self.on_end(self, exc)
 
     async def write(self, data: bytes) -> None:
-        if self.writer.is_closing():
-            raise ConnectionError("link closing")
-        self.writer.write(data)
-        async with asyncio.timeout(2.0):
-            await self.writer.drain()
+        t = self.transport
+        if t is None or t.is_closing() or self._ended.done():
+            raise ConnectionError("link closed")
+        assert isinstance(t, asyncio.WriteTransport)
+        if t.get_write_buffer_size() > WRITE_BUFFER_LIMIT:
+            raise ConnectionError("peer is not reading: write buffer full")
+        t.write(data)
 
     async def close(self) -> None:
-        transport = self.writer.transport
-        with contextlib.suppress(Exception):
-            transport.abort()
-        with contextlib.suppress(Exception, TimeoutError):
+        self._end(LinkClosed("closed"))
+        t = self.transport
+        if t is None:
+            return
+        if not t.is_closing():  # closing twice makes serial_asyncio_fast fail in a task
+            with contextlib.suppress(Exception):
+                t.abort()  # type: ignore[attr-defined]
+        with contextlib.suppress(TimeoutError):
             async with asyncio.timeout(1.0):
-                await self.writer.wait_closed()
+                await asyncio.shield(self._lost)
 
 
 # ------------------------------------------------------------------------------------------------

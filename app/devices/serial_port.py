@@ -12,7 +12,7 @@ import asyncio
 import os
 from typing import Any, Literal
 
-from app.devices.base import LineSource, Link, Role, Sink, StreamLink
+from app.devices.base import LineSource, Link, ProtocolLink, Role, Sink
 
 Parity = Literal["N", "E", "O", "M", "S"]
 
@@ -33,14 +33,17 @@ async def open_serial(
     stopbits: float = 1,
     rtscts: bool = False,
     xonxoff: bool = False,
-) -> StreamLink:
-    """Open a serial device as a :class:`StreamLink` (raises OSError if it cannot)."""
+) -> ProtocolLink:
+    """Open a serial device as a :class:`ProtocolLink` (raises OSError if it cannot)."""
     import serial_asyncio_fast
 
     if not node_present(device):
         raise FileNotFoundError(f"{device}: no such device")
-    reader, writer = await serial_asyncio_fast.open_serial_connection(
-        url=device,
+    link = ProtocolLink(key=device)
+    transport, _ = await serial_asyncio_fast.create_serial_connection(
+        asyncio.get_running_loop(),
+        lambda: link,
+        device,
         baudrate=baudrate,
         bytesize=bytesize,
         parity=parity,
@@ -48,7 +51,8 @@ async def open_serial(
         rtscts=rtscts,
         xonxoff=xonxoff,
     )
-    return StreamLink(reader, writer, key=device)
+    link.transport = transport
+    return link
 
 
 async def wait_for_node(device: str, delay: float) -> None:

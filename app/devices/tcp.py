@@ -8,17 +8,23 @@ import contextlib
 import socket
 from typing import Any
 
-from app.devices.base import LineSource, Link, LinkClosed, NoData, OnData, Role, Sink, StreamLink
+from app.devices.base import LineSource, Link, OnData, ProtocolLink, Role, Sink
 
 
-async def open_tcp(host: str, port: int) -> StreamLink:
-    reader, writer = await asyncio.open_connection(host, port)
-    sock = writer.get_extra_info("socket")
+def _tune(transport: asyncio.BaseTransport) -> None:
+    sock = transport.get_extra_info("socket")
     if sock is not None:
         with contextlib.suppress(OSError):
             sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             sock.setsockopt(socket.SOL_SOCKET, socket.SO_KEEPALIVE, 1)
-    return StreamLink(reader, writer, key=f"{host}:{port}")
+
+
+async def open_tcp(host: str, port: int) -> ProtocolLink:
+    link = ProtocolLink(key=f"{host}:{port}")
+    transport, _ = await asyncio.get_running_loop().create_connection(lambda: link, host, port)
+    link.transport = transport
+    _tune(transport)
+    return link
 
 
 class TcpClientSource(LineSource):
@@ -39,20 +45,19 @@ class TcpClientSource(LineSource):
 
 
 class _ServerLink(Link):
-    """A listening socket and its connected peers."""
+    """A listening socket and its connected peers (each peer a :class:`ProtocolLink`)."""
 
     def __init__(self, source: TcpServerSource) -> None:
         self.source = source
         self.server: asyncio.Server | None = None
-        self.peers: dict[str, asyncio.StreamWriter] = {}
+        self.peers: dict[str, ProtocolLink] = {}
         self._on_data: OnData | None = None
-        self._pumping = asyncio.Event()
         self._timeout = 0.0
-        self._failed: asyncio.Future[None] = asyncio.get_running_loop().create_future()
-        self._peer_tasks: set[asyncio.Task[None]] = set()
+        self._closed: asyncio.Future[None] = asyncio.get_running_loop().create_future()
 
     async def start(self, host: str, port: int) -> None:
-        self.server = await asyncio.start_server(self._peer, host, port, reuse_address=True)
+        loop = asyncio.get_running_loop()
+        self.server = await loop.create_server(self._new_peer, host, port, reuse_address=True)
 
     @property
     def address(self) -> tuple[str, int]:
@@ -60,51 +65,49 @@ class _ServerLink(Link):
         addr = self.server.sockets[0].getsockname()
         return str(addr[0]), int(addr[1])
 
+    def _new_peer(self) -> asyncio.Protocol:
+        return _Peer(self)
+
+    def peer_connected(self, peer: ProtocolLink, transport: asyncio.BaseTransport) -> None:
+        src = self.source
+        name = transport.get_extra_info("peername")
+        peer.key = f"{name[0]}:{name[1]}" if isinstance(name, tuple) else str(name)
+        if len(self.peers) >= src.max_peers or self._on_data is None:
+            why = f"already {len(self.peers)} peers" if self._on_data else "not ready"
+            src._health.error(f"peer {peer.key} refused: {why}")
+            peer.on_end = None
+            transport.close()
+            return
+        _tune(transport)
+        self.peers[peer.key] = peer
+        src._peers_changed(self)
+        peer.attach(self._on_data, self._timeout)
+
+    def peer_ended(self, peer: ProtocolLink, exc: Exception) -> None:
+        if self.peers.get(peer.key) is not peer:
+            return
+        del self.peers[peer.key]
+        src = self.source
+        src._health.error(f"peer {peer.key}: {exc}")
+        src._forget_stream(peer.key)
+        src._peers_changed(self)
+        if peer.transport is not None and not peer.transport.is_closing():
+            peer.transport.abort()  # type: ignore[attr-defined]
+
     async def pump(self, on_data: OnData, no_data_timeout_s: float) -> None:
         self._on_data = on_data
         self._timeout = no_data_timeout_s
-        self._pumping.set()
-        await self._failed  # the server itself only ends when closed
-
-    async def _peer(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
-        task = asyncio.current_task()
-        if task is not None:
-            self._peer_tasks.add(task)
-        src = self.source
-        peer = writer.get_extra_info("peername")
-        key = f"{peer[0]}:{peer[1]}" if isinstance(peer, tuple) else str(peer)
-        if len(self.peers) >= src.max_peers:
-            src._health.error(f"peer {key} refused: already {len(self.peers)} peers")
-            writer.close()
-            return
-        self.peers[key] = writer
-        src._peers_changed(self)
-        link = StreamLink(reader, writer, key=key)
-        try:
-            await self._pumping.wait()  # an accept can race the pump by one tick
-            assert self._on_data is not None
-            await link.pump(self._on_data, self._timeout)
-        except (LinkClosed, NoData, OSError) as e:
-            src._health.error(f"peer {key}: {e}")
-        finally:
-            self.peers.pop(key, None)
-            src._forget_stream(key)
-            src._peers_changed(self)
-            await link.close()
-            if task is not None:
-                self._peer_tasks.discard(task)
+        await asyncio.shield(self._closed)  # the listener itself only ends when closed
 
     async def write(self, data: bytes) -> None:
         if not self.peers:
             raise ConnectionError("no peer connected")
         sent = 0
-        for key, w in list(self.peers.items()):
+        for key, peer in list(self.peers.items()):
             try:
-                w.write(data)
-                async with asyncio.timeout(2.0):
-                    await w.drain()
+                await peer.write(data)
                 sent += 1
-            except (OSError, TimeoutError) as e:
+            except ConnectionError as e:
                 self.source._health.error(f"peer {key}: write: {e}")
         if not sent:
             raise ConnectionError("no peer accepted the write")
@@ -112,16 +115,21 @@ class _ServerLink(Link):
     async def close(self) -> None:
         if self.server is not None:
             self.server.close()
-        for w in list(self.peers.values()):
-            with contextlib.suppress(Exception):
-                w.transport.abort()
-        for t in list(self._peer_tasks):
-            t.cancel()
-        for t in list(self._peer_tasks):
-            with contextlib.suppress(BaseException):
-                await t
-        if not self._failed.done():
-            self._failed.set_result(None)
+        peers = list(self.peers.values())
+        self.peers.clear()
+        await asyncio.gather(*(p.close() for p in peers), return_exceptions=True)
+        if not self._closed.done():
+            self._closed.set_result(None)
+
+
+class _Peer(ProtocolLink):
+    def __init__(self, server: _ServerLink) -> None:
+        super().__init__(on_end=server.peer_ended)
+        self.server = server
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        super().connection_made(transport)
+        self.server.peer_connected(self, transport)
 
 
 class TcpServerSource(LineSource):

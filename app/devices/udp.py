@@ -65,31 +65,29 @@ class _UdpLink(Link):
         self._on_data: OnData | None = None
         self._timer: asyncio.TimerHandle | None = None
         self._timeout = 0.0
+        self._last = loop.time()
         self._loop = loop
 
     def received(self, data: bytes, addr: tuple[Any, int]) -> None:
         self.last_sender = (str(addr[0]), int(addr[1]))
-        if self._on_data is None:
-            return
-        if self._timeout > 0:
-            self._arm()
-        self._on_data(unwrap_datagram(data), f"{addr[0]}:{addr[1]}")
+        self._last = self._loop.time()
+        if self._on_data is not None:
+            self._on_data(unwrap_datagram(data), f"{addr[0]}:{addr[1]}")
 
-    def _arm(self) -> None:
-        if self._timer is not None:
-            self._timer.cancel()
-        self._timer = self._loop.call_later(self._timeout, self._silent)
-
-    def _silent(self) -> None:
-        if not self.ended.done():
+    def _check(self) -> None:
+        due = self._last + self._timeout
+        if self._loop.time() < due:
+            self._timer = self._loop.call_at(due, self._check)
+        elif not self.ended.done():
             self.ended.set_exception(NoData(f"no data for {self._timeout:g} s"))
 
     async def pump(self, on_data: OnData, no_data_timeout_s: float) -> None:
         self._on_data = on_data
         self._timeout = no_data_timeout_s
+        self._last = self._loop.time()
         if no_data_timeout_s > 0:
-            self._arm()
-        await self.ended
+            self._timer = self._loop.call_at(self._last + no_data_timeout_s, self._check)
+        await asyncio.shield(self.ended)
 
     async def write(self, data: bytes) -> None:
         target = self.source.reply_to or self.last_sender
