@@ -399,10 +399,16 @@ class Runtime:
         """Writes to a source's link without waiting; a write still in flight drops the next."""
         busy: list[asyncio.Task[bool]] = []
 
+        def done(task: asyncio.Task[bool]) -> None:
+            if not task.cancelled() and task.exception() is not None:
+                log.warning("write to %s failed: %r", src.name, task.exception())
+
         def send(data: bytes) -> None:
             if busy and not busy[0].done():
                 return
-            busy[:] = [asyncio.get_running_loop().create_task(src.write(data))]
+            task = asyncio.get_running_loop().create_task(src.write(data))
+            task.add_done_callback(done)
+            busy[:] = [task]
 
         return send
 

@@ -14,7 +14,7 @@ from collections.abc import AsyncIterator
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
-from fastapi import APIRouter, Depends, Query, Request, WebSocket, WebSocketDisconnect
+from fastapi import APIRouter, Depends, Path, Query, Request, WebSocket, WebSocketDisconnect
 from fastapi.responses import JSONResponse, PlainTextResponse
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 from sse_starlette.sse import EventSourceResponse
@@ -33,6 +33,12 @@ router = APIRouter(prefix="/api/v1")
 Read = Annotated[Principal, Depends(Need("read"))]
 Operate = Annotated[Principal, Depends(Need("operate"))]
 Admin = Annotated[Principal, Depends(Need("admin"))]
+
+# ids and offsets beyond these are refused with 422 (SQLite integers are 64-bit)
+MAX_ID = 2**53
+MAX_OFFSET = 10_000_000
+CorrectionId = Annotated[int, Path(ge=1, le=MAX_ID)]
+Offset = Annotated[int, Query(ge=0, le=MAX_OFFSET)]
 
 STREAM_KEEPALIVE_S = 15.0
 STREAM_SEND_TIMEOUT_S = 5.0
@@ -115,7 +121,7 @@ def list_corrections(
     request: Request,
     _: Read,
     limit: Annotated[int, Query(ge=1, le=1000)] = 50,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: Offset = 0,
     since: datetime | None = None,
     until: datetime | None = None,
     status: Literal["proposed", "applied", "rejected", "superseded"] | None = None,
@@ -131,7 +137,7 @@ def list_corrections(
 
 
 @router.get("/corrections/{correction_id}", summary="One correction with all its inputs")
-def get_correction(request: Request, correction_id: int, _: Read) -> dict[str, Any]:
+def get_correction(request: Request, correction_id: CorrectionId, _: Read) -> dict[str, Any]:
     found: dict[str, Any] | None = _rt(request).correction(correction_id)
     if found is None:
         raise ApiError(404, "not_found", f"no correction {correction_id}")
@@ -143,7 +149,7 @@ def list_actions(
     request: Request,
     _: Read,
     limit: Annotated[int, Query(ge=1, le=1000)] = 50,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: Offset = 0,
     since: datetime | None = None,
     until: datetime | None = None,
 ) -> dict[str, Any]:
@@ -166,14 +172,14 @@ def list_satellites(request: Request, _: Read) -> list[dict[str, Any]]:
 
 
 @router.post("/corrections/{correction_id}/accept", summary="Accept a proposed correction")
-async def accept(request: Request, correction_id: int, p: Operate) -> dict[str, Any]:
+async def accept(request: Request, correction_id: CorrectionId, p: Operate) -> dict[str, Any]:
     result: dict[str, Any] = await _rt(request).accept(correction_id, p.name, remote_of(request))
     return result
 
 
 @router.post("/corrections/{correction_id}/reject", summary="Reject a proposed correction")
 async def reject(
-    request: Request, correction_id: int, body: RejectBody, p: Operate
+    request: Request, correction_id: CorrectionId, body: RejectBody, p: Operate
 ) -> dict[str, Any]:
     result: dict[str, Any] = await _rt(request).reject(
         correction_id, p.name, body.reason, remote_of(request)
