@@ -101,6 +101,7 @@
     setText(byId('ro-correction'), signed(h.correction_deg));
     setText(byId('ro-unc'), finite(h.uncertainty_deg) ? '±' + h.uncertainty_deg.toFixed(2) + '°' : '—');
     setText(byId('ro-age'), age(h.age_s));
+    setText(byId('ov-now-correction'), signed(h.correction_deg));
     var mode = MODE_WORDS[h.mode] ? h.mode : 'V';
     var badge = byId('ro-mode');
     if (badge && badge.getAttribute('data-mode') !== mode) {
@@ -108,6 +109,7 @@
       badge.className = 'badge mode-' + mode;
       badge.textContent = MODE_WORDS[mode];
     }
+    setText(byId('ov-now-mode'), MODE_WORDS[mode]);
     rotate(byId('rose-heading'), hdg);
     rotate(byId('rose-raw'), raw);
     var base = hdg !== null ? hdg : raw;
@@ -147,6 +149,16 @@
   });
   document.addEventListener('htmx:sseOpen', function () { setLink('live', 'live'); });
   document.addEventListener('htmx:sseError', function () { setLink('down', 'reconnecting…'); });
+
+  // A flash message fades after a while (the audit keeps the record).
+  var flashTimer = 0;
+  document.addEventListener('htmx:afterRequest', function () {
+    window.clearTimeout(flashTimer);
+    flashTimer = window.setTimeout(function () {
+      var f = byId('flash');
+      if (f) f.textContent = '';
+    }, 8000);
+  });
 
   // Paused monitors drop new lines before htmx swaps them in.
   var paused = false;

@@ -81,10 +81,15 @@ def _y_axis(out: list[str], lo: float, hi: float) -> None:
 
 def _points(out: list[str], pts: Sequence[tuple[float, float, Point]]) -> None:
     for x, y, p in pts:
-        out.append(
-            f'<circle class="plot-pt plot-{escape(p.status)}" cx="{_f(x)}" cy="{_f(y)}" r="3.5">'
-            f"<title>{escape(p.label)}</title></circle>"
-        )
+        cls = f"plot-pt plot-{escape(p.status)}"
+        tip = f"<title>{escape(p.label)}</title>"
+        if p.status == "manual":  # a square: set by hand, not measured
+            out.append(
+                f'<rect class="{cls}" x="{_f(x - 3.5)}" y="{_f(y - 3.5)}" width="7" height="7">'
+                f"{tip}</rect>"
+            )
+        else:
+            out.append(f'<circle class="{cls}" cx="{_f(x)}" cy="{_f(y)}" r="3.5">{tip}</circle>')
 
 
 def _empty(out: list[str], message: str) -> str:
@@ -115,7 +120,7 @@ def correction_over_time(points: Sequence[Point]) -> str:
         return TOP + ph * (1 - (y - lo) / (hi - lo))
 
     span = x1 - x0
-    fmt = "%H:%M" if span < 2 * 86400 else "%m-%d"
+    fmt = "%H:%M:%S" if span < 600 else "%H:%M" if span < 2 * 86400 else "%m-%d"
     for i in range(5):
         t = x0 + span * i / 4
         x = sx(t)

@@ -946,6 +946,13 @@ def _items(got: Any) -> tuple[list[dict[str, Any]], int]:
     return items, int(total) if isinstance(total, int) else len(items)
 
 
+def _is_manual(c: Mapping[str, Any]) -> bool:
+    """An operator's override rather than a measured correction."""
+    return c.get("method") in ("manual", "override") or (
+        c.get("ref_az_deg") is None and c.get("decided_by") is not None
+    )
+
+
 def _plot_points(items: list[dict[str, Any]]) -> tuple[list[plots.Point], list[plots.Point]]:
     over_time, deviation = [], []
     for c in items:
@@ -953,12 +960,12 @@ def _plot_points(items: list[dict[str, Any]]) -> tuple[list[plots.Point], list[p
         if t is None or v is None:
             continue
         status = str(c.get("status") or "proposed")
-        if c.get("method") == "manual":
+        if _is_manual(c) and status == "applied":
             status = "manual"
         label = f"#{c.get('id')} {views.clock(c.get('t'))}  {v:+.2f}°  {views.status_word(c.get('status'))}"
         over_time.append(plots.Point(t, v, status, label))
         compass = views.num(c.get("compass_deg"))
-        if compass is not None and c.get("method") != "manual":
+        if compass is not None and not _is_manual(c):
             deviation.append(plots.Point(compass, v, status, label + f"  compass {compass:.1f}°"))
     return over_time, deviation
 

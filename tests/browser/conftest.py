@@ -11,21 +11,15 @@
 from __future__ import annotations
 
 import os
-import socket
-import subprocess
-import sys
-import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-import httpx
 import pytest
-from console_support import ADMIN_PASSWORD, ROOT, Watch
+from console_support import ServerProcess, Watch
 from playwright.sync_api import ConsoleMessage, Page, Request
 
 CHROMIUM = "/usr/bin/chromium"
-SCENARIO = Path(__file__).with_name("fast.toml")
 CHROMIUM_ARGS = [
     "--no-sandbox",
     "--disable-gpu",
@@ -34,7 +28,6 @@ CHROMIUM_ARGS = [
     "--disable-sync",
     "--no-first-run",
 ]
-SERVER_START_S = 30.0
 
 # Reported to the page by the browser itself; collected before any page script runs.
 CSP_LISTENER = """
@@ -88,57 +81,21 @@ def browser_context_args(browser_context_args: dict[str, Any], server: str) -> d
     }
 
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+@pytest.fixture(scope="session")
+def server_process(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ServerProcess]:
+    """A running `satcompass serve --simulate=fast.toml` (manual approval, fresh database)."""
+    sp = ServerProcess(tmp_path_factory.mktemp("console"))
+    sp.start()
+    try:
+        yield sp
+    finally:
+        sp.stop()
 
 
 @pytest.fixture(scope="session")
-def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
-    """Base URL of a running `satcompass serve --simulate=fast.toml` (manual approval)."""
-    tmp = tmp_path_factory.mktemp("console")
-    port = _free_port()
-    log = (tmp / "server.log").open("wb")
-    env = {
-        **os.environ,
-        "SATCOMPASS_ADMIN_PASSWORD": ADMIN_PASSWORD,
-        "SATCOMPASS_APPROVAL": "manual",
-        "PYTHONUNBUFFERED": "1",
-    }
-    cmd = [
-        sys.executable, "-m", "app.cli", "serve", f"--simulate={SCENARIO}",
-        "--host", "127.0.0.1", "--port", str(port), "--db", str(tmp / "console.db"),
-    ]  # fmt: skip
-    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT)
-    base = f"http://127.0.0.1:{port}"
-    deadline = time.monotonic() + SERVER_START_S
-    try:
-        while True:
-            if proc.poll() is not None:
-                raise RuntimeError(
-                    f"server exited ({proc.returncode}):\n{(tmp / 'server.log').read_text()[-3000:]}"
-                )
-            try:
-                if httpx.get(base + "/login", timeout=1.0).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                pass
-            if time.monotonic() > deadline:
-                raise RuntimeError(
-                    f"server not up in {SERVER_START_S} s:\n"
-                    f"{(tmp / 'server.log').read_text()[-3000:]}"
-                )
-            time.sleep(0.2)
-        yield base
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=5)
-        log.close()
+def server(server_process: ServerProcess) -> str:
+    """The test server's base URL."""
+    return server_process.base
 
 
 @pytest.fixture

@@ -11,7 +11,7 @@ import json
 import re
 
 import pytest
-from console_support import ARTIFACTS, ROOT, Watch, csp_violations, login, shot
+from console_support import ARTIFACTS, ROOT, ServerProcess, Watch, csp_violations, login, shot
 from playwright.sync_api import Browser, Page, expect
 
 pytestmark = pytest.mark.browser
@@ -71,6 +71,8 @@ def test_sign_in_and_live_heading_arrives(page: Page, watch: Watch) -> None:
     for _ in range(30):
         readouts.add(raw.text_content())
         angles.add(rose.get_attribute("transform"))
+        if len(readouts - {"—"}) >= 3 and len(angles) >= 3:
+            break
         page.wait_for_timeout(100)
     assert len(readouts - {"—"}) >= 3, f"the raw heading readout did not move: {readouts}"
     assert len(angles) >= 3, f"the rose's compass needle did not turn: {angles}"
@@ -158,6 +160,14 @@ def test_override_takes_a_confirmation_step(page: Page, watch: Watch) -> None:
     expect(page.locator("#ro-correction")).to_have_text("+1.5°", timeout=10_000)
     assert _actions_total(page) == before + 1
 
+    page.locator("#clear-submit").click()
+    expect(page.locator("#confirm-title")).to_have_text("Clear the correction?")
+    assert _actions_total(page) == before + 1
+    page.locator("#confirm-yes").click()
+    expect(page.locator("#flash")).to_contain_text("Correction cleared by admin")
+    expect(page.locator("#ro-mode")).not_to_have_text("manual", timeout=10_000)
+    assert _actions_total(page) == before + 2
+
 
 def test_viewer_sees_no_action_and_is_refused(
     page: Page, watch: Watch, browser: Browser, server: str
@@ -218,6 +228,30 @@ def test_viewer_sees_no_action_and_is_refused(
     assert no_csrf.status == 403
 
 
+def test_keyboard_reaches_the_controls_with_a_visible_focus(page: Page, watch: Watch) -> None:
+    login(page)
+    page.keyboard.press("Tab")
+    expect(page.locator("a.skip")).to_be_focused()  # first stop: skip to the content
+    seen: list[str] = []
+    for _ in range(60):
+        page.keyboard.press("Tab")
+        focused = page.evaluate(
+            "(() => { const e = document.activeElement;"
+            " const cs = getComputedStyle(e);"
+            " return [e.id || e.textContent.trim(), cs.outlineStyle, cs.outlineWidth]; })()"
+        )
+        seen.append(focused[0])
+        assert focused[1] != "none" and focused[2] != "0px", f"no focus ring on {focused[0]}"
+        if focused[0] == "override-value":
+            break
+    assert "override-value" in seen, seen
+    # the field has a label a screen reader announces, and typing + Enter submits in place
+    expect(page.get_by_label("Correction, degrees (−180, 180]")).to_be_focused()
+    page.keyboard.type("999")
+    page.keyboard.press("Enter")
+    expect(page.locator("#override-value-error")).to_be_visible()
+
+
 def test_night_palette_applies_before_first_paint(page: Page, watch: Watch) -> None:
     login(page)
     page.get_by_role("link", name="Night").click()
@@ -253,6 +287,11 @@ def test_every_page_renders_day_and_night(page: Page, watch: Watch, server: str)
             assert "content-security-policy" in response.headers
             if path == "/":
                 expect(page.locator("#link-state")).to_have_text(re.compile("^live"))
+                accept = page.get_by_role("button", name="Accept…")
+                if accept.count():  # the picture for the README: a verified correction
+                    accept.click()
+                    page.locator("#confirm-yes").click()
+                    expect(page.locator("#ro-mode")).to_have_text("satellite-verified")
                 page.wait_for_timeout(600)
             elif path == "/devices":
                 expect(page.locator(".sentences li").first).to_be_visible(timeout=10_000)
@@ -268,3 +307,25 @@ def test_every_page_renders_day_and_night(page: Page, watch: Watch, server: str)
     page.get_by_role("button", name="Sign out").click()
     page.wait_for_url("**/login")
     shot(page, "login-day")
+
+
+def test_live_page_reconnects_by_itself(
+    page: Page, watch: Watch, server_process: ServerProcess
+) -> None:
+    """Last: restarts the server. The page's one EventSource comes back without a reload."""
+    login(page)
+    link = page.locator("#link-state")
+    expect(link).to_have_text(re.compile("^live"), timeout=10_000)
+    server_process.stop()
+    expect(link).to_have_text("reconnecting…", timeout=10_000)
+    server_process.start()
+    expect(link).to_have_text(re.compile("^live"), timeout=20_000)
+    raw = page.locator("#ro-raw")
+    seen = set()
+    for _ in range(30):
+        seen.add(raw.text_content())
+        if len(seen) >= 3:
+            break
+        page.wait_for_timeout(100)
+    assert len(seen) >= 3, f"no live heading after the reconnect: {seen}"
+    watch.console_errors.clear()  # the browser logs the refused connections while down
