@@ -173,7 +173,9 @@ def list_satellites(request: Request, _: Read) -> list[dict[str, Any]]:
 
 @router.post("/corrections/{correction_id}/accept", summary="Accept a proposed correction")
 async def accept(request: Request, correction_id: CorrectionId, p: Operate) -> dict[str, Any]:
-    result: dict[str, Any] = await _rt(request).accept(correction_id, p.name, remote_of(request))
+    result: dict[str, Any] = await _rt(request).accept(
+        correction_id, p.name, remote_of(request), role=p.role
+    )
     return result
 
 
@@ -182,7 +184,7 @@ async def reject(
     request: Request, correction_id: CorrectionId, body: RejectBody, p: Operate
 ) -> dict[str, Any]:
     result: dict[str, Any] = await _rt(request).reject(
-        correction_id, p.name, body.reason, remote_of(request)
+        correction_id, p.name, body.reason, remote_of(request), role=p.role
     )
     return result
 
@@ -190,7 +192,7 @@ async def reject(
 @router.post("/corrections/override", summary="Set a manual correction (output mode M)")
 async def override(request: Request, body: OverrideBody, p: Operate) -> dict[str, Any]:
     result: dict[str, Any] = await _rt(request).override(
-        body.value_deg, p.name, body.reason, remote_of(request)
+        body.value_deg, p.name, body.reason, remote_of(request), role=p.role
     )
     return result
 
@@ -198,14 +200,18 @@ async def override(request: Request, body: OverrideBody, p: Operate) -> dict[str
 @router.post("/corrections/clear", summary="Clear the correction (heading uncorrected)")
 async def clear(request: Request, p: Operate, body: ClearBody | None = None) -> dict[str, Any]:
     result: dict[str, Any] = await _rt(request).clear(
-        p.name, (body.reason if body else None), remote_of(request)
+        p.name, (body.reason if body else None), remote_of(request), role=p.role
     )
     return result
 
 
-@router.post("/alarms/{alarm_id}/ack", summary="Acknowledge an alarm")
-async def ack_alarm(request: Request, alarm_id: int, p: Operate) -> dict[str, Any]:
-    result: dict[str, Any] = await _rt(request).ack_alarm(alarm_id, p.name, remote_of(request))
+@router.post("/alarms/{alarm}/ack", summary="Acknowledge an alarm (by its key, see /status)")
+async def ack_alarm(
+    request: Request, alarm: Annotated[str, Path(max_length=64)], p: Operate
+) -> dict[str, Any]:
+    result: dict[str, Any] = await _rt(request).ack_alarm(
+        alarm, p.name, remote_of(request), role=p.role
+    )
     return result
 
 
