@@ -42,7 +42,13 @@ def test_date_from_unix_time_only_when_it_is_unix_time() -> None:
 
 def test_variation_choice_is_held_while_a_window_is_open() -> None:
     sel = VariationSelector(MagneticModel(), hold_s=300.0)
-    pos, date = (*SOKCHO, 0.0), (2026, 12, 1)
+
+    def pos() -> tuple[float, float, float]:
+        return (*SOKCHO, 0.0)
+
+    def date() -> tuple[int, int, int]:
+        return (2026, 12, 1)
+
     v = sel.select(0.0, None, False, pos, date)
     assert v is not None and v.source == "wmm"
     # the compass's field appears mid-window: not taken until the window closes
@@ -57,4 +63,4 @@ def test_variation_choice_is_held_while_a_window_is_open() -> None:
     sel.seen_rmc(310.0, -9.3)
     v = sel.select(400.0, None, False, pos, date)
     assert v is not None and (v.source, v.value_deg) == ("rmc", -9.3)
-    assert sel.select(800.0, None, False, None, None) is None
+    assert sel.select(800.0, None, False, lambda: None, lambda: None) is None

@@ -186,3 +186,54 @@ def test_plain_output(corrupted: tuple[Path, Log], capsys: pytest.CaptureFixture
     assert main(["replay", str(corrupted[0])]) == 0
     out = capsys.readouterr().out
     assert "applied" in out and "mode A" in out and "rejected" in out
+
+
+def test_replay_reads_a_log_exactly_as_iter_log_does() -> None:
+    """The fast path for plain records and the codec's reader agree on every line."""
+    from collections import Counter
+
+    from app.engine import Engine
+    from app.nmea.logfile import LogError, LogRecord, iter_log
+    from app.replay import replay
+
+    hdt = "$HCHDT,10.0,T*1F"
+    lines = [
+        "# comment",
+        "",
+        "   ",
+        f"1 compass {hdt}",
+        f"1.5\tcompass\t{hdt}  \r\n",
+        f"+2 compass {hdt}",
+        f"-0.5 compass {hdt}",  # t decreasing
+        f".5e1 compass {hdt}",  # not a plain decimal
+        f"nan compass {hdt}",
+        f"inf compass {hdt}",
+        f"3. compass {hdt}",
+        f"٣.٥ compass {hdt}",  # Arabic-Indic digits: Unicode decimal digits
+        f"4 radar {hdt}",
+        "5 compass",
+        f"1_0 compass {hdt}",
+        "6 gps $GPTXT,01,01,02,hello world*00",
+        f"{'9' * 400} compass {hdt}",  # overflows to inf
+        f"7 acu {hdt} trailing words",
+    ]
+    expected_records = [
+        (r.t, r.channel, r.sentence) for r in iter_log(lines) if isinstance(r, LogRecord)
+    ]
+    expected_errors = Counter(r.reason for r in iter_log(lines) if isinstance(r, LogError))
+
+    class Recording(Engine):
+        def __init__(self) -> None:
+            super().__init__()
+            self.seen: list[tuple[float, str, str]] = []
+
+        def feed(self, t, role, sentence):  # type: ignore[no-untyped-def]
+            self.seen.append((t, role, type(sentence).__name__))
+            return super().feed(t, role, sentence)
+
+    eng = Recording()
+    report = replay(lines, engine=eng)
+    assert [(t, ch) for t, ch, _ in eng.seen] == [(t, ch) for t, ch, _ in expected_records]
+    assert Counter(report.log_errors) == expected_errors
+    assert report.sentences == len(expected_records) + sum(expected_errors.values())
+    assert expected_errors["t_decreasing"] >= 1 and expected_errors["bad_time"] >= 3

@@ -60,7 +60,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, fields
 from typing import Any, Final, Literal, get_args
 
@@ -94,7 +94,6 @@ from app.engine.events import (
 from app.engine.magnetic import (
     Date,
     MagneticModel,
-    Variation,
     VariationSelector,
     date_of_unix,
     parse_date,
@@ -393,13 +392,6 @@ class EngineState:
         return out
 
 
-def _flat_distance_m(lat1: float, lon1: float, lat2: float, lon2: float) -> float:
-    """Distance over a few hundred metres, equirectangular (error << 1 % at these ranges)."""
-    dy = (lat2 - lat1) * _M_PER_DEG_LAT
-    dx = geodesy.wrap180(lon2 - lon1) * _M_PER_DEG_LON_EQ * math.cos(math.radians(lat1))
-    return math.hypot(dx, dy)
-
-
 def _circ_mean_spread(values: list[float]) -> tuple[float, float]:
     """(circular mean in [0, 360), largest deviation from it); values must not cancel out."""
     s = c = 0.0
@@ -416,6 +408,76 @@ def _circ_mean_spread(values: list[float]) -> tuple[float, float]:
         if d > spread:
             spread = d
     return m, spread
+
+
+class _Arc:
+    """Angles that lie in a small arc, with O(1) running statistics.
+
+    Each angle is kept as its deviation from the first one, unwrapped (so 359.9° and 0.1° are
+    0.2° apart). The mean is the circular (resultant-vector) mean, from running sums of the
+    deviations' sines and cosines; the spread (largest deviation from that mean) comes from the
+    running lowest and highest deviation, exact while the arc is below 180°.
+    """
+
+    __slots__ = ("anchor", "hi", "lo", "n", "sc", "sd", "sd2", "ss")
+
+    def __init__(self) -> None:
+        self.anchor = 0.0
+        self.n = 0
+        self.ss = self.sc = self.sd = self.sd2 = self.lo = self.hi = 0.0
+
+    def clear(self) -> None:
+        self.n = 0
+        self.ss = self.sc = self.sd = self.sd2 = self.lo = self.hi = 0.0
+
+    def add(self, a: float) -> None:
+        if self.n == 0:
+            self.anchor = a
+            self.n = 1
+            self.sc = 1.0
+            self.ss = self.sd = self.sd2 = self.lo = self.hi = 0.0
+            return
+        d = a - self.anchor
+        if d > 180.0:
+            d -= 360.0
+        elif d < -180.0:
+            d += 360.0
+        self.n += 1
+        r = d * _RAD
+        self.ss += math.sin(r)
+        self.sc += math.cos(r)
+        self.sd += d
+        self.sd2 += d * d
+        if d < self.lo:
+            self.lo = d
+        elif d > self.hi:
+            self.hi = d
+
+    def rebuild(self, angles: Iterable[float]) -> None:
+        self.n = 0
+        for a in angles:
+            self.add(a)
+
+    def mean_dev(self) -> float:
+        return math.atan2(self.ss, self.sc) / _RAD
+
+    def mean(self) -> float:
+        return (self.anchor + self.mean_dev()) % 360.0
+
+    def spread(self) -> float:
+        m = self.mean_dev()
+        return max(self.hi - m, m - self.lo)
+
+    def rms(self) -> float:
+        """Standard deviation about the mean (n - 1 in the denominator)."""
+        n = self.n
+        if n < 2:
+            return 0.0
+        m = self.sd / n
+        return math.sqrt(max(0.0, self.sd2 - n * m * m) / (n - 1))
+
+
+_RAD = math.pi / 180.0
 
 
 def _wrap180(a: float) -> float:
@@ -440,6 +502,7 @@ class Engine:
         *,
         next_id: int = 1,
         magnetic: MagneticModel | None = None,
+        emit_headings: bool = True,
     ) -> None:
         self.config = config if config is not None else EngineConfig()
         if not isinstance(self.config, EngineConfig):
@@ -450,6 +513,9 @@ class Engine:
         self.method: Method = method
         self.approval: Approval = approval
         self._next_id = int(next_id)
+        # False: compass samples update the state but return no HeadingOutput (batch replays
+        # that only want corrections and the final state)
+        self._emit_headings = emit_headings
         self._magnetic = magnetic if magnetic is not None else MagneticModel()
         self._variation = VariationSelector(self._magnetic, self.config.variation_hold_s)
         self._wmm_date: Date | None = (
@@ -457,17 +523,8 @@ class Engine:
         )
 
         # counters
-        self._counts: dict[str, int] = {
-            "sentences": 0,
-            "rejected": 0,
-            "unknown": 0,
-            "ignored": 0,
-            "compass": 0,
-            "gps": 0,
-            "acu": 0,
-            "windows": 0,
-            "results": 0,
-        }
+        self._counts: dict[str, int] = {"rejected": 0, "unknown": 0, "ignored": 0, "windows": 0}
+        self._role_counts: dict[str, int] = {"compass": 0, "gps": 0, "acu": 0}
         self._rejected_by_reason: dict[str, int] = {}
         self._gate_counts: dict[str, int] = {}
 
@@ -478,9 +535,10 @@ class Engine:
         self._compass_kind: str | None = None
         self._compass_invalid: str | None = None  # gate key when the last sample was invalid
         self._compass_lost = False
-        self._variation_used: Variation | None = None
+        self._day_key = -1.0
+        self._day_date: Date | None = None
         self._cq: deque[tuple[float, float]] = deque()  # compass (t, true heading) in the span
-        self._cq_checked = 0  # how many of _cq the incremental spread check has seen
+        self._carc = _Arc()  # statistics of the compass samples in _cq
 
         # gps
         self._fix: tuple[float, float, float, float] | None = None  # (t, lat, lon, alt_m)
@@ -488,7 +546,7 @@ class Engine:
         self._sog: tuple[float, float] | None = None  # (t, kn)
         self._rmc_date: Date | None = None
         self._fixq: deque[tuple[float, float, float, float]] = deque()
-        self._anchor: tuple[float, float] | None = None
+        self._anchor: tuple[float, float, float] | None = None  # lat, lon, m per ° lon
         self._last_motion_t: float | None = None
         self._last_motion_gate: str | None = None
         self._deployment = 0
@@ -498,6 +556,7 @@ class Engine:
         self._acu: PSATS | None = None
         self._acu_t: float | None = None
         self._win: deque[tuple[float, float, float | None]] = deque()  # (t, pointing, el)
+        self._parc = _Arc()  # statistics of the pointing samples in _win
         self._elev_cache: tuple[float, float, float, float] | None = None
         self._identity_cache: dict[tuple[str | None, float | None], str | None] = {}
 
@@ -512,6 +571,7 @@ class Engine:
         self._alarms: dict[str, _Alarm] = {}
         self._t: float | None = None
         self._compass_noise_deg = 0.0  # rms of compass samples about their mean, last window
+        self._ages_at = math.inf  # when the applied correction goes stale by age
 
         # derived output state
         self._out: tuple[float | None, Mode, float | None, int | None] = (None, "E", None, None)
@@ -542,14 +602,16 @@ class Engine:
 
     def feed(self, t: float, role: Role, sentence: ParseResult) -> list[Event]:
         """One sentence from a source of the given role, received at time ``t``."""
-        counts = self._counts
-        counts["sentences"] += 1
         self._t = t
-        table = self._handlers.get(role)
-        handler = table.get(type(sentence)) if table is not None else None
-        if handler is not None:
-            counts[role] += 1
-            return handler(t, sentence)
+        try:
+            handler = self._handlers[role][type(sentence)]
+        except KeyError:
+            return self._not_a_sample(role, sentence)
+        self._role_counts[role] += 1
+        return handler(t, sentence)
+
+    def _not_a_sample(self, role: str, sentence: object) -> list[Event]:
+        counts = self._counts
         if isinstance(sentence, Rejected):
             counts["rejected"] += 1
             r = sentence.reason
@@ -557,7 +619,7 @@ class Engine:
         elif isinstance(sentence, Unknown):
             counts["unknown"] += 1
         else:
-            counts["ignored"] += 1
+            counts["ignored"] += 1  # a type this role does not send, or an unknown role
         return []
 
     def tick(self, t: float) -> list[Event]:
@@ -695,7 +757,7 @@ class Engine:
                 "elevation_deg": s.el_deg,
                 "signal": s.signal,
             }
-        var = self._variation_used
+        var = self._variation.current
         return EngineState(
             t=self._t,
             heading_raw_deg=raw if not self._compass_lost else None,
@@ -740,7 +802,13 @@ class Engine:
             method=self.method,
             approval=self.approval,
             deployment=self._deployment,
-            counts=dict(self._counts),
+            counts={
+                "sentences": sum(self._counts[k] for k in ("rejected", "unknown", "ignored"))
+                + sum(self._role_counts.values()),
+                **self._counts,
+                **self._role_counts,
+                "results": self._counts["windows"],
+            },
             rejected_by_reason=dict(self._rejected_by_reason),
             last_result=self._last_result,
         )
@@ -804,24 +872,47 @@ class Engine:
     def _on_hdg(self, t: float, s: HDG) -> list[Event]:
         self._compass_kind = "HDG"
         dev = s.deviation_deg
-        mag = s.heading_deg + dev if dev is not None else s.heading_deg
-        return self._magnetic_heading(t, mag, s.variation_deg)
+        mag = s.heading_deg + dev if dev else s.heading_deg
+        var = s.variation_deg
+        sel = self._variation
+        cur = sel.current
+        if cur is not None:
+            # fast path: the choice cannot change (a window holds it, or the sentence repeats
+            # the variation in use)
+            if var is not None:
+                sel.seen_sentence(t, var)
+                if self._win or (cur.source == "sentence" and cur.value_deg == var):
+                    return self._compass(t, mag + cur.value_deg)
+            elif self._win:
+                return self._compass(t, mag + cur.value_deg)
+        return self._magnetic_heading(t, mag, var)
 
     def _on_hdm(self, t: float, s: HDM) -> list[Event]:
         self._compass_kind = "HDM"
+        cur = self._variation.current
+        if cur is not None and self._win:
+            return self._compass(t, s.heading_deg + cur.value_deg)
         return self._magnetic_heading(t, s.heading_deg, None)
 
     def _magnetic_heading(self, t: float, mag: float, sentence_var: float | None) -> list[Event]:
-        fix = self._fix
-        position = (fix[1], fix[2], fix[3]) if fix is not None else None
-        v = self._variation.select(t, sentence_var, bool(self._win), position, self._date(t))
-        self._variation_used = v
+        v = self._variation.select(
+            t, sentence_var, bool(self._win), self._fix_position, lambda: self._date(t)
+        )
         if v is None:
             return self._compass_bad(t, "no_variation")
         return self._compass(t, mag + v.value_deg)
 
+    def _fix_position(self) -> tuple[float, float, float] | None:
+        fix = self._fix
+        return (fix[1], fix[2], fix[3]) if fix is not None else None
+
     def _date(self, t: float) -> Date | None:
-        d = date_of_unix(t)
+        day = t // 86400.0
+        if day == self._day_key:
+            d = self._day_date
+        else:
+            d = date_of_unix(t)
+            self._day_key, self._day_date = day, d
         if d is not None:
             return d
         return self._rmc_date if self._rmc_date is not None else self._wmm_date
@@ -835,8 +926,9 @@ class Engine:
             self._compass_lost = True
             self._raise(t, "compass_lost", events, detail=gate_text(gate, self.config))
             self._update(t, events)
-        corr, _, _, cid = self._out
-        events.append(HeadingOutput(t, None, None, corr, "V", None, cid))
+        if self._emit_headings:
+            corr, _, _, cid = self._out
+            events.append(HeadingOutput(t, None, None, corr, "V", None, cid))
         return events
 
     def _compass(self, t: float, heading: float) -> list[Event]:
@@ -847,10 +939,12 @@ class Engine:
         self._compass_t = self._compass_seen_t = t
         self._heading_raw = heading
         cq = self._cq
-        if not self._win:
+        if self._win:
+            cq.append((t, heading))
+            self._carc.add(heading)
+        else:  # only the latest sample matters until a window starts (it rebuilds _carc)
             cq.clear()
-            self._cq_checked = 0
-        cq.append((t, heading))
+            cq.append((t, heading))
         events: list[Event] | None = None
         if self._compass_lost:
             events = []
@@ -858,16 +952,12 @@ class Engine:
             self._compass_invalid = None
             self._clear_alarm(t, "compass_lost", "compass heading back", None, events)
             self._update(t, events)
-        a = self._applied
-        if (
-            a is not None
-            and a.stale is None
-            and a.source != "override"
-            and t - a.t_verified > self.config.max_correction_age_s
-        ):
+        if t > self._ages_at:
             events = events if events is not None else []
             self._check_age(t)
             self._update(t, events)
+        if not self._emit_headings:
+            return events if events is not None else []
         corr, mode, unc, cid = self._out
         if corr is None:
             out = HeadingOutput(t, heading, heading, None, mode, unc, cid)
@@ -952,10 +1042,18 @@ class Engine:
             self._fixq.append((t, lat, lon, alt))
         anchor = self._anchor
         if anchor is None:
-            self._anchor = (lat, lon)
-        elif _flat_distance_m(anchor[0], anchor[1], lat, lon) > self.config.max_drift_m:
-            self._anchor = (lat, lon)
-            self._motion(t, "moving_drift", events)
+            self._anchor = (lat, lon, math.cos(math.radians(lat)) * _M_PER_DEG_LON_EQ)
+        else:
+            dy = (lat - anchor[0]) * _M_PER_DEG_LAT
+            dlon = lon - anchor[1]
+            if dlon > 180.0:
+                dlon -= 360.0
+            elif dlon < -180.0:
+                dlon += 360.0
+            dx = dlon * anchor[2]
+            if dx * dx + dy * dy > self.config.max_drift_m**2:
+                self._anchor = (lat, lon, math.cos(math.radians(lat)) * _M_PER_DEG_LON_EQ)
+                self._motion(t, "moving_drift", events)
         if self._gate == "no_fix" or self._gate == "fix_stale":
             self._alarm_off(t, "no_fix", events)
         self._update(t, events)
@@ -1020,10 +1118,14 @@ class Engine:
         if not win:
             self._start_window(t)
         self._gate = None
-        win.append((t, pointing % 360.0, s.el_deg))
+        p = pointing % 360.0
+        win.append((t, p, s.el_deg))
         if len(win) > self.config.window_samples:
             win.popleft()
+            self._parc.rebuild(w[1] for w in win)
             self._trim_span(win[0][0])
+        else:
+            self._parc.add(p)
         if not self._compass_spread_ok(t, events):
             self._update(t, events)
             return events
@@ -1106,7 +1208,10 @@ class Engine:
         return el
 
     def _start_window(self, t: float) -> None:
-        self._trim_span(t)
+        cq = self._cq
+        while cq and cq[0][0] < t:
+            cq.popleft()
+        self._carc.rebuild(h for _, h in cq)
         self._fixq.clear()
         fix = self._fix
         if fix is not None:
@@ -1114,11 +1219,10 @@ class Engine:
 
     def _trim_span(self, t0: float) -> None:
         cq = self._cq
-        dropped = 0
-        while cq and cq[0][0] < t0:
-            cq.popleft()
-            dropped += 1
-        self._cq_checked = max(0, self._cq_checked - dropped)
+        if cq and cq[0][0] < t0:
+            while cq and cq[0][0] < t0:
+                cq.popleft()
+            self._carc.rebuild(h for _, h in cq)
         fq = self._fixq
         # keep the last fix at or before t0: it is the position at the window's start
         while len(fq) > 1 and fq[1][0] <= t0:
@@ -1126,50 +1230,35 @@ class Engine:
 
     def _restart_window(self) -> None:
         self._win.clear()
+        self._parc.n = 0
         self._cq.clear()
-        self._cq_checked = 0
+        self._carc.n = 0
         self._fixq.clear()
 
     def _compass_spread_ok(self, t: float, events: list[Event]) -> bool:
-        """Early motion check: the compass samples that arrived since the last ACU sample
-        against the first of the span. Two samples within the spread limit of a mean lie within
-        twice the limit of each other, so beyond that the window's spread is certainly too
-        large; the exact check (against the mean) runs when the window is full."""
-        cq = self._cq
-        n = len(cq)
-        i = self._cq_checked
-        if i >= n:
-            return True
-        first = cq[0][1]
-        lim = 2.0 * self.config.max_compass_spread_deg
-        while i < n:
-            d = cq[i][1] - first
-            if d > 180.0:
-                d -= 360.0
-            elif d < -180.0:
-                d += 360.0
-            if d > lim or d < -lim:
-                self._motion(t, "moving_compass", events)
-                return False
-            i += 1
-        self._cq_checked = n
+        """Motion check on the compass samples of the window so far (exact, O(1))."""
+        if self._carc.n > 1 and self._carc.spread() > self.config.max_compass_spread_deg:
+            self._motion(t, "moving_compass", events)
+            return False
         return True
 
     def _window_full(self, t: float, events: list[Event]) -> None:
         cfg = self.config
         win = self._win
-        pointing, spread = _circ_mean_spread([w[1] for w in win])
+        parc = self._parc
+        spread = parc.spread()
         if spread > cfg.window_tolerance_deg:
             self._count("pointing_spread")
             return  # slides on with the next sample
+        pointing = parc.mean()
         t0, t1 = win[0][0], win[-1][0]
-        headings = [h for (tc, h) in self._cq if t0 <= tc <= t1]
-        if not headings:
+        carc = self._carc  # the compass samples since t0 (the span is trimmed to it)
+        if carc.n == 0:
             self._count("no_compass")
             self._restart_window()
             self._gate = "no_compass"
             return
-        compass, cspread = _circ_mean_spread(headings)
+        compass, cspread = carc.mean(), carc.spread()
         if cspread > cfg.max_compass_spread_deg:
             self._motion(t, "moving_compass", events)
             return
@@ -1188,10 +1277,7 @@ class Engine:
             self._gate = "reference_failed"
             return
         els = [w[2] for w in win if w[2] is not None]
-        noise = math.sqrt(
-            sum(_wrap180(h - compass) ** 2 for h in headings) / max(1, len(headings) - 1)
-        )
-        self._compass_noise_deg = noise
+        self._compass_noise_deg = carc.rms()
         value = _wrap180(ref.azimuth_deg - pointing - compass)
         result = Result(
             t_start=t0,
@@ -1200,7 +1286,7 @@ class Engine:
             ref_az_deg=ref.azimuth_deg,
             pointing_az_deg=pointing,
             compass_deg=compass,
-            compass_samples=len(headings),
+            compass_samples=carc.n,
             compass_spread_deg=cspread,
             pointing_spread_deg=spread,
             lat=lat,
@@ -1210,7 +1296,6 @@ class Engine:
             expected_elevation_deg=expected_el,
         )
         self._counts["windows"] += 1
-        self._counts["results"] += 1
         self._last_result = result
         self._restart_window()  # windows never overlap
         a = self._applied
@@ -1463,7 +1548,12 @@ class Engine:
     def _refresh_output(self) -> None:
         cfg = self.config
         a = self._applied
-        var = self._variation_used
+        self._ages_at = (
+            a.t_verified + cfg.max_correction_age_s
+            if a is not None and a.stale is None and a.source != "override"
+            else math.inf
+        )
+        var = self._variation.current
         noise = self._compass_noise_deg
         if a is None:
             u = cfg.uncorrected_uncertainty_deg

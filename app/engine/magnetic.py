@@ -24,6 +24,7 @@ from __future__ import annotations
 import datetime as _dt
 import math
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -142,14 +143,19 @@ class VariationSelector:
     def reset(self) -> None:
         self.current = None
 
+    def seen_sentence(self, t: float, value_deg: float) -> None:
+        self._sentence = (t, value_deg)
+
     def select(
         self,
         t: float,
         sentence_var: float | None,
         window_open: bool,
-        position: tuple[float, float, float] | None,
-        date: Date | None,
+        position: Callable[[], tuple[float, float, float] | None],
+        date: Callable[[], Date | None],
     ) -> Variation | None:
+        """The variation to use now. ``position`` and ``date`` are called only when the model
+        is needed."""
         if sentence_var is not None:
             self._sentence = (t, sentence_var)
         cur = self.current
@@ -167,12 +173,14 @@ class VariationSelector:
                 if cur is not None and cur.source == "rmc" and cur.value_deg == r[1]:
                     return cur
                 new = Variation(r[1], "rmc", self.given_uncertainty_deg)
-            elif position is not None and date is not None:
-                d = self.model.declination(position[0], position[1], position[2], date)
-                if d is not None:
-                    if cur is not None and cur.source == "wmm" and cur.value_deg == d.value_deg:
-                        return cur
-                    new = Variation(d.value_deg, "wmm", d.uncertainty_deg)
+            else:
+                pos, day = position(), date()
+                if pos is not None and day is not None:
+                    d = self.model.declination(pos[0], pos[1], pos[2], day)
+                    if d is not None:
+                        if cur is not None and cur.source == "wmm" and cur.value_deg == d.value_deg:
+                            return cur
+                        new = Variation(d.value_deg, "wmm", d.uncertainty_deg)
         if new is None and cur is not None and window_open:
             return cur
         self.current = new
