@@ -2,7 +2,7 @@
 
 ``load_config(path)`` reads the file (or nothing: every key has a default), applies the
 environment (``SATCOMPASS_SERVER__PORT=9000``, ``SATCOMPASS_SATELLITE__NAME=KS6``,
-``SATCOMPASS_ENGINE__WINDOW_S=12``; lists such as ``SATCOMPASS_SOURCES`` only as a whole JSON
+``SATCOMPASS_ENGINE__WINDOW_SAMPLES=12``; lists such as ``SATCOMPASS_SOURCES`` only as a whole JSON
 value) and validates everything up front. A bad configuration is one :class:`ConfigError`
 whose message is a single line naming the key, e.g.
 ``sources[1].baudrate: 4801 is not a standard baud rate (...)`` (indices count from 0).

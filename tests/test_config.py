@@ -284,3 +284,11 @@ def test_missing_file(tmp_path: Path) -> None:
 def test_config_can_be_built_in_code() -> None:
     cfg = Config(sources=[{"name": "g", "role": "gps", "kind": "gpsd"}])  # type: ignore[list-item]
     assert cfg.sources[0].kind == "gpsd"
+
+
+def test_the_minimal_file_in_the_documentation_loads(tmp_path: Path) -> None:
+    text = (ROOT / "docs" / "configuration.md").read_text()
+    block = text.split("```toml\n", 1)[1].split("```", 1)[0]
+    cfg = load_config(write(tmp_path, block))
+    assert [s.kind for s in cfg.sources] == ["serial", "gpsd", "tcp"]
+    assert cfg.outputs[0].sentences == ["HDT", "THS"] and cfg.outputs[0].talker == "HE"

@@ -198,6 +198,15 @@ def test_gpsd_att_heading_becomes_hdt_and_source_survives_a_gpsd_restart() -> No
     run(main)
 
 
+def test_gpsd_source_never_writes_to_gpsd() -> None:
+    async def main() -> None:
+        src = GpsdSource("gps", "gps", lambda r: None, port=free_port())
+        assert await src.write(b"?DEVICE\n") is False
+        assert src.health()["writes_dropped"] == 1
+
+    run(main)
+
+
 def test_mapper_without_gpsd_handles_no_fix_sky_mheading_and_junk() -> None:
     m = GpsdMapper("gps")
     m.map({"class": "SKY", "hdop": 1.2, "satellites": [{"used": True}, {"used": False}]})

@@ -27,7 +27,8 @@ What is **inferred** (not stated in that table; check against the unit on site):
   the reference-azimuth plausibility gates still apply).
 
 One ``PSATS`` value is produced per ``H`` reply, with the latest ``P`` and ``%`` values if
-they are fresh (received within the last two poll cycles); stale values count as unknown.
+they are fresh (answered in this poll cycle or the one before); older values count as unknown,
+so a DAC that stops answering ``%`` is never reported as locked on an old signal level.
 """
 
 from __future__ import annotations

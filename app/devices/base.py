@@ -457,7 +457,9 @@ class Source(ABC):
                     h.error(str(e))
                     h.set_state("done")
                     return
-                except (OSError, TimeoutError, ValueError) as e:
+                except Exception as e:  # OSError, TimeoutError, ValueError; a defect is logged
+                    if not isinstance(e, OSError | TimeoutError | ValueError):
+                        log.exception("source %s: open failed unexpectedly", self.name)
                     h.error(f"open: {_describe(e)}")
                     h.set_state("down")
                     await self._wait_retry(self.backoff.next_delay())
@@ -481,6 +483,9 @@ class Source(ABC):
                     h.error(str(e))
                 except (OSError, TimeoutError, ValueError) as e:
                     h.error(_describe(e))
+                except Exception as e:  # a defect: logged, and the source carries on
+                    log.exception("source %s: session failed unexpectedly", self.name)
+                    h.error(f"internal: {_describe(e)}")
                 finally:
                     self._link = None
                     await link.close()

@@ -192,6 +192,11 @@ class GpsdSource(Source):
         self._buf = b""
         self._health.detail.update({"address": f"{host}:{port}", "device": device})
 
+    async def write(self, data: bytes) -> bool:
+        """gpsd is not a way to the device: nothing is written (counted as dropped)."""
+        self._health.writes_dropped += 1
+        return False
+
     def watch_command(self) -> bytes:
         watch: dict[str, object] = {"enable": True, "json": True}
         if self.device:
