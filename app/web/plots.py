@@ -128,8 +128,9 @@ def correction_over_time(points: Sequence[Point]) -> str:
         out.append(
             f'<line class="plot-grid" x1="{_f(x)}" x2="{_f(x)}" y1="{_f(TOP)}" y2="{_f(H - BOTTOM)}"/>'
         )
+        anchor = "start" if i == 0 else "end" if i == 4 else "middle"
         out.append(
-            f'<text class="plot-tick" x="{_f(x)}" y="{_f(H - BOTTOM + 14)}" text-anchor="middle">'
+            f'<text class="plot-tick" x="{_f(x)}" y="{_f(H - BOTTOM + 14)}" text-anchor="{anchor}">'
             f"{label}</text>"
         )
     applied = sorted((p for p in points if p.status in ("applied", "manual")), key=lambda p: p.x)

@@ -134,6 +134,15 @@ def test_invalid_override_shows_its_error_and_changes_nothing(page: Page, watch:
     expect(page.locator("#override-value-error")).to_contain_text("not a number")
     expect(page.locator("#confirm-title")).to_have_count(0)
 
+    # a rejection needs a reason: the server says so (the field is also `required` in the page)
+    rejected = page.request.post(
+        "/console/proposals/1/reject",
+        form={"reason": "  ", "csrf_token": _csrf(page)},
+        headers={"HX-Request": "true"},
+    )
+    assert rejected.status == 422
+    assert "Give a reason" in rejected.text()
+
     assert _actions_total(page) == before
     expect(page.locator("#ro-mode")).to_have_text(mode_before or "")
     assert csp_violations(page) == []
@@ -147,6 +156,7 @@ def test_override_takes_a_confirmation_step(page: Page, watch: Watch) -> None:
     page.locator("#override-submit").click()
     expect(page.locator("#confirm-title")).to_have_text("Set a manual correction?")
     expect(page.locator("#confirm-lines")).to_contain_text("+1.5°")
+    expect(page.locator("#confirm-yes")).to_be_focused()  # Enter confirms, Tab reaches Cancel
     page.locator("#confirm-cancel").click()  # cancel: nothing happens
     expect(page.locator("#override-value")).to_be_visible()
     assert _actions_total(page) == before
