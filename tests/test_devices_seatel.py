@@ -17,7 +17,7 @@ from app.devices import build_source
 from app.devices.acu import POLL_PROTOCOLS, PollSource, make_poll_protocol
 from app.devices.acu_seatel import FakeDac, SeaTelDac
 from app.devices.base import Received
-from app.nmea.build import psats
+from app.nmea.build import encode_line, hdt, psats, ths
 from app.nmea.sentences import PSATS
 
 
@@ -164,6 +164,12 @@ def test_poll_source_over_tcp_gives_psats_and_sends_heading_as_b_code() -> None:
             await until(lambda: len(got) >= n + 2)
             assert await src.write_heading(123.4, b"$HEHDT,123.40,T*00\r\n")
             await until(lambda: fake.headings_received == [123.4])
+            # what the runtime writes for a to_acu output (NMEA) is translated, not sent raw
+            nmea = encode_line(hdt(200.0, "HE")) + encode_line(ths(200.5, "A", "HE"))
+            assert await src.write(nmea)
+            assert not await src.write(encode_line(ths(None, "V", "HE")))
+            await until(lambda: fake.headings_received == [123.4, 200.5])
+            fake.ship_heading_deg = 123.4
             await until(lambda: any(r.result.hdg_used_deg == 123.4 for r in got))  # type: ignore[union-attr]
             h = src.health()
         finally:

@@ -5,7 +5,8 @@ module (``acu_seatel.py`` for Sea Tel DAC); adding another ACU is one module plu
 :data:`POLL_PROTOCOLS`. :class:`PollSource` runs any of them over a serial port or a TCP
 connection: each poll cycle sends the protocol's requests one at a time (waiting for a reply,
 at most ``reply_timeout_s``), turns each completed status into a ``$PSATS`` line (so it records
-and replays like an NMEA ACU), and sends the corrected heading with the protocol's own command.
+and replays like an NMEA ACU), and sends the corrected heading with the protocol's own command
+(``write()`` of the runtime's HDT/THS bytes is translated to it).
 """
 
 from __future__ import annotations
@@ -19,7 +20,9 @@ from app.devices.base import Link, Role, Sink, Source
 from app.devices.serial_port import Parity, open_serial, wait_for_node
 from app.devices.tcp import open_tcp
 from app.nmea.build import psats
+from app.nmea.framing import Framer
 from app.nmea.parse import parse
+from app.nmea.sentences import HDT, THS
 
 
 class PollProtocol(Protocol):
@@ -145,9 +148,31 @@ class PollSource(Source):
                 self._deliver(line, parse(line))
         self._health.detail["replies"] = self.replies
 
+    async def write(self, data: bytes) -> bool:
+        """The runtime's NMEA heading sentences, translated: the heading of the last valid
+        ``HDT``/``THS`` in ``data`` goes out as the ACU's own heading command (Sea Tel
+        ``Baaaa``); nothing else is sent to a poll-based ACU (counted as a dropped write)."""
+        heading = nmea_heading(data)
+        if heading is None:
+            self._health.writes_dropped += 1
+            return False
+        return await super().write(self.protocol.heading_command(heading))
+
     async def write_heading(self, heading_deg: float, nmea: bytes) -> bool:
         """Send the heading with the ACU's own command (e.g. Sea Tel ``Baaaa``), not NMEA."""
-        return await self.write(self.protocol.heading_command(heading_deg))
+        return await super().write(self.protocol.heading_command(heading_deg))
+
+
+def nmea_heading(data: bytes) -> float | None:
+    """The true heading of the last valid HDT or THS sentence in ``data``, else None."""
+    framer = Framer(max_len=256)
+    heading: float | None = None
+    for line in framer.feed(data) + framer.flush():
+        v = parse(line)
+        valid_ths = isinstance(v, THS) and v.heading_deg is not None and v.mode != "V"
+        if isinstance(v, HDT | THS) and (isinstance(v, HDT) or valid_ths):
+            heading = v.heading_deg
+    return heading
 
 
 def make_poll_protocol(kind: str, **options: Any) -> PollProtocol:
