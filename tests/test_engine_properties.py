@@ -76,3 +76,23 @@ def test_no_correction_ever_comes_from_a_window_holding_an_unlocked_sample(
         for r in ev.inputs.results:
             inside = [u for u in unlocked if r.t_start <= u <= r.t_end]
             assert not inside, f"window {r.t_start}..{r.t_end} holds unlocked samples {inside}"
+
+
+@settings(max_examples=200, deadline=None, derandomize=True)
+@given(
+    centre=st.floats(0.0, 360.0, exclude_max=True),
+    deviations=st.lists(st.floats(-4.0, 4.0), min_size=1, max_size=120),
+)
+def test_window_mean_and_spread_match_the_circular_definitions(
+    centre: float, deviations: list[float]
+) -> None:
+    """The windows' O(1) statistics against geodesy's circular mean and spread, across 0/360."""
+    from app.engine.core import _Arc
+    from app.geodesy import circular_mean, circular_spread
+
+    angles = [(centre + d) % 360.0 for d in deviations]
+    arc = _Arc()
+    arc.rebuild(angles)
+    expected = circular_mean(angles)
+    assert abs(wrap180(arc.mean() - expected)) < 1e-3
+    assert abs(arc.spread() - circular_spread(angles, expected)) < 1e-3

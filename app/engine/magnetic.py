@@ -131,7 +131,7 @@ class VariationSelector:
         self.model = model
         self.hold_s = hold_s
         self.current: Variation | None = None
-        self._sentence: tuple[float, float] | None = None  # (t, value)
+        self.sentence: tuple[float, float] | None = None  # last (t, value) of the HDG field
         self._rmc: tuple[float, float] | None = None
         # assumed uncertainty of a variation the compass or the GPS gives (their own model,
         # rounded to 0.1°): the same as the WMM's at mid latitudes
@@ -142,9 +142,6 @@ class VariationSelector:
 
     def reset(self) -> None:
         self.current = None
-
-    def seen_sentence(self, t: float, value_deg: float) -> None:
-        self._sentence = (t, value_deg)
 
     def select(
         self,
@@ -157,12 +154,12 @@ class VariationSelector:
         """The variation to use now. ``position`` and ``date`` are called only when the model
         is needed."""
         if sentence_var is not None:
-            self._sentence = (t, sentence_var)
+            self.sentence = (t, sentence_var)
         cur = self.current
         if window_open and cur is not None:
             return cur
         new: Variation | None = None
-        s = self._sentence
+        s = self.sentence
         if s is not None and t - s[0] <= self.hold_s:
             if cur is not None and cur.source == "sentence" and cur.value_deg == s[1]:
                 return cur
