@@ -319,6 +319,42 @@ def test_every_page_renders_day_and_night(page: Page, watch: Watch, server: str)
     shot(page, "login-day")
 
 
+def test_wrong_satellite_holds_the_procedure_and_raises_an_alarm(page: Page, watch: Watch) -> None:
+    login(page)
+    page.goto("/settings")
+    page.get_by_label("Satellite the ACU should track").select_option("custom")
+    page.get_by_label(re.compile("^Custom longitude")).fill("116.0")
+    page.get_by_role("button", name="Save settings").click()
+    expect(page.locator(".flash")).to_have_text("Settings saved by admin.")
+
+    page.goto("/")
+    expect(page.locator("#status-panel .gate")).to_contain_text(
+        "wrong satellite: ACU reports KS5, configured Custom 116°E", timeout=10_000
+    )
+    banner = page.locator("#alarms-panel .alarm-wrong_satellite")
+    expect(banner).to_contain_text("Wrong satellite", timeout=10_000)
+    shot(page, "live-alarm-day")
+    banner.get_by_role("button", name="Acknowledge").click()
+    expect(page.locator("#flash")).to_contain_text("acknowledged by admin")
+    expect(banner).to_have_count(0)
+
+    # angles in mils: the server renders them and the live readouts follow
+    page.get_by_role("link", name="mil").click()
+    expect(page.locator("#ro-raw")).to_have_text(re.compile(r"^\d{4} mil$"), timeout=10_000)
+    page.get_by_role("link", name="°").click()
+    expect(page.locator("#ro-raw")).to_have_text(re.compile(r"^\d{3}\.\d°$"), timeout=10_000)
+
+    page.goto("/settings")
+    page.get_by_label("Satellite the ACU should track").select_option("Koreasat 5")
+    page.get_by_role("button", name="Save settings").click()
+    expect(page.locator(".flash")).to_have_text("Settings saved by admin.")
+    page.goto("/")
+    expect(page.locator("#status-panel .gate")).not_to_contain_text(
+        "wrong satellite", timeout=10_000
+    )
+    assert csp_violations(page) == []
+
+
 def test_live_page_reconnects_by_itself(
     page: Page, watch: Watch, server_process: ServerProcess
 ) -> None:
