@@ -162,8 +162,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     s_ours, s_theirs = n / sbest["ours"], n / sbest["pynmea2"]
 
     print(f"lines: {n} ({', '.join(f'{k} {v}' for k, v in kinds.most_common())})")
-    print(f"accepted: ours {accepted['ours']}, pynmea2 {accepted['pynmea2']} (pynmea2 does not")
-    print("  check fields, so it accepts the shifted-field lines)")
+    print(f"accepted: ours {accepted['ours']}, pynmea2 {accepted['pynmea2']} "
+          "(pynmea2 does not check fields: it takes the shifted-field lines)")  # fmt: skip
     print(f"parse  (best of {args.repeat}): ours {ours:,.0f}/s  pynmea2 {theirs:,.0f}/s  "
           f"ratio {ours / theirs:.2f}x")  # fmt: skip
     print(f"stream (best of {args.repeat}): ours {s_ours:,.0f}/s  pynmea2 {s_theirs:,.0f}/s  "

@@ -427,3 +427,22 @@ def test_random_field_rewrites_with_a_recomputed_checksum_never_raise(
         or r.__class__.__name__ == body[2:5]
         or (body.startswith("P") and isinstance(r, PSATS))
     )
+
+
+def test_the_fast_constructors_make_exactly_the_dataclass_values() -> None:
+    import dataclasses
+
+    from app.nmea.parse import _maker
+
+    for value in [p[1] for p in PUBLISHED] + [
+        PSATS(1.5, "T", True, "KS5", 113.0, 45.0, None, None, 44.0, 1.0),
+        HDM("HC", 1.0),
+    ]:
+        cls = type(value)
+        args = [getattr(value, f.name) for f in dataclasses.fields(value)]
+        made = _maker(cls)(*args)
+        assert type(made) is cls
+        assert made == cls(*args) == value
+        assert hash(made) == hash(value) and repr(made) == repr(value)
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            setattr(made, dataclasses.fields(value)[0].name, None)

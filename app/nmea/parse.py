@@ -217,6 +217,15 @@ _P10: tuple[int, ...] = tuple(10**k for k in range(12))
 
 def _time(s: str) -> float | None:
     """hhmmss or hhmmss.s... -> UTC seconds of day (an exact decimal division)."""
+    if len(s) == 9 and s[6] == ".":  # hhmmss.ss, the common form: one int() for all of it
+        d = s[:6] + s[7:]
+        if d.isdigit():
+            v = int(d)
+            hh = v // 1000000
+            mm = v // 10000 % 100
+            ss = v // 100 % 100
+            if hh < 24 and mm < 60 and ss <= 60:
+                return (hh * 360000 + mm * 6000 + ss * 100 + v % 100) / 100
     if not s:
         return None
     head = s[:6]
@@ -649,7 +658,20 @@ def parse(line: str, *, allow_no_checksum: bool = False) -> ParseResult:
             cs = line[line.find("*") + 1 :]
             return Rejected("bad_checksum", f"checksum field {cs!r} is not two hex digits", line)
         if given >= 0:
-            computed = checksum_of(body)
+            # checksum_of(body), inlined: the XOR of the bytes by folding them as one integer
+            b = body.encode("ascii")
+            x = int.from_bytes(b, "little")
+            if len(b) > 32:
+                if len(b) > 128:
+                    x = reduce(xor, b, 0)
+                x ^= x >> 512
+                x ^= x >> 256
+            x ^= x >> 128
+            x ^= x >> 64
+            x ^= x >> 32
+            x ^= x >> 16
+            x ^= x >> 8
+            computed = x & 0xFF
             if computed != given:
                 return Rejected(
                     "checksum", f"computed {computed:02X}, sentence says {line[-2:]}", line
