@@ -8,6 +8,7 @@ the night palette, then screenshots of every page.
 from __future__ import annotations
 
 import json
+import os
 import re
 
 import pytest
@@ -309,8 +310,8 @@ def test_every_page_renders_day_and_night(page: Page, watch: Watch, server: str)
                 expect(page.locator("svg.plot")).to_have_count(2)
             name = "live" if path == "/" else path.strip("/")
             shot(page, f"{name}-{palette}")
-            if path == "/" and palette == "day":
-                page.screenshot(path=str(ROOT / "docs" / "console.png"))
+            if path == "/" and palette == "day" and os.environ.get("SATCOMPASS_DOCS_SCREENSHOT"):
+                page.screenshot(path=str(ROOT / "docs" / "console.png"))  # the README's picture
             assert csp_violations(page) == [], path
     page.context.add_cookies([{"name": "palette", "value": "day", "url": server}])
     page.goto("/")
