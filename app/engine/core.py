@@ -26,9 +26,9 @@ applied / confirmed / rejected, an alarm). No I/O, no clock: time is whatever th
                        its own results.
 
 3. Safety gates. Each is a named key (:data:`GATES`), counted, and shown as the blocking gate.
-   Sample gates (checked in this order on each ACU status): acu_not_tracking, acu_not_locked,
-   wrong_satellite, no_pointing, no_fix, fix_stale, moving_* / settling, elevation_mismatch,
-   no_compass, no_variation, acu_gap. Motion is also watched on every GPS fix (speed over ground,
+   Sample gates (checked in this order on each ACU status): moving_* / settling,
+   acu_not_tracking, acu_not_locked, wrong_satellite, no_pointing, no_fix, fix_stale,
+   elevation_mismatch, no_compass / no_variation; then acu_gap restarts a window across a pause. Motion is also watched on every GPS fix (speed over ground,
    drift from the position where the vehicle stopped) and over each window's compass samples
    (spread); any motion empties the window and the results, and no window starts before
    ``settle_s`` without motion. A correction larger than ``max_correction_deg`` is only proposed,
@@ -630,7 +630,7 @@ class Engine:
         if self._win and self._acu_t is not None and t - self._acu_t > cfg.acu_gap_s:
             self._restart_window()
             self._block(t, "acu_silent")
-        elif self._acu_t is not None and t - self._acu_t > cfg.acu_gap_s and self._gate is None:
+        elif self._gate is None and (self._acu_t is None or t - self._acu_t > cfg.acu_gap_s):
             self._gate = "acu_silent"
         self._check_age(t)
         self._update(t, events)
