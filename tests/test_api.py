@@ -208,6 +208,17 @@ def test_manual_proposal_accept_then_conflicts_and_audit(
     heading = httpx.get(server.base + "/api/v1/heading", headers=read).json()
     assert heading["correction_id"] == pid and heading["mode"] == "A"
     assert heading["correction_deg"] == pytest.approx(p["value_deg"])
+
+    # the corrected heading goes back to the ACU over its own link (the simulated ACU reports
+    # the heading it is given): within a second or so it uses the corrected, not the raw one
+    def acu_uses_corrected() -> bool:
+        sim = httpx.get(server.base + "/api/v1/sim", headers=read).json()
+        now = httpx.get(server.base + "/api/v1/heading", headers=read).json()
+        return abs(sim["acu_heading_deg"] - now["heading_deg"]) < 0.3 and abs(
+            sim["acu_heading_deg"] - now["heading_raw_deg"]
+        ) > 0.5
+
+    wait_until(acu_uses_corrected, 10.0)
     assert (
         httpx.post(server.base + f"/api/v1/corrections/{pid}/accept", headers=op).status_code == 409
     )

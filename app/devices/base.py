@@ -330,10 +330,11 @@ class ProtocolLink(asyncio.Protocol, Link):
         t = self.transport
         if t is None or t.is_closing() or self._ended.done():
             raise ConnectionError("link closed")
-        assert isinstance(t, asyncio.WriteTransport)
-        if t.get_write_buffer_size() > WRITE_BUFFER_LIMIT:
+        # duck-typed: uvloop's transports (uvicorn's default loop) do not subclass
+        # asyncio.WriteTransport, so an isinstance check would refuse every write there
+        if t.get_write_buffer_size() > WRITE_BUFFER_LIMIT:  # type: ignore[attr-defined]
             raise ConnectionError("peer is not reading: write buffer full")
-        t.write(data)
+        t.write(data)  # type: ignore[attr-defined]
 
     async def close(self) -> None:
         self._end(LinkClosed("closed"))
