@@ -321,6 +321,12 @@ def test_heading_output_on_every_compass_sample() -> None:
         assert o.heading_deg == pytest.approx((o.heading_raw_deg + a.value_deg) % 360.0)  # type: ignore[operator]
         assert o.uncertainty_deg is not None and 0.0 < o.uncertainty_deg < 0.5
     assert before[0].uncertainty_deg is not None and before[0].uncertainty_deg >= 5.0
+    # each output carries the procedure state: the window filling, the results, the gate
+    assert {o.step for o in before} >= {"waiting", "measuring"}
+    assert "acu_not_tracking" in {o.gate for o in before}
+    assert max(o.window_fill for o in before) == 9  # the 10th sample completes a window
+    assert max(o.results for o in before) == 2  # the 3rd result makes the correction
+    assert {o.step for o in after} == {"monitoring"}
 
 
 def test_compass_silence_gives_mode_v_and_an_alarm() -> None:

@@ -920,7 +920,21 @@ class Engine:
             self._update(t, events)
         if self._emit_headings:
             corr, _, _, cid = self._out
-            events.append(HeadingOutput(t, None, None, corr, "V", None, cid))
+            events.append(
+                HeadingOutput(
+                    t,
+                    None,
+                    None,
+                    corr,
+                    "V",
+                    None,
+                    cid,
+                    self._step,
+                    self._last_gate,
+                    len(self._win),
+                    len(self._results),
+                )
+            )
         return events
 
     def _compass(self, t: float, heading: float) -> list[Event]:
@@ -952,14 +966,26 @@ class Engine:
             return events if events is not None else []
         corr, mode, unc, cid = self._out
         if corr is None:
-            out = HeadingOutput(t, heading, heading, None, mode, unc, cid)
+            h = heading
         else:
             h = heading + corr
             if h >= 360.0:
                 h -= 360.0
             elif h < 0.0:
                 h += 360.0
-            out = HeadingOutput(t, heading, h, corr, mode, unc, cid)
+        out = HeadingOutput(
+            t,
+            heading,
+            h,
+            corr,
+            mode,
+            unc,
+            cid,
+            self._step,
+            self._last_gate,
+            len(self._win),
+            len(self._results),
+        )
         if events is None:
             return [out]
         events.append(out)

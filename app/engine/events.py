@@ -84,6 +84,11 @@ class HeadingOutput:
     mode: Mode
     uncertainty_deg: float | None  # one standard deviation, formula in docs/engine.md
     correction_id: int | None
+    # the procedure state at this sample (the snapshot has the rest: texts, counters, ...)
+    step: str = "measuring"
+    gate: str | None = None  # key of the gate that blocks the window now
+    window_fill: int = 0  # ACU samples in the pointing window so far
+    results: int = 0  # results collected towards the next correction
 
 
 @dataclass(frozen=True, slots=True)
