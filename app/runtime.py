@@ -38,7 +38,7 @@ from dataclasses import asdict
 from datetime import UTC, datetime
 from typing import Any, TypeVar
 
-from app import auth, satellites
+from app import auth, geodesy, satellites
 from app.broadcast import Hub, Subscription
 from app.config import Config, OutputConfig
 from app.devices import Received, Source, build_sources
@@ -655,10 +655,23 @@ class Runtime:
             acu = dict(st.acu)
             acu["age_s"] = max(0.0, now - acu["t"]) if acu.get("t") is not None else None
             acu["t"] = iso(acu.get("t"))
-        last = st.last_result
-        reference = last.ref_az_deg if last is not None else None
+        # where the satellite is from here now (not from the last result, which may be from
+        # another site or satellite)
+        reference = expected_el = None
+        if st.position is not None:
+            pos = st.position
+            try:
+                ref = geodesy.reference_azimuth(
+                    pos["lat"], pos["lon"], self.engine.satellite.lon_deg, pos["alt_m"] or 0.0,
+                    self.engine.method,
+                )  # fmt: skip
+                reference = ref.azimuth_deg
+                expected_el = geodesy.expected_elevation(
+                    pos["lat"], pos["lon"], self.engine.satellite.lon_deg, pos["alt_m"] or 0.0
+                )
+            except ValueError:  # e.g. Vincenty not converging: say nothing rather than garbage
+                pass
         pointing = acu.get("pointing_deg") if acu else None
-        expected_el = last.expected_elevation_deg if last is not None else None
         proposal = None
         if st.proposal is not None:
             proposal = dict(st.proposal) | {"status": "proposed", "t": iso(st.proposal["t"])}

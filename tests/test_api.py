@@ -214,9 +214,10 @@ def test_manual_proposal_accept_then_conflicts_and_audit(
     def acu_uses_corrected() -> bool:
         sim = httpx.get(server.base + "/api/v1/sim", headers=read).json()
         now = httpx.get(server.base + "/api/v1/heading", headers=read).json()
-        return abs(sim["acu_heading_deg"] - now["heading_deg"]) < 0.3 and abs(
-            sim["acu_heading_deg"] - now["heading_raw_deg"]
-        ) > 0.5
+        return (
+            abs(sim["acu_heading_deg"] - now["heading_deg"]) < 0.3
+            and abs(sim["acu_heading_deg"] - now["heading_raw_deg"]) > 0.5
+        )
 
     wait_until(acu_uses_corrected, 10.0)
     assert (
@@ -327,3 +328,37 @@ def test_openapi_documents_the_api(server: Server) -> None:
     for path in ("/api/v1/heading", "/api/v1/status", "/api/v1/corrections/override",
                  "/api/v1/settings", "/api/v1/stream"):  # fmt: skip
         assert path in spec["paths"]
+
+
+def test_status_reference_azimuth_follows_the_satellite_setting(
+    server: Server, tokens: dict[str, str]
+) -> None:
+    from app import geodesy
+
+    read, admin = bearer(tokens["read"]), bearer(tokens["admin"])
+
+    def reference_for(sat_lon: float) -> bool:
+        st = httpx.get(server.base + "/api/v1/status", headers=read).json()
+        pos = st["position"]
+        if pos is None or st["reference_az_deg"] is None:
+            return False
+        want = geodesy.look_angle(pos["lat"], pos["lon"], sat_lon, pos["alt_m"] or 0.0)
+        return bool(
+            abs(st["reference_az_deg"] - want.azimuth_deg) < 0.01
+            and abs(st["expected_elevation_deg"] - want.elevation_deg) < 0.01
+        )
+
+    wait_until(lambda: reference_for(113.0), 10.0)
+    r = httpx.put(server.base + "/api/v1/settings", json={"satellite": "KS6"}, headers=admin)
+    assert r.status_code == 200 and r.json()["satellite"]["lon_deg"] == 116.0
+    try:
+        wait_until(lambda: reference_for(116.0), 5.0)
+
+        # the simulated ACU still reports KS5: the wrong-satellite gate names both
+        def gate() -> str | None:
+            b = httpx.get(server.base + "/api/v1/status", headers=read).json()["blocking"]
+            return b and b["gate"]  # type: ignore[no-any-return]
+
+        assert wait_until(lambda: gate() == "wrong_satellite", 10.0)
+    finally:
+        httpx.put(server.base + "/api/v1/settings", json={"satellite": "Koreasat 5"}, headers=admin)
