@@ -61,7 +61,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Callable, Iterable, Mapping
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from typing import Any, Final, Literal, get_args
 
 from app import geodesy
@@ -307,6 +307,7 @@ _METHOD_UNCERTAINTY_DEG: Final[dict[str, float]] = {
 
 _M_PER_DEG_LAT = 111_132.0
 _M_PER_DEG_LON_EQ = 111_320.0
+_INF = math.inf
 _MOVING_HOLD_S = 3.0  # motion evidence this recent: the step shows "moving", not "settling"
 
 
@@ -594,6 +595,9 @@ class Engine:
 
     def feed(self, t: float, role: Role, sentence: ParseResult) -> list[Event]:
         """One sentence from a source of the given role, received at time ``t``."""
+        if not -_INF < t < _INF:  # NaN or infinite: no time, no sample
+            self._counts["ignored"] += 1
+            return []
         self._t = t
         try:
             handler = self._handlers[role][type(sentence)]
@@ -864,8 +868,10 @@ class Engine:
     def _on_hdg(self, t: float, s: HDG) -> list[Event]:
         self._compass_kind = "HDG"
         dev = s.deviation_deg
-        mag = s.heading_deg + dev if dev else s.heading_deg
+        mag = s.heading_deg + dev if dev and -_INF < dev < _INF else s.heading_deg
         var = s.variation_deg
+        if var is not None and not -180.0 <= var <= 180.0:  # also NaN
+            var = None
         sel = self._variation
         cur = sel.current
         if cur is not None:
@@ -994,9 +1000,14 @@ class Engine:
     # ----------------------------------------------------------------------------------------
     # gps
 
+    def _height(self, alt_m: float | None, geoid_sep_m: float | None) -> None:
+        """Ellipsoidal height = altitude above MSL + geoid separation (each when finite)."""
+        if alt_m is not None and -_INF < alt_m < _INF:
+            sep = geoid_sep_m if geoid_sep_m is not None and -_INF < geoid_sep_m < _INF else 0.0
+            self._alt_m = alt_m + sep
+
     def _on_gga(self, t: float, s: GGA) -> list[Event]:
-        if s.alt_m is not None:
-            self._alt_m = s.alt_m + (s.geoid_sep_m or 0.0)
+        self._height(s.alt_m, s.geoid_sep_m)
         if s.quality <= 0 or s.lat_deg is None or s.lon_deg is None:
             return self._gps_update(t)
         return self._on_fix(t, s.lat_deg, s.lon_deg)
@@ -1004,12 +1015,12 @@ class Engine:
     def _on_rmc(self, t: float, s: RMC) -> list[Event]:
         if s.date is not None:
             self._rmc_date = s.date
-        if s.variation_deg is not None:
+        if s.variation_deg is not None and -180.0 <= s.variation_deg <= 180.0:
             self._variation.seen_rmc(t, s.variation_deg)
         if not s.valid:
             return self._gps_update(t)
         events: list[Event] = []
-        if s.sog_kn is not None:
+        if s.sog_kn is not None and -_INF < s.sog_kn < _INF:
             self._sog = (t, s.sog_kn)
             if s.sog_kn > self.config.max_sog_kn:
                 self._motion(t, "moving_sog", events)
@@ -1020,8 +1031,7 @@ class Engine:
         return events
 
     def _on_gns(self, t: float, s: GNS) -> list[Event]:
-        if s.alt_m is not None:
-            self._alt_m = s.alt_m + (s.geoid_sep_m or 0.0)
+        self._height(s.alt_m, s.geoid_sep_m)
         if not s.valid or s.lat_deg is None or s.lon_deg is None:
             return self._gps_update(t)
         return self._on_fix(t, s.lat_deg, s.lon_deg)
@@ -1038,7 +1048,7 @@ class Engine:
             if s.sog_kn is not None
             else (s.sog_kmh / 1.852 if s.sog_kmh is not None else None)
         )
-        if sog is not None:
+        if sog is not None and -_INF < sog < _INF:
             self._sog = (t, sog)
             if sog > self.config.max_sog_kn:
                 self._motion(t, "moving_sog", events)
@@ -1118,6 +1128,15 @@ class Engine:
 
     def _on_psats(self, t: float, s: PSATS) -> list[Event]:
         events: list[Event] = []
+        el, slon = s.el_deg, s.sat_lon_deg
+        if (el is not None and not -90.0 <= el <= 90.0) or (
+            slon is not None and not -_INF < slon < _INF
+        ):  # a non-finite or impossible field is no field
+            s = replace(
+                s,
+                el_deg=el if el is not None and -90.0 <= el <= 90.0 else None,
+                sat_lon_deg=slon if slon is not None and -_INF < slon < _INF else None,
+            )
         prev_t = self._acu_t
         self._acu = s
         self._acu_t = t
@@ -1298,6 +1317,11 @@ class Engine:
         els = [w[2] for w in win if w[2] is not None]
         self._compass_noise_deg = carc.rms()
         value = _wrap180(ref.azimuth_deg - pointing - compass)
+        if not -_INF < value < _INF:  # cannot happen with finite inputs; never apply garbage
+            self._count("reference_failed")
+            self._restart_window()
+            self._gate = "reference_failed"
+            return
         result = Result(
             t_start=t0,
             t_end=t1,
