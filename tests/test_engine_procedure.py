@@ -139,6 +139,20 @@ def test_hdm_without_variation_uses_the_world_magnetic_model() -> None:
     assert 0.25 < snap.compass["variation_uncertainty_deg"] < 0.4
 
 
+def test_hdm_takes_the_variation_from_the_gps_rmc() -> None:
+    deps = [Deployment(*_site(0), heading_deg=300.0)]
+    sc = Scenario(deps, compass_kind="HDM", rmc_variation=True, deviation=_dev(1.0), seed=11)
+    log = generate(sc)
+    run = run_engine(log)
+    snap = run.engine.snapshot()
+    assert snap.compass["variation_source"] == "rmc"
+    assert snap.compass["variation_deg"] == pytest.approx(-9.3)
+    tr = log.truth[0]
+    # RMC carries -9.3; the truth is relative to the model's -9.336
+    assert abs(run.applied[0].value_deg - (tr.correction_deg - (-9.3 - tr.declination_deg))) <= 0.1
+    assert abs(_mean_output_error(log, run, run.applied[0].t, tr.t_leave)) <= 0.1
+
+
 def test_hdm_in_a_log_without_unix_time_takes_the_date_from_rmc() -> None:
     deps = [Deployment(*_site(0), heading_deg=300.0)]
     log = generate(Scenario(deps, compass_kind="HDM", deviation=_dev(1.0), t0=1000.0, seed=11))

@@ -237,3 +237,26 @@ def test_replay_reads_a_log_exactly_as_iter_log_does() -> None:
     assert Counter(report.log_errors) == expected_errors
     assert report.sentences == len(expected_records) + sum(expected_errors.values())
     assert expected_errors["t_decreasing"] >= 1 and expected_errors["bad_time"] >= 3
+
+
+def test_corrupted_lines(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A tenth of the lines damaged (flipped, dropped or junk characters, truncations), plus
+    garbage lines: every damaged line is counted as rejected and none moves a correction."""
+    sc = _two_sites(corrupt_prob=0.10, seed=107)
+    log = generate(sc)
+    garbage = ["\x00\x00\x00", "12 compass", "abc gps $GPGGA", "13 acu $PSATS,,,*00", "14 gps x"]
+    path = tmp_path / "damaged.log"
+    path.write_text(log.text() + "\n".join(garbage) + "\n", encoding="utf-8")
+    clean = tmp_path / "clean.log"
+    clean.write_text(generate(_two_sites(seed=107)).text(), encoding="utf-8")
+    out = _replay(capsys, str(path))
+    ref = _replay(capsys, str(clean))
+    n_corrupt = sum(1 for _, _, v in log.records if v is None)
+    assert n_corrupt > 300
+    assert out["rejected"] == n_corrupt + len(garbage)
+    assert ref["rejected"] == 0
+    applied = [c for c in out["corrections"] if c["status"] == "applied"]
+    applied_ref = [c for c in ref["corrections"] if c["status"] == "applied"]
+    assert len(applied) == len(applied_ref) == 2
+    for c, tr in zip(applied, log.truth, strict=True):
+        assert abs(c["value_deg"] - tr.correction_deg) <= 0.1
