@@ -64,9 +64,9 @@ def test_every_gate_has_a_plain_language_reason_with_the_configured_values() -> 
         assert "{" not in gate_text(key, c)
     assert [s for s, _ in STEPS][-1] == "measuring"
     assert [d for _, d, _ in DECISIONS] == [
+        "confirm",
         "propose_too_large",
         "propose_override",
         "fresh",
-        "confirm",
         "disturbed",
     ]

@@ -140,8 +140,14 @@ def test_alarms_are_acknowledged_by_an_author() -> None:
     assert all(a["alarm"] != "correction_too_large" for a in eng.snapshot().alarms)
     # the operator may still accept the large proposal explicitly
     p = run.proposed[-1]
-    events = eng.operator(901.0, Accept(p.id, "kim", "known 30° mounting offset"))
+    t_accept = log.records[-1][0] + 1.0
+    events = eng.operator(t_accept, Accept(p.id, "kim", "known 30° mounting offset"))
     assert any(isinstance(e, CorrectionApplied) and e.value_deg == p.value_deg for e in events)
+    # once accepted, agreeing results at the same site confirm it: no new proposal or alarm
+    more = generate(Scenario(deps, deviation=lambda h: -30.0, seed=74, t0=t_accept + 1.0))
+    run2 = run_engine(more, engine=eng)
+    assert run2.proposed == [] and "correction_too_large" not in run2.alarms()
+    assert run2.of(CorrectionConfirmed) and eng.snapshot().mode == "A"
 
 
 def test_a_condition_alarm_acknowledged_stays_until_its_condition_ends() -> None:

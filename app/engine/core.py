@@ -35,10 +35,10 @@ applied / confirmed / rejected, an alarm). No I/O, no clock: time is whatever th
    with an alarm, never applied automatically.
 
 4. The correction's life (the decision table :data:`DECISIONS` below), on each new correction:
+     within follow_threshold of applied-> confirm (the applied one is verified again: mode A)
      too large                         -> propose + alarm correction_too_large
      override in force                 -> propose (the operator decides)
      nothing applied in this deployment-> apply (auto) / propose (manual)
-     within follow_threshold of applied-> confirm (the applied one is verified again: mode A)
      otherwise                         -> alarm compass_disturbed, and apply (auto) / propose
    Operators accept / reject proposals (with a reason), override (value + reason: mode M),
    clear (back to the uncorrected compass). Refused actions raise :class:`ActionConflict` (409)
@@ -285,13 +285,17 @@ STEPS: Final[tuple[tuple[Step, str], ...]] = (
     ("measuring", "filling pointing windows and collecting results"),
 )
 
-Decision = Literal["propose_too_large", "propose_override", "fresh", "confirm", "disturbed"]
+Decision = Literal["confirm", "propose_too_large", "propose_override", "fresh", "disturbed"]
 # (condition, decision, what happens); evaluated top to bottom by Engine._decide.
 DECISIONS: Final[tuple[tuple[str, Decision, str], ...]] = (
+    (
+        "|c - applied| <= follow_threshold_deg, same deployment, not an override",
+        "confirm",
+        "applied correction verified: mode A",
+    ),
     ("|c| > max_correction_deg", "propose_too_large", "propose; alarm correction_too_large"),
     ("an override is in force", "propose_override", "propose"),
     ("nothing applied in this deployment", "fresh", "apply (auto) / propose (manual)"),
-    ("|c - applied| <= follow_threshold_deg", "confirm", "applied correction verified: mode A"),
     ("otherwise", "disturbed", "alarm compass_disturbed; apply (auto) / propose (manual)"),
 )
 
@@ -1399,6 +1403,18 @@ class Engine:
     ) -> None:
         cfg = self.config
         a = self._applied
+        same_site = a is not None and a.deployment == self._deployment and a.source != "override"
+        if (
+            a is not None
+            and same_site
+            and abs(_wrap180(value - a.value_deg)) <= cfg.follow_threshold_deg
+        ):
+            a.stale = None
+            a.t_verified = t
+            a.uncertainty_deg = inputs.uncertainty_deg
+            self._withdraw(t, "the applied correction was confirmed", events)
+            events.append(CorrectionConfirmed(t, a.id, a.value_deg, value, inputs))
+            return
         if abs(value) > cfg.max_correction_deg:
             self._count("correction_too_large")
             self._raise(
@@ -1412,20 +1428,12 @@ class Engine:
         if a is not None and a.source == "override":
             self._propose(t, value, inputs, "override in force", events)
             return
-        if a is None or a.deployment != self._deployment:
+        if a is None or not same_site:
             if self.approval == "auto":
                 self._withdraw(t, "superseded by an applied correction", events)
                 self._apply(t, self._new_id(), value, "satellite", "engine", None, inputs, events)
             else:
                 self._propose(t, value, inputs, "manual approval", events)
-            return
-        diff = abs(_wrap180(value - a.value_deg))
-        if diff <= cfg.follow_threshold_deg:
-            a.stale = None
-            a.t_verified = t
-            a.uncertainty_deg = inputs.uncertainty_deg
-            self._withdraw(t, "the applied correction was confirmed", events)
-            events.append(CorrectionConfirmed(t, a.id, a.value_deg, value, inputs))
             return
         if a.source != "restored":
             self._raise(
