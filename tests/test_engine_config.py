@@ -50,6 +50,12 @@ def test_from_mapping() -> None:
     with pytest.raises(ValueError, match="'window_size'"):
         EngineConfig.from_mapping({"window_size": 12})
     assert EngineConfig.from_mapping(EngineConfig().as_dict()) == EngineConfig()
+    import datetime
+    import tomllib
+
+    table = tomllib.loads("[engine]\nwmm_date = 2026-12-01\n")["engine"]
+    assert isinstance(table["wmm_date"], datetime.date)
+    assert EngineConfig.from_mapping(table).wmm_date == "2026-12-01"
 
 
 def test_config_is_frozen() -> None:

@@ -58,6 +58,7 @@ correction; E otherwise (a stale correction, or none: the raw compass is an esti
 
 from __future__ import annotations
 
+import datetime as _dt
 import math
 from collections import deque
 from collections.abc import Callable, Iterable, Mapping
@@ -201,6 +202,8 @@ class EngineConfig:
         for key, v in values.items():
             if known[key].type == "float" and isinstance(v, int) and not isinstance(v, bool):
                 v = float(v)
+            elif key == "wmm_date" and type(v) is _dt.date:  # a TOML date
+                v = v.isoformat()
             kwargs[key] = v
         return cls(**kwargs)
 
