@@ -256,8 +256,26 @@ def test_tracking_while_driving_applies_nothing_on_the_move() -> None:
     _assert_each_deployment_corrected(log, run)
     counts = run.engine.snapshot().gate_counts
     assert counts["moving_sog"] > 0
+    assert run.engine.snapshot().deployment == 1
+    assert "compass_disturbed" not in run.alarms()
     steps = {e.step for e in run.events if hasattr(e, "step")}
     assert {"moving", "settling"} <= steps
+
+
+def test_gps_without_speed_over_ground_detects_moves_by_drift() -> None:
+    """GGA only (no RMC, no speed): the drive is seen as drift from where the vehicle stopped."""
+    deps = [Deployment(*_site(i), heading_deg=h) for i, h in enumerate((20.0, 200.0))]
+    log = generate(
+        Scenario(deps, gps_rmc=False, acu_tracks_while_driving=True, deviation=_dev(2, 1), seed=83)
+    )
+    run = run_engine(log)
+    _assert_each_deployment_corrected(log, run)
+    counts = run.engine.snapshot().gate_counts
+    assert counts["moving_drift"] > 3 and "moving_sog" not in counts
+    start, end = log.drives[0]
+    assert not [a for a in run.applied + run.proposed if start <= a.t < end]
+    assert run.engine.snapshot().deployment == 1
+    assert "compass_disturbed" not in run.alarms()  # a new site, not a disturbed compass
 
 
 def test_gps_silent_while_the_acu_tracks() -> None:

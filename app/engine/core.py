@@ -551,6 +551,7 @@ class Engine:
         self._last_motion_gate: str | None = None
         self._deployment = 0
         self._moving = False  # between motion evidence and the end of settling
+        self._relocating = False  # this motion was seen by the GPS (the deployment ended)
 
         # acu
         self._acu: PSATS | None = None
@@ -1106,19 +1107,21 @@ class Engine:
         if first or self._gate not in MOVING_GATES:
             self._gate = gate
             self._last_motion_gate = gate
-        if not first:
-            return
         a = self._applied
         if gate == "moving_compass":
-            # same site: the applied correction stays (and is compared with the next one)
-            if a is not None and a.source != "override" and a.stale is None:
+            # the heading changed but the GPS saw no move (yet): the same site, the applied
+            # correction stays (stale) and is compared with the next one
+            if first and a is not None and a.source != "override" and a.stale is None:
                 a.stale = "compass_jump"
             return
-        # a new deployment: calibrate afresh
+        if self._relocating:
+            return  # this motion already ended the deployment
+        # the GPS saw the vehicle move: a new deployment, calibrate afresh
+        self._relocating = True
         self._deployment += 1
         self._anchor = None
         self._variation.reset()
-        if a is not None and a.source != "override" and a.stale is None:
+        if a is not None and a.source != "override":
             a.stale = "moved"
         p = self._proposal
         if p is not None:
@@ -1189,6 +1192,7 @@ class Engine:
                     return self._last_motion_gate
                 return "settling"
             self._moving = False
+            self._relocating = False
         if s.mode != "T":
             self._alarms_off(t, events)
             return "acu_not_tracking"
@@ -1643,6 +1647,7 @@ class Engine:
         lm = self._last_motion_t
         if self._moving and lm is not None and t - lm >= self.config.settle_s:
             self._moving = False
+            self._relocating = False
             if self._gate == "settling" or self._gate in MOVING_GATES:
                 self._gate = None
         self._refresh_output()
