@@ -96,3 +96,47 @@ def test_window_mean_and_spread_match_the_circular_definitions(
     expected = circular_mean(angles)
     assert abs(wrap180(arc.mean() - expected)) < 1e-3
     assert abs(arc.spread() - circular_spread(angles, expected)) < 1e-3
+
+
+@settings(max_examples=10, deadline=None, derandomize=True)
+@given(
+    lat=st.floats(33.5, 38.5),
+    lon=st.floats(125.0, 130.0),
+    headings=st.lists(st.floats(0.0, 359.9), min_size=1, max_size=2),
+    coeffs=st.tuples(st.floats(-10, 10), st.floats(-5, 5), st.floats(-5, 5)),
+    kind=st.sampled_from(["HDT", "HDG", "HDM"]),
+    acu_hz=st.sampled_from([1.0, 2.0, 5.0]),
+    seed=st.integers(0, 10_000),
+)
+def test_applied_corrections_are_within_a_tenth_of_truth_at_every_deployment(
+    lat: float,
+    lon: float,
+    headings: list[float],
+    coeffs: tuple[float, float, float],
+    kind: str,
+    acu_hz: float,
+    seed: int,
+) -> None:
+    import math
+
+    a, b, c = coeffs
+
+    def dev(h: float) -> float:
+        return a + b * math.sin(math.radians(h)) + c * math.cos(math.radians(h))
+
+    deps = [
+        Deployment(lat + 0.004 * i, lon + 0.003 * i, heading_deg=h, duration_s=120.0)
+        for i, h in enumerate(headings)
+    ]
+    sc = Scenario(deps, deviation=dev, compass_kind=kind, acu_hz=acu_hz, seed=seed)  # type: ignore[arg-type]
+    log = generate(sc)
+    run = run_engine(log)
+    for tr in log.truth:
+        applied = [x for x in run.applied if tr.t_stop <= x.t < tr.t_leave]
+        assert applied
+        expected = tr.correction_deg
+        if tr.variation_field_deg is not None:  # HDG: the engine uses the field's variation
+            expected -= tr.variation_field_deg - tr.declination_deg
+        for x in applied:
+            assert abs(wrap180(x.value_deg - expected)) <= 0.1
+    assert "compass_disturbed" not in run.alarms()
