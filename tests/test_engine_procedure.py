@@ -385,3 +385,27 @@ def test_correction_goes_stale_when_not_verified_for_too_long() -> None:
     assert {o.mode for o in run.outputs if o.t > a.t + 61.0} == {"E"}
     snap = run.engine.snapshot()
     assert snap.applied is not None and snap.applied["stale_reason"] == "aged"
+
+
+def test_small_compass_step_is_refined_quietly_in_auto_and_only_confirmed_in_manual() -> None:
+    """A 0.3° step (a sensor at the ceiling centre as the radar powers up) is inside the 0.5°
+    follow threshold: with auto approval the newer agreeing results replace the applied value
+    without a "compass disturbed" alarm; with manual approval nothing changes what fire control
+    receives without an operator."""
+    step_at = 95.0
+    deps = [
+        Deployment(*_site(1), heading_deg=120.0, duration_s=260.0, compass_steps=[(step_at, 0.3)])
+    ]
+    log = generate(Scenario(deps, deviation=_dev(1.0), seed=21))
+    tr = log.truth[0]
+    t_step = tr.t_stop + step_at
+    run = run_engine(log)
+    after = [a for a in run.applied if a.t >= t_step]
+    assert after, "the 0.3° step was never followed"
+    assert after[-1].reason == "refined" and "compass_disturbed" not in run.alarms()
+    assert abs(after[-1].value_deg - tr.correction_at(after[-1].t)) <= 0.1
+    # without refinement (threshold = follow threshold) the first value would have stayed,
+    # 0.3° off the truth after the step
+    plain = run_engine(log, config=EngineConfig(refine_threshold_deg=0.5))
+    assert [a for a in plain.applied if a.t >= t_step] == []
+    assert abs(plain.applied[-1].value_deg - tr.correction_at(tr.t_leave - 1.0)) > 0.2

@@ -35,7 +35,9 @@ applied / confirmed / rejected, an alarm). No I/O, no clock: time is whatever th
    with an alarm, never applied automatically.
 
 4. The correction's life (the decision table :data:`DECISIONS` below), on each new correction:
-     within follow_threshold of applied-> confirm (the applied one is verified again: mode A)
+     within follow_threshold of applied-> confirm (the applied one is verified again: mode A);
+                                          auto approval and more than refine_threshold
+                                          (0.1°) off -> the new one replaces it (refined)
      too large                         -> propose + alarm correction_too_large
      override in force                 -> propose (the operator decides)
      nothing applied in this deployment-> apply (auto) / propose (manual)
@@ -140,6 +142,9 @@ class EngineConfig:
     max_correction_deg: float = 25.0
     # continuous monitoring and staleness
     follow_threshold_deg: float = 0.5
+    # auto approval: a confirming correction further than this from the applied one replaces it
+    # quietly (a refinement, no alarm): the newest three agreeing results are the best estimate
+    refine_threshold_deg: float = 0.1
     max_correction_age_s: float = 3600.0
     compass_timeout_s: float = 2.0
     acu_gap_s: float = 5.0
@@ -180,6 +185,11 @@ class EngineConfig:
                     raise ValueError(f"{f.name} {v!r}: must be >= 0")
             elif v <= 0.0:
                 raise ValueError(f"{f.name} {v!r}: must be > 0")
+        if self.refine_threshold_deg > self.follow_threshold_deg:
+            raise ValueError(
+                f"refine_threshold_deg {self.refine_threshold_deg!r}: must not exceed "
+                f"follow_threshold_deg ({self.follow_threshold_deg!r})"
+            )
         for name in ("window_tolerance_deg", "result_tolerance_deg", "follow_threshold_deg"):
             if getattr(self, name) >= 90.0:
                 raise ValueError(f"{name} {getattr(self, name)!r}: must be below 90")
@@ -294,7 +304,8 @@ DECISIONS: Final[tuple[tuple[str, Decision, str], ...]] = (
     (
         "|c - applied| <= follow_threshold_deg, same deployment, not an override",
         "confirm",
-        "applied correction verified: mode A",
+        "applied correction verified: mode A; with auto approval and |c - applied| > "
+        "refine_threshold_deg, c replaces it (refined, no alarm)",
     ),
     ("|c| > max_correction_deg", "propose_too_large", "propose; alarm correction_too_large"),
     ("an override is in force", "propose_override", "propose"),
@@ -418,24 +429,25 @@ def _circ_mean_spread(values: list[float]) -> tuple[float, float]:
     return m, spread
 
 
+_RAD: Final = math.pi / 180.0
+
+
 class _Arc:
     """Angles that lie in a small arc, with O(1) running statistics.
 
     Each angle is kept as its deviation from the first one, unwrapped (359.9° and 0.1° are 0.2°
-    apart). The mean is the first angle plus the mean deviation: a circular mean that handles
-    the 0/360 wrap, and differs from the resultant-vector mean (atan2 of summed sines and
-    cosines) by less than 0.001° while the deviations stay within ±4° (tests check it; every
-    window wider than the 2° compass gate or the 0.3° pointing tolerance is refused anyway).
-    The spread (largest deviation from the mean) comes from the running lowest and highest
-    deviation.
+    apart). The mean is the circular mean (atan2 of the summed sines and cosines of the
+    deviations, kept as running sums: exact, and free of the 0/360 wrap). The spread (largest
+    deviation from that mean) comes from the running lowest and highest deviation.
     """
 
-    __slots__ = ("anchor", "hi", "lo", "n", "sd", "sd2")
+    __slots__ = ("anchor", "cc", "hi", "lo", "n", "sd", "sd2", "ss")
 
     def __init__(self) -> None:
         self.anchor = 0.0
         self.n = 0
         self.sd = self.sd2 = self.lo = self.hi = 0.0
+        self.ss = self.cc = 0.0  # sums of sin and cos of the deviations: the exact mean
 
     def clear(self) -> None:
         self.n = 0
@@ -445,6 +457,7 @@ class _Arc:
             self.anchor = a
             self.n = 1
             self.sd = self.sd2 = self.lo = self.hi = 0.0
+            self.ss, self.cc = 0.0, 1.0
             return
         d = a - self.anchor
         if d > 180.0:
@@ -454,6 +467,9 @@ class _Arc:
         self.n += 1
         self.sd += d
         self.sd2 += d * d
+        r = d * _RAD
+        self.ss += math.sin(r)
+        self.cc += math.cos(r)
         if d < self.lo:
             self.lo = d
         elif d > self.hi:
@@ -464,11 +480,16 @@ class _Arc:
         for a in angles:
             self.add(a)
 
+    def _mean_dev(self) -> float:
+        """The circular mean as a deviation from the anchor (exact, not the arithmetic mean of
+        the deviations, which differs by ~1e-3° at a few degrees of spread)."""
+        return math.atan2(self.ss, self.cc) / _RAD
+
     def mean(self) -> float:
-        return (self.anchor + self.sd / self.n) % 360.0
+        return _wrap360(self.anchor + self._mean_dev())
 
     def spread(self) -> float:
-        m = self.sd / self.n
+        m = self._mean_dev()
         return max(self.hi - m, m - self.lo)
 
     def rms(self) -> float:
@@ -478,6 +499,11 @@ class _Arc:
             return 0.0
         m = self.sd / n
         return math.sqrt(max(0.0, self.sd2 - n * m * m) / (n - 1))
+
+
+def _wrap360(a: float) -> float:
+    r = a % 360.0
+    return 0.0 if r >= 360.0 else r  # -1e-17 % 360 is exactly 360.0 in floating point
 
 
 def _wrap180(a: float) -> float:
@@ -709,7 +735,7 @@ class Engine:
         if self._compass_lost or raw is None:
             mode, heading, unc = "V", None, None
         else:
-            heading = raw if corr is None else (raw + corr) % 360.0
+            heading = raw if corr is None else _wrap360(raw + corr)
         step = self._step
         a = self._applied
         applied: dict[str, Any] | None = None
@@ -955,7 +981,7 @@ class Engine:
         if not 0.0 <= heading < 360.0:
             if not math.isfinite(heading):
                 return self._compass_bad(t, "no_compass")
-            heading %= 360.0
+            heading = _wrap360(heading)
         self._compass_t = self._compass_seen_t = t
         self._heading_raw = heading
         cq = self._cq
@@ -987,6 +1013,8 @@ class Engine:
                 h -= 360.0
             elif h < 0.0:
                 h += 360.0
+                if h >= 360.0:  # a tiny negative sum rounds to exactly 360.0
+                    h = 0.0
         out = HeadingOutput(
             t,
             heading,
@@ -1416,10 +1444,18 @@ class Engine:
             and same_site
             and abs(_wrap180(value - a.value_deg)) <= cfg.follow_threshold_deg
         ):
+            self._withdraw(t, "the applied correction was confirmed", events)
+            if (
+                self.approval == "auto"
+                and abs(_wrap180(value - a.value_deg)) > cfg.refine_threshold_deg
+            ):
+                self._apply(
+                    t, self._new_id(), value, "satellite", "engine", "refined", inputs, events
+                )
+                return
             a.stale = None
             a.t_verified = t
             a.uncertainty_deg = inputs.uncertainty_deg
-            self._withdraw(t, "the applied correction was confirmed", events)
             events.append(CorrectionConfirmed(t, a.id, a.value_deg, value, inputs))
             return
         if abs(value) > cfg.max_correction_deg:
