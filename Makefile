@@ -38,8 +38,11 @@ lint: venv-test
 typecheck: venv-test
 	$(BIN)/mypy
 
+# The browser tests run in their own pytest process: Playwright's sync API leaves an event loop
+# running in its worker, which would break every later test that calls asyncio.run().
 pytest: venv-test system-deps
-	$(BIN)/python -m pytest -n 2 --dist loadgroup
+	$(BIN)/python -m pytest -n 2 --dist loadgroup --ignore=tests/browser
+	$(BIN)/python -m pytest tests/browser
 
 test: lint typecheck pytest
 
