@@ -98,8 +98,8 @@ def _add_serve(sub: Any) -> None:
         metavar="SCENARIO",
         help="start the built-in device simulator too (default scenario: demo)",
     )
-    p.add_argument("--host", default="127.0.0.1")
-    p.add_argument("--port", type=int, default=8000)
+    p.add_argument("--host", default=None, help="listen address (default from config: 127.0.0.1)")
+    p.add_argument("--port", type=int, default=None, help="port (default from config: 8000)")
     p.add_argument("--db", default=None, help="SQLite file (default from config)")
     p.add_argument("--config", default=None, help="TOML configuration file")
     p.set_defaults(func=_cmd_serve)
@@ -108,10 +108,28 @@ def _add_serve(sub: Any) -> None:
 def _cmd_serve(args: argparse.Namespace) -> int:
     import uvicorn
 
+    from app.config import ConfigError, load_config
     from app.server import create_app
 
-    application = create_app(simulate=args.simulate, config_path=args.config, db_path=args.db)
-    uvicorn.run(application, host=args.host, port=args.port, log_level="info")
+    try:
+        config = load_config(args.config)
+    except ConfigError as e:
+        raise UsageError(f"satcompass serve: {e}") from None
+    if args.simulate:
+        from app.sim.scenario import ScenarioError, load_scenario
+
+        try:
+            load_scenario(args.simulate)
+        except (ScenarioError, OSError) as e:
+            raise UsageError(f"satcompass serve: --simulate {args.simulate}: {e}") from None
+    host = args.host or config.server.host
+    port = args.port if args.port is not None else config.server.port
+    if not 0 < port < 65536:
+        raise UsageError(f"satcompass serve: --port {port}: not a TCP port")
+    application = create_app(
+        simulate=args.simulate, config_path=args.config, db_path=args.db, config=config
+    )
+    uvicorn.run(application, host=host, port=port, log_level="info")
     return 0
 
 
