@@ -583,6 +583,8 @@ class Runtime:
                 next_engine = now + ENGINE_TICK_S
                 try:
                     self._handle(self.engine.tick(self._clock()))
+                    # e.g. the compass fell silent: consumers get V now, not a repeated heading
+                    self._refresh_heading()
                 except Exception as e:
                     self._engine_errors += 1
                     self._engine_last_error = f"{type(e).__name__}: {e}"

@@ -90,10 +90,18 @@ def test_rate_cap_and_steady_repeat() -> None:
         out.tick()
         (ths,) = parse_all(rx.recv(2048))
         assert float(ths.data[0]) == pytest.approx(11.0)
-        clock.now += 0.5  # nothing new: the latest is repeated at the rate
+        clock.now += 0.5  # one period without news: not yet repeated (the compass may be late)
+        out.tick()
+        with pytest.raises(TimeoutError):
+            rx.recv(2048)
+        clock.now += 0.25  # 1.5 periods without news: the latest is repeated
         out.tick()
         (ths,) = parse_all(rx.recv(2048))
-        assert float(ths.data[0]) == pytest.approx(11.0)
+        assert float(ths.data[0]) == pytest.approx(11.0) and ths.data[1] == "A"
+        clock.now += 1.5  # past max_age_s (2 s) since the heading came: repeated as not valid
+        out.tick()
+        (ths,) = parse_all(rx.recv(2048))
+        assert ths.data == ["", "V"]
         await out.transport.stop()
         rx.close()
 

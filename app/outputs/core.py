@@ -37,6 +37,7 @@ class Output:
         rate_hz: float = 10.0,
         passthrough: Iterable[str] = (),
         clock: Callable[[], float] = time.monotonic,
+        max_age_s: float = 2.0,
     ) -> None:
         sent = {s.upper() for s in sentences}
         bad = sent - HEADING_SENTENCES
@@ -62,31 +63,45 @@ class Output:
         self._clock = clock
         self._latest: tuple[float | None, str] = (None, "V")
         self._pending = False
-        self._last_sent = -1e18
+        self._last_sent = -1e18  # any send, fresh or repeated
+        self._last_fresh = -1e18  # the last send of a new heading
+        self._fresh_t = -1e18  # when the latest heading was offered
+        self.max_age_s = max_age_s
         self.health = OutputHealth()
 
     # ---------------------------------------------------------------------------- heading
 
     def offer_heading(self, heading_deg: float | None, mode: str) -> None:
-        """A new corrected heading: sent now unless the rate budget is spent."""
-        self._latest = (heading_deg, mode)
+        """A new corrected heading: sent now unless the last *new* heading went out less than
+        0.9 period ago (the rate cap; 10 % slack so a 10 Hz compass into a 10 Hz output is not
+        halved by jitter). Repeats do not count against it: a keep-alive sent a moment before a
+        fresh heading must not hold the fresh one back."""
         now = self._clock()
-        # 10% slack so a 10 Hz compass into a 10 Hz output is not halved by jitter
-        if now - self._last_sent >= 0.9 * self.period_s:
-            self._send(now)
+        self._latest = (heading_deg, mode)
+        self._fresh_t = now
+        if now - self._last_fresh >= 0.9 * self.period_s:
+            self._send(now, fresh=True)
         else:
             self._pending = True
 
     def tick(self) -> None:
-        """Called often (e.g. every 20 ms): sends what is pending or due at the rate."""
+        """Called often (e.g. every 20 ms): sends a held heading once the cap allows, and
+        repeats the latest when no new one came for 1.5 periods (a steady stream for consumers
+        that expect one; never in between a compass keeping the rate). A heading older than
+        ``max_age_s`` is repeated as not valid (THS mode V), whatever the engine last said."""
         now = self._clock()
-        if (self._pending and now - self._last_sent >= 0.9 * self.period_s) or (
-            now - self._last_sent >= self.period_s
+        if self._pending:
+            if now - self._last_fresh >= 0.9 * self.period_s:
+                self._send(now, fresh=True)
+        elif now - self._last_sent >= self.period_s and (
+            now - self._last_fresh >= 1.5 * self.period_s
         ):
-            self._send(now)
+            self._send(now, fresh=False)
 
-    def _send(self, now: float) -> None:
+    def _send(self, now: float, *, fresh: bool) -> None:
         heading, mode = self._latest
+        if now - self._fresh_t > self.max_age_s:
+            heading, mode = None, "V"  # nothing new for too long: not a heading to trust
         valid = heading is not None and mode != "V"
         lines: list[str] = []
         for s in self.sentences:
@@ -102,6 +117,8 @@ class Output:
                 )
         self._pending = False
         self._last_sent = now
+        if fresh:
+            self._last_fresh = now
         if not lines:
             return
         data = "".join(f"{line}\r\n" for line in lines).encode("ascii")
