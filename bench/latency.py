@@ -16,15 +16,16 @@ Cells, one after the other, each ``--count`` sentences:
 - ``nominal``: the shelter's case, a 10 Hz compass into an output at its default ``rate_hz =
   10`` (fewer samples: it takes 100 ms each).
 
-Pacing: the output's rate limit (``rate_hz`` <= 50) is part of the path. An output sends a fresh
-heading at once when at least 0.9 of its period has passed since its last send, and re-sends the
-latest heading when a whole period passes without one. The main cells use an output at 50 Hz
-and inputs every 19 ms (within that 10 % slack), so every heading is sent as it comes: what is
-measured is the path, not the rate limiter and not queueing. The ``nominal`` cell shows the
-rate limiter's share at the default settings.
+Pacing: the output's rate limit (``rate_hz`` <= 50) is part of the path. An output sends a new
+heading at once when at least 0.9 of its period has passed since the last new one (else it is
+held for the 20 ms ticker, and a newer one replaces it), and repeats the latest only after 1.5
+periods without a new one. The main cells use an output at 50 Hz (18 ms) and inputs every 22 ms,
+so every heading is sent as it comes unless the machine delays one by more than 4 ms relative
+to the one before: what is measured is the path, not the rate limiter and not queueing. The
+``nominal`` cell shows the shelter's defaults end to end.
 
 Run: ``.venv/bin/python -m bench.latency [--count N] [--interval-ms MS] [--sse N]``
-(``make bench`` runs the defaults: 2,500 per cell; the documented figures use ``--count 10000``).
+(``make bench`` runs the defaults: 2,000 per cell; the documented figures use ``--count 10000``).
 Target: p99 <= 2 ms (aim: gpsd's own p99). Writes ``var/bench/latency.json``.
 """
 
@@ -263,8 +264,8 @@ def _gpsd_version(exe: str) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bench.latency", description=__doc__)
-    ap.add_argument("--count", type=int, default=2500, help="sentences per cell")
-    ap.add_argument("--interval-ms", type=float, default=19.0, help="pace of the inputs")
+    ap.add_argument("--count", type=int, default=2000, help="sentences per cell")
+    ap.add_argument("--interval-ms", type=float, default=22.0, help="pace of the inputs")
     ap.add_argument("--sse", type=int, default=50, help="live-stream clients in the SSE cells")
     ap.add_argument("--nominal-count", type=int, default=300, help="sentences, 10 Hz cell")
     ap.add_argument("--warmup", type=int, default=200, help="unmeasured sentences per source")
