@@ -165,7 +165,7 @@ def test_a_compass_silent_after_the_clock_stepped_back_is_no_heading(tmp_path: P
         rt = _runtime(tmp_path, now, rx.getsockname()[1])
         await rt.start()
         try:
-            for i in range(30):
+            for _ in range(30):
                 now[0] += 0.1
                 _feed(rt, now, "compass", hdt(97.5, "HC"))
             assert rt.heading()["heading_deg"] == 97.5
