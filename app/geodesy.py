@@ -46,7 +46,9 @@ class ConvergenceError(ValueError):
 
 
 def wrap360(angle_deg: float) -> float:
-    """Wrap an angle to [0, 360)."""
+    """Wrap an angle to [0, 360). ValueError for an angle that is not finite."""
+    if not math.isfinite(angle_deg):
+        raise ValueError(f"angle {angle_deg!r}: not a finite number")
     r = math.fmod(angle_deg, 360.0)
     if r < 0.0:
         r += 360.0

@@ -192,7 +192,12 @@ class Runtime:
         self.db_path = db_path or config.store.db
         self.simulate = simulate
         self._env = env if env is not None else os.environ
-        self._clock = clock
+        # Every time the engine and the ages use is steady: the wall clock read once at start,
+        # advanced by the monotonic clock. A wall-clock step (NTP, an operator setting the
+        # time) cannot freeze a heading as "fresh" or make an age negative.
+        self._wall_clock = clock
+        wall0, mono0 = clock(), time.monotonic()
+        self._clock: Callable[[], float] = lambda: wall0 + (time.monotonic() - mono0)
         self._sim_speed = sim_speed
         self._sim_seed = sim_seed
         self.hub = Hub()
@@ -417,7 +422,9 @@ class Runtime:
     def _on_received(self, rec: Received) -> None:
         t0 = time.perf_counter_ns()
         try:
-            events = self.engine.feed(rec.t_received, rec.role, rec.result)
+            # the steady time of now (the line was completed a moment ago), not the source's
+            # wall-clock stamp
+            events = self.engine.feed(self._clock(), rec.role, rec.result)
         except Exception as e:  # the engine must not raise; if it does, count and go on
             self._engine_errors += 1
             self._engine_last_error = f"{type(e).__name__}: {e}"

@@ -74,6 +74,8 @@ class MagneticModel:
     def declination(
         self, lat_deg: float, lon_deg: float, alt_m: float, date: Date
     ) -> Declination | None:
+        if not (math.isfinite(lat_deg) and math.isfinite(lon_deg) and math.isfinite(alt_m)):
+            return None  # no model answer for a position that is not one
         key = (round(lat_deg * 100.0), round(lon_deg * 100.0), round(alt_m / 100.0), date)
         try:
             return self._cache[key]

@@ -119,6 +119,10 @@ def _maker(cls: type[_T]) -> Callable[..., _T]:
 # field readers (each raises _Bad; '' means "field empty" and gives None where that is allowed)
 
 
+# A field of hundreds of digits parses to infinity (possible where a source allows long lines)
+_HUGE = float("inf")
+
+
 def _count(kind: str, f: list[str], expected: str) -> _Bad:
     return _Bad("field_count", f"{kind} has {len(f) - 1} fields, expected {expected}")
 
@@ -128,7 +132,10 @@ def _num(s: str, name: str) -> float | None:
     if not s:
         return None
     if (s[1:] if s[0] == "-" else s).replace(".", "", 1).isdigit():
-        return float(s)
+        v = float(s)
+        if -_HUGE < v < _HUGE:
+            return v
+        raise _Bad("out_of_range", f"{name} has {len(s)} digits: not a finite number")
     raise _Bad("bad_number", f"{name} {s!r} is not a decimal number")
 
 
@@ -146,7 +153,10 @@ def _not_nonneg(s: str, name: str) -> _Bad:
 def _nonneg(s: str, name: str) -> float | None:
     """Unsigned decimal (>= 0), or None if empty."""
     if s.replace(".", "", 1).isdigit():
-        return float(s)
+        v = float(s)
+        if v < _HUGE:
+            return v
+        raise _Bad("out_of_range", f"{name} has {len(s)} digits: not a finite number")
     if not s:
         return None
     raise _not_nonneg(s, name)

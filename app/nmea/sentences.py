@@ -139,12 +139,15 @@ class PSATS:
     @property
     def pointing_rel_deg(self) -> float | None:
         """Antenna azimuth relative to the bow: az_rel, else wrap360(az_true - hdg_used)."""
+        import math
+
         if self.az_rel_deg is not None:
-            return self.az_rel_deg
+            return self.az_rel_deg if math.isfinite(self.az_rel_deg) else None
         if self.az_true_deg is not None and self.hdg_used_deg is not None:
             from app.geodesy import wrap360
 
-            return wrap360(self.az_true_deg - self.hdg_used_deg)
+            d = self.az_true_deg - self.hdg_used_deg
+            return wrap360(d) if math.isfinite(d) else None
         return None
 
     @property
