@@ -14,14 +14,14 @@ import asyncio
 import contextlib
 import sys
 import threading
+from typing import Any
 
 RESPONSE = b"HTTP/1.1 200 OK\r\nContent-Length: 2\r\nContent-Type: application/json\r\n\r\n{}"
 
 
 class _Protocol(asyncio.Protocol):
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
-        assert isinstance(transport, asyncio.Transport)
-        self.transport = transport
+        self.transport: Any = transport  # uvloop's transports are not asyncio.Transport
         self.buf = b""
 
     def data_received(self, data: bytes) -> None:

@@ -54,6 +54,7 @@ def run_compass(
     seconds: float = 60.0,
     phase_us: int = 7_000,
     seed: int = 1,
+    stall: tuple[int, int] | None = None,
 ) -> Run:
     rng = random.Random(seed)
     now = [0.0]
@@ -67,15 +68,19 @@ def run_compass(
     )
     n = int(seconds * 1e6 / compass_period_us)
     offers = [phase_us + k * compass_period_us + rng.randint(0, jitter_us) for k in range(n)]
+    if stall is not None:  # one sentence arrives late (the machine stalled), the next on time
+        offers[stall[0]] += stall[1]
+    order = sorted(range(n), key=lambda i: offers[i])
     offered: dict[str, float] = {}
-    tick_at, k = 0, 0
-    while k < n:
+    tick_at, j = 0, 0
+    while j < n:
+        k = order[j]
         if offers[k] <= tick_at:
             now[0] = offers[k] / 1e6
             heading = 10.0 + 0.01 * k
             offered[f"{heading:.2f}"] = now[0]
             out.offer_heading(heading, "A")
-            k += 1
+            j += 1
         else:
             now[0] = tick_at / 1e6
             out.tick()
@@ -106,6 +111,17 @@ def test_an_output_faster_than_the_compass_sends_each_fresh_heading_at_once() ->
     # the keep-alive re-sends at 50 Hz must not make a 10 Hz compass wait
     r = run_compass(rate_hz=50.0, compass_period_us=100_000, tick_us=20_000, jitter_us=0)
     assert r.held <= r.offered // 100, r.describe()
+
+
+def test_after_one_late_sentence_the_following_headings_go_out_at_once_again() -> None:
+    # bench.latency's nominal cell after the keep-alive fix still showed a median of 41 ms:
+    # one sentence delayed by a 60 ms stall is sent on time's budget, the next one is held for
+    # the ticker because the budget now counts from the late send, and so on: the hold carries
+    # over from heading to heading (an ideal 20 ms ticker keeps it for good; a real one lets it
+    # drift for hundreds of periods). The budget should count from when a held heading was due.
+    r = run_compass(rate_hz=10.0, compass_period_us=100_000, tick_us=20_000, jitter_us=0,
+                    stall=(100, 60_000))  # fmt: skip
+    assert r.held <= 3, r.describe()
 
 
 def test_a_compass_within_the_slack_goes_out_at_once() -> None:
