@@ -17,6 +17,14 @@ Everything runs on one asyncio event loop, and nothing on the heading path ever 
   heading output.
 * **Tick.** Every 20 ms the outputs get a chance to send what is due; every second the engine
   gets a clock tick (staleness, silent devices) and the status is published when it changed.
+* **Deviation.** Every satellite-verified correction (applied, or a confirmation of the one in
+  use) is stored as a deviation sample (compass heading, correction) by the writer thread,
+  which then refits the curve (app/engine/deviation.py: a few milliseconds for hundreds of
+  samples, off the loop) and hands it back to the loop for ``engine.set_deviation``. The
+  refit also runs hourly (samples age out after ``deviation_max_age_days``), after a settings
+  change and after an operator's reset (``deviation_reset``: every sample excluded, as after a
+  compass was moved or replaced), and once at start before the sources start. Nothing of this
+  touches the compass path.
 
 Proposal ids are the engine's; the store keeps them as its row ids, and the engine starts
 numbering after the largest id in the store, so an id names one correction for good.
@@ -64,6 +72,8 @@ from app.engine import (
     Reject,
     StateChanged,
 )
+from app.engine.deviation import DeviationCurve
+from app.engine.deviation import fit as fit_deviation
 from app.nmea.sentences import GGA, GLL, GNS, RMC, VTG
 from app.outputs import (
     CallbackTransport,
@@ -73,7 +83,7 @@ from app.outputs import (
     Transport,
     UdpTransport,
 )
-from app.store import Store, StoreError
+from app.store import MAX_PAGE_SIZE, DeviationSample, Store, StoreError
 
 log = logging.getLogger("satcompass.runtime")
 
@@ -82,6 +92,13 @@ T = TypeVar("T")
 OUTPUT_TICK_S = 0.02
 ENGINE_TICK_S = 1.0
 STATUS_MIN_INTERVAL_S = 0.5
+DEVIATION_REFIT_S = 3600.0  # samples age out: refit this often even when none arrive
+DEVIATION_MAX_SAMPLES = 5000  # newest first; a year of deployments is a few hundred
+DEVIATION_MODEL = "A + B sin c + C cos c + D sin 2c + E cos 2c"
+DEVIATION_SIGN = (
+    "correction = true heading − compass heading, as a function of the compass heading c "
+    "(true-referenced, after variation); corrected heading = c + correction(c)"
+)
 
 _PASSTHROUGH_TYPES: dict[type, str] = {GGA: "GGA", RMC: "RMC", VTG: "VTG", GNS: "GNS", GLL: "GLL"}
 
@@ -221,6 +238,10 @@ class Runtime:
         self._start_t = clock()
         self._admin_password: str | None = None
         self._settings_overrides: dict[str, Any] = {}
+        # the learned deviation: the samples of the last fit (newest first) and the curve
+        self._deviation: tuple[list[DeviationSample], DeviationCurve] | None = None
+        self._deviation_refit_at = math.inf
+        self._loop: asyncio.AbstractEventLoop | None = None
 
     # ------------------------------------------------------------------------ life cycle
 
@@ -242,9 +263,19 @@ class Runtime:
         self.session_secret = auth.session_secret(self.store)
         self._settings_overrides = self._load_settings()
         self.engine = self._build_engine()
+        self._loop = asyncio.get_running_loop()
         last = self.store.last_applied_correction()
-        if last is not None and -180.0 < last.value_deg <= 180.0:
+        if (
+            last is not None
+            and -180.0 < last.value_deg <= 180.0
+            and last.method != "deviation"  # an estimate is made afresh from the curve
+        ):
             self._handle(self.engine.restore(last.value_deg, last.t, last.id))
+        try:
+            self._deviation_loaded(*self._deviation_fit())
+        except StoreError as e:
+            log.error("deviation samples: %s", e)
+        self._deviation_refit_at = self._loop.time() + DEVIATION_REFIT_S
         source_cfgs = list(self.config.sources)
         output_cfgs = list(self.config.outputs)
         if self.simulate:
@@ -475,6 +506,8 @@ class Runtime:
             self.hub.publish("proposal", self._proposal_event(ev.id, ev.value_deg, "proposed", ev))
         elif isinstance(ev, CorrectionApplied):
             self._persist_applied(ev)
+            if ev.source == "satellite" and ev.inputs is not None:
+                self._deviation_sample(ev.id, ev.t, ev.inputs.compass_deg, ev.value_deg)
             self.hub.publish("correction", self._proposal_event(ev.id, ev.value_deg, "applied", ev))
         elif isinstance(ev, CorrectionRejected):
             status = "rejected" if ev.author != "engine" else "superseded"
@@ -484,6 +517,7 @@ class Runtime:
             )
             self.hub.publish("correction", self._proposal_event(ev.id, ev.value_deg, status, ev))
         elif isinstance(ev, CorrectionConfirmed):
+            self._deviation_sample(ev.id, ev.t, ev.inputs.compass_deg, ev.measured_deg)
             self.hub.publish(
                 "correction", self._proposal_event(ev.id, ev.value_deg, "confirmed", ev)
             )
@@ -546,6 +580,9 @@ class Runtime:
         store = self.store
         if ev.source == "restored":
             return
+        if ev.source == "estimated":
+            self._persist_estimate(ev)
+            return
         if ev.source == "override" or (ev.inputs is not None and ev.author == "engine"):
             # applied at once: an override, or an automatic approval (no pending row exists)
             self._persist_proposal(
@@ -559,6 +596,189 @@ class Runtime:
                     ev.id, status="applied", by=ev.author, reason=ev.reason
                 )
             )
+
+    def _persist_estimate(self, ev: CorrectionApplied) -> None:
+        """An estimated correction: a row applied at once, method "deviation", at the compass
+        heading the curve was evaluated at."""
+        store = self.store
+        est = ev.estimate
+        deployment = str(self.engine.snapshot().deployment) if self.engine else None
+        reason = ev.reason or "deviation curve"
+        if est is not None:
+            reason = (
+                f"estimated from the deviation curve: ±{est.uncertainty_deg:.2f}° "
+                f"({est.samples} samples)"
+            )
+        self._writer.fire(
+            lambda: store.add_proposal(
+                proposal_id=ev.id,
+                t=ev.t,
+                value_deg=ev.value_deg,
+                status="applied",
+                reason=reason,
+                compass_deg=est.compass_deg if est is not None else None,
+                method="deviation",
+                deployment_id=deployment,
+                decided_by=ev.author,
+            )
+        )
+
+    # ------------------------------------------------------------------------ deviation
+
+    def _deviation_sample(self, cid: int, t: float, compass: float, correction: float) -> None:
+        """Store one satellite-verified (compass heading, correction) and refit after it."""
+        store = self.store
+        deployment = str(self.engine.snapshot().deployment)
+        self._writer.fire(
+            lambda: store.add_deviation_sample(
+                t=t,
+                compass_deg=compass,
+                correction_deg=correction,
+                deployment_id=deployment,
+                proposal_id=cid,
+            )
+        )
+        self._refit_deviation()
+
+    def _deviation_fit(self) -> tuple[list[DeviationSample], DeviationCurve]:
+        """Read the samples in use and fit them (blocking: the writer thread, or at start)."""
+        cfg = self.engine.config
+        since = self._clock() - cfg.deviation_max_age_days * 86400.0
+        rows: list[DeviationSample] = []
+        before: int | None = None
+        while len(rows) < DEVIATION_MAX_SAMPLES:
+            page = self.store.list_deviation_samples(
+                since_t=since, limit=MAX_PAGE_SIZE, before_id=before
+            )
+            rows.extend(page)
+            if len(page) < MAX_PAGE_SIZE:
+                break
+            before = page[-1].id
+        rows = rows[:DEVIATION_MAX_SAMPLES]
+        curve = fit_deviation(
+            [(r.compass_deg, r.correction_deg) for r in rows], cfg.deviation_limits()
+        )
+        return rows, curve
+
+    def _refit_deviation(self) -> None:
+        """Refit on the writer thread (after every write queued so far); the curve reaches the
+        engine on the loop."""
+        loop = self._loop
+        if loop is None:
+            return
+        fut = self._writer.submit(self._deviation_fit)
+
+        def done(
+            f: concurrent.futures.Future[tuple[list[DeviationSample], DeviationCurve]],
+        ) -> None:
+            if f.cancelled() or f.exception() is not None:
+                return
+            rows, curve = f.result()
+            with contextlib.suppress(RuntimeError):  # the loop closed meanwhile
+                loop.call_soon_threadsafe(self._deviation_loaded, rows, curve)
+
+        fut.add_done_callback(done)
+
+    def _deviation_loaded(self, rows: list[DeviationSample], curve: DeviationCurve) -> None:
+        self._deviation = (rows, curve)
+        self._status_dirty = True
+        try:
+            events = self.engine.set_deviation(curve)
+        except Exception as e:
+            self._engine_errors += 1
+            self._engine_last_error = f"{type(e).__name__}: {e}"
+            log.exception("engine set_deviation")
+            return
+        self._handle(events)
+        self._refresh_heading()
+
+    def deviation(self, step_deg: float = 5.0) -> dict[str, Any]:
+        """The learned curve: coefficients, quality, the samples with residuals, and the curve
+        sampled every ``step_deg``."""
+        got = self._deviation
+        rows, curve = got if got is not None else ([], fit_deviation([]))
+        cfg = self.engine.config
+        out: dict[str, Any] = curve.as_dict()
+        out.update(
+            model=DEVIATION_MODEL,
+            sign_convention=DEVIATION_SIGN,
+            max_age_days=cfg.deviation_max_age_days,
+            limits={
+                "min_samples": cfg.deviation_min_samples,
+                "min_quadrants": cfg.deviation_min_quadrants,
+                "max_condition": cfg.deviation_max_condition,
+                "max_rms_deg": cfg.deviation_max_rms_deg,
+            },
+        )
+        has_curve = curve.coefficients is not None
+        samples = []
+        for i, r in enumerate(rows):
+            residual = curve.residuals[i] if has_curve and i < len(curve.residuals) else None
+            samples.append(
+                {
+                    "id": r.id,
+                    "t": r.t,
+                    "t_iso": iso(r.t),
+                    "compass_deg": r.compass_deg,
+                    "correction_deg": r.correction_deg,
+                    "predicted_deg": curve.predict(r.compass_deg) if has_curve else None,
+                    "residual_deg": residual
+                    if residual is not None and math.isfinite(residual)
+                    else None,
+                    "deployment_id": r.deployment_id,
+                    "proposal_id": r.proposal_id,
+                }
+            )
+        out["samples"] = samples
+        out["curve"] = curve.sampled(step_deg)
+        applied = self.engine.snapshot().applied
+        out["estimate_in_force"] = (
+            applied
+            if applied is not None
+            and applied.get("source") == "estimated"
+            and applied["stale_reason"] == "estimated"
+            else None
+        )
+        return out
+
+    async def deviation_reset(
+        self, reason: str, author: str, remote: str | None, role: str | None = None
+    ) -> dict[str, Any]:
+        """The compass was moved or replaced: exclude every current sample from the fit (each
+        change audited), record the action, refit (the curve becomes insufficient)."""
+        reason = reason.strip() if isinstance(reason, str) else ""
+        if not reason:
+            raise Invalid("a reason is required", field="reason")
+        store = self.store
+
+        def job() -> tuple[Any, int, tuple[list[DeviationSample], DeviationCurve]]:
+            ids: list[int] = []
+            before: int | None = None
+            while True:
+                page = store.list_deviation_samples(limit=MAX_PAGE_SIZE, before_id=before)
+                ids.extend(r.id for r in page)
+                if len(page) < MAX_PAGE_SIZE:
+                    break
+                before = page[-1].id
+            for sample_id in ids:
+                store.set_deviation_sample_excluded(sample_id, True, by=author, reason=reason)
+            action = store.record_action(
+                author=author,
+                action="deviation_reset",
+                role=role,
+                value={"excluded": len(ids)},
+                reason=reason,
+                remote_addr=remote,
+                t=self._clock(),
+            )
+            return action, len(ids), self._deviation_fit()
+
+        try:
+            action, n, (rows, curve) = await asyncio.wrap_future(self._writer.submit(job))
+        except StoreError as e:
+            raise Unavailable(f"deviation reset failed: {e}") from None
+        self._deviation_loaded(rows, curve)
+        return {"action": self._row(action), "excluded": n, "deviation": self.deviation()}
 
     def _refresh_heading(self) -> None:
         """After an action or a settings change, the heading with the new correction goes out
@@ -596,6 +816,9 @@ class Runtime:
                     self._engine_errors += 1
                     self._engine_last_error = f"{type(e).__name__}: {e}"
                     log.exception("engine tick")
+            if now >= self._deviation_refit_at:
+                self._deviation_refit_at = now + DEVIATION_REFIT_S
+                self._refit_deviation()
             if self._status_dirty and now - self._status_published >= STATUS_MIN_INTERVAL_S:
                 self._status_dirty = False
                 self._status_published = now
@@ -711,6 +934,8 @@ class Runtime:
             "alarms": [dict(a) | {"t": iso(a["t"])} for a in st.alarms],
             "counts": st.counts,
             "rejected_by_reason": st.rejected_by_reason,
+            "deviation": st.deviation,
+            "attitude": st.attitude,
             "sources": {s.name: s.health() for s in self.sources},
             "outputs": {o.name: o.health_dict() for o in self.outputs},
             "store": self._store_health(),
@@ -947,6 +1172,8 @@ class Runtime:
             events += self.engine.set_config(new_cfg)
         self._handle(events)
         self._refresh_heading()
+        if new_cfg is not None:
+            self._refit_deviation()  # the fit's limits or the samples' age may have changed
         self._settings_overrides.update(changes)
         store = self.store
 

@@ -15,6 +15,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
+from app.api.deviation import router as deviation_api_router
 from app.api.routes import router as api_router
 from app.api.security import ApiError
 from app.config import Config, load_config
@@ -104,6 +105,7 @@ def create_app(
         )
 
     application.include_router(api_router)
+    application.include_router(deviation_api_router)
     _mount_console(application)
     return application
 
@@ -113,11 +115,13 @@ def _mount_console(application: FastAPI) -> None:
     from fastapi.staticfiles import StaticFiles
 
     try:
+        from app.web import deviation as web_deviation
         from app.web import routes as web_routes
     except ImportError as e:  # the console is part of the product: say loudly what is missing
         log.error("console not available: %s", e)
         return
     application.include_router(web_routes.router)
+    application.include_router(web_deviation.router)
     install = getattr(web_routes, "install", None)
     if install is not None:
         install(application)

@@ -11,6 +11,7 @@ from app.engine.core import (
     EngineState,
     gate_text,
 )
+from app.engine.deviation import DeviationCurve, FitLimits
 from app.engine.events import (
     Accept,
     AckAlarm,
@@ -27,6 +28,7 @@ from app.engine.events import (
     CorrectionProposed,
     CorrectionRejected,
     CorrectionSource,
+    DeviationEstimate,
     Event,
     HeadingOutput,
     Mode,
@@ -63,10 +65,13 @@ __all__ = [
     "CorrectionRejected",
     "CorrectionSource",
     "Declination",
+    "DeviationCurve",
+    "DeviationEstimate",
     "Engine",
     "EngineConfig",
     "EngineState",
     "Event",
+    "FitLimits",
     "HeadingOutput",
     "MagneticModel",
     "Mode",

@@ -40,7 +40,8 @@ applied / confirmed / rejected, an alarm). No I/O, no clock: time is whatever th
                                           (0.1°) off -> the new one replaces it (refined)
      too large                         -> propose + alarm correction_too_large
      override in force                 -> propose (the operator decides)
-     nothing applied in this deployment-> apply (auto) / propose (manual)
+     nothing applied in this deployment-> apply (auto) / propose (manual); an estimated
+                                          correction (item 6) counts as nothing applied
      otherwise                         -> alarm compass_disturbed, and apply (auto) / propose
    Operators accept / reject proposals (with a reason), override (value + reason: mode M),
    clear (back to the uncorrected compass). Refused actions raise :class:`ActionConflict` (409)
@@ -53,9 +54,31 @@ applied / confirmed / rejected, an alarm). No I/O, no clock: time is whatever th
    by more than follow_threshold and waits for approval, when it is older than ``max_correction_age_s`` since last verified, or when it was
    restored after a restart. A confirmation makes it fresh again.
 
+6. The learned deviation (:mod:`app.engine.deviation`). The caller hands the engine the curve
+   fitted to past satellite-verified corrections (:meth:`Engine.set_deviation`). When a
+   deployment begins (the engine starts, or the vehicle stops after a move; also after a
+   compass jump at the same site) and nothing measured is in force for it, the engine applies
+   the curve's correction at the current compass heading at once, as an *estimated* correction
+   (source ``estimated``, mode E, uncertainty from the fit), once the vehicle has stood for
+   3 s, and only from a curve of quality good. An estimate counts as "nothing applied in this
+   deployment" in the decision table: the first satellite-verified correction replaces it.
+   An override, a restored correction or a measured one of this deployment is never replaced
+   by an estimate; after Clear none is made until the next deployment.
+
+7. Attitude (:mod:`app.engine.attitude`). Pitch and roll arrive as XDR sentences (names
+   PTCH/PITCH and ROLL, degrees, bow up and starboard down positive). While both are fresh
+   (``attitude_max_age_s``), every ACU sample's azimuth relative to the bow is rotated into
+   the local-level frame before it enters the window (the antenna's level elevation is the
+   satellite's look-angle elevation), and the elevation gate compares the ACU's elevation with
+   the deck elevation that implies. A window holds samples of one kind only: attitude
+   appearing or going stale restarts it (counter ``attitude_changed``). Each result records
+   the window's mean pitch, roll and the azimuth shift. Without attitude the vehicle is taken
+   as level.
+
 Output mode: V when the last compass sample gave no valid true heading (or the compass has
 been silent for ``compass_timeout_s``); M under an override; A with a fresh satellite-verified
-correction; E otherwise (a stale correction, or none: the raw compass is an estimate).
+correction; E otherwise (a stale or estimated correction, or none: the raw compass is an
+estimate).
 """
 
 from __future__ import annotations
@@ -68,6 +91,8 @@ from dataclasses import dataclass, fields, replace
 from typing import Any, Final, Literal, get_args
 
 from app import geodesy
+from app.engine import attitude as _attitude
+from app.engine.deviation import DeviationCurve, FitLimits
 from app.engine.events import (
     Accept,
     AckAlarm,
@@ -83,6 +108,7 @@ from app.engine.events import (
     CorrectionProposed,
     CorrectionRejected,
     CorrectionSource,
+    DeviationEstimate,
     Event,
     HeadingOutput,
     Mode,
@@ -113,6 +139,7 @@ from app.nmea.sentences import (
     RMC,
     THS,
     VTG,
+    XDR,
     ParseResult,
     Rejected,
     Unknown,
@@ -121,6 +148,14 @@ from app.satellites import DEFAULT_SATELLITE, Satellite, is_other_satellite
 
 # --------------------------------------------------------------------------------------------
 # Thresholds
+
+# integer settings: (lowest, highest) allowed
+_INT_FIELDS: Final[dict[str, tuple[int, int]]] = {
+    "window_samples": (2, 2**31),
+    "results_required": (1, 2**31),
+    "deviation_min_samples": (5, 2**31),
+    "deviation_min_quadrants": (1, 4),
+}
 
 
 @dataclass(frozen=True, slots=True)
@@ -156,6 +191,14 @@ class EngineConfig:
     stale_uncertainty_deg: float = 1.0
     uncorrected_uncertainty_deg: float = 5.0
     override_uncertainty_deg: float = 1.0
+    # the learned deviation curve (app/engine/deviation.py; the caller fits, the engine uses)
+    deviation_max_age_days: float = 365.0  # older samples are left out of the fit
+    deviation_min_samples: int = 5
+    deviation_min_quadrants: int = 3
+    deviation_max_condition: float = 10.0  # of the fit's design matrix
+    deviation_max_rms_deg: float = 0.5  # residual standard error of a good curve
+    # attitude (XDR pitch/roll): older than this, the vehicle is taken as level
+    attitude_max_age_s: float = 2.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -169,14 +212,11 @@ class EngineConfig:
                     except ValueError:
                         raise ValueError(f"wmm_date {v!r}: not a date YYYY-MM-DD") from None
                 continue
-            if f.name in ("window_samples", "results_required"):
-                if (
-                    isinstance(v, bool)
-                    or not isinstance(v, int)
-                    or v < (2 if f.name == "window_samples" else 1)
-                ):
-                    low = 2 if f.name == "window_samples" else 1
-                    raise ValueError(f"{f.name} {v!r}: must be an integer >= {low}")
+            if f.name in _INT_FIELDS:
+                low, high = _INT_FIELDS[f.name]
+                if isinstance(v, bool) or not isinstance(v, int) or not low <= v <= high:
+                    bound = f">= {low}" if high > 10**6 else f"in {low}..{high}"
+                    raise ValueError(f"{f.name} {v!r}: must be an integer {bound}")
                 continue
             if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
                 raise ValueError(f"{f.name} {v!r}: must be a finite number")
@@ -199,6 +239,19 @@ class EngineConfig:
             raise ValueError(
                 f"max_compass_spread_deg {self.max_compass_spread_deg!r}: must be below 180"
             )
+        if self.deviation_max_condition < 1.0:
+            raise ValueError(
+                f"deviation_max_condition {self.deviation_max_condition!r}: must be >= 1"
+            )
+
+    def deviation_limits(self) -> FitLimits:
+        """The thresholds of a good deviation curve, for :func:`app.engine.deviation.fit`."""
+        return FitLimits(
+            min_samples=self.deviation_min_samples,
+            min_quadrants=self.deviation_min_quadrants,
+            max_condition=self.deviation_max_condition,
+            max_rms_deg=self.deviation_max_rms_deg,
+        )
 
     @classmethod
     def from_mapping(cls, values: Mapping[str, Any]) -> EngineConfig:
@@ -249,6 +302,10 @@ GATES: Final[dict[str, str]] = {
     "result_spread": "the results spread beyond ±{result_tolerance_deg:g}°: the oldest result "
     "is dropped",
     "correction_too_large": "the correction exceeds ±{max_correction_deg:g}°: only proposed",
+    "attitude_changed": "the vehicle attitude (pitch/roll) appeared or went stale: the "
+    "pointing window restarts",
+    "attitude_invalid": "the reported pitch/roll cannot place the antenna at the satellite's "
+    "elevation",
 }
 
 ALARMS: Final[dict[str, str]] = {
@@ -270,6 +327,7 @@ STALE_REASONS: Final[dict[str, str]] = {
     "disagrees": "new results disagree with the applied correction",
     "aged": "the correction was last verified more than {max_correction_age_s:g} s ago",
     "restored": "restored after a restart, not yet confirmed by the satellite",
+    "estimated": "estimated from the learned deviation curve, not yet verified by the satellite",
 }
 
 
@@ -309,7 +367,12 @@ DECISIONS: Final[tuple[tuple[str, Decision, str], ...]] = (
     ),
     ("|c| > max_correction_deg", "propose_too_large", "propose; alarm correction_too_large"),
     ("an override is in force", "propose_override", "propose"),
-    ("nothing applied in this deployment", "fresh", "apply (auto) / propose (manual)"),
+    (
+        "nothing applied in this deployment (an estimate from the deviation curve counts as "
+        "nothing)",
+        "fresh",
+        "apply (auto) / propose (manual)",
+    ),
     ("otherwise", "disturbed", "alarm compass_disturbed; apply (auto) / propose (manual)"),
 )
 
@@ -344,6 +407,7 @@ class _Applied:
     stale: str | None  # key of STALE_REASONS, None while fresh
     uncertainty_deg: float  # of the correction itself
     inputs: CorrectionInputs | None
+    estimate: DeviationEstimate | None = None
 
 
 @dataclass(slots=True)
@@ -398,6 +462,8 @@ class EngineState:
     counts: dict[str, int]
     rejected_by_reason: dict[str, int]
     last_result: Result | None
+    deviation: dict[str, Any] | None = None  # the curve in use (summary), None: none given
+    attitude: dict[str, Any] | None = None  # last pitch/roll and whether they are fresh
 
     def as_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {}
@@ -582,7 +648,10 @@ class Engine:
         # acu
         self._acu: PSATS | None = None
         self._acu_t: float | None = None
-        self._win: deque[tuple[float, float, float | None]] = deque()  # (t, pointing, el)
+        # (t, pointing, el, (level az, pitch, roll, shift) or None)
+        self._win: deque[
+            tuple[float, float, float | None, tuple[float, float, float, float] | None]
+        ] = deque()
         self._parc = _Arc()  # statistics of the pointing samples in _win
         self._elev_cache: tuple[float, float, float, float] | None = None
         self._identity_cache: dict[tuple[str | None, float | None], str | None] = {}
@@ -599,6 +668,16 @@ class Engine:
         self._t: float | None = None
         self._compass_noise_deg = 0.0  # rms of compass samples about their mean, last window
         self._ages_at = math.inf  # when the applied correction goes stale by age
+
+        # the learned deviation curve, and whether this deployment still wants an estimate
+        self._deviation: DeviationCurve | None = None
+        self._estimate_due = True
+
+        # attitude: last (t, degrees) of each; the level conversion of the last ACU sample
+        self._pitch: tuple[float, float] | None = None
+        self._roll: tuple[float, float] | None = None
+        self._level: tuple[float, float, float, float] | None = None  # az, pitch, roll, shift
+        self._win_level = False  # the open window's samples are level-frame azimuths
 
         # derived output state
         self._out: tuple[float | None, Mode, float | None, int | None] = (None, "E", None, None)
@@ -621,8 +700,9 @@ class Engine:
                 GLL: self._on_gll,
                 VTG: self._on_vtg,
             },
-            "acu": {PSATS: self._on_psats},
+            "acu": {PSATS: self._on_psats, XDR: self._on_xdr},
         }
+        self._handlers["compass"][XDR] = self._on_xdr
 
     # ----------------------------------------------------------------------------------------
     # public API
@@ -713,6 +793,7 @@ class Engine:
         elif isinstance(action, Clear):
             events.append(OperatorActionEvent(t, "clear", author, action.reason))
             self._applied = None
+            self._estimate_due = False  # the operator wants the raw compass: no estimate now
         elif isinstance(action, AckAlarm):
             alarm = self._alarms.get(action.alarm)
             if alarm is None:
@@ -751,6 +832,7 @@ class Engine:
                 "stale_text": _stale_text(a.stale, cfg) if a.stale else None,
                 "uncertainty_deg": a.uncertainty_deg,
                 "inputs": a.inputs.as_dict() if a.inputs is not None else None,
+                "estimate": a.estimate.as_dict() if a.estimate is not None else None,
             }
         p = self._proposal
         proposal = (
@@ -841,7 +923,65 @@ class Engine:
             },
             rejected_by_reason=dict(self._rejected_by_reason),
             last_result=self._last_result,
+            deviation=self._deviation.as_dict() if self._deviation is not None else None,
+            attitude=self._attitude_dict(),
         )
+
+    def _attitude_dict(self) -> dict[str, Any] | None:
+        p, r = self._pitch, self._roll
+        if p is None and r is None:
+            return None
+        t = self._t if self._t is not None else 0.0
+        return {
+            "pitch_deg": p[1] if p is not None else None,
+            "roll_deg": r[1] if r is not None else None,
+            "t_pitch": p[0] if p is not None else None,
+            "t_roll": r[0] if r is not None else None,
+            "fresh": self._attitude_at(t) is not None,
+        }
+
+    def set_deviation(self, curve: DeviationCurve | None) -> list[Event]:
+        """The learned deviation curve to estimate corrections from (None: none). Only a curve
+        of quality good is used. An estimate in force is re-evaluated at once: withdrawn when
+        the new curve is not good, replaced when the new one predicts more than 0.05° else."""
+        if curve is not None and not isinstance(curve, DeviationCurve):
+            raise TypeError("curve must be a DeviationCurve or None")
+        self._deviation = curve
+        events: list[Event] = []
+        a = self._applied
+        estimate_in_force = (
+            a is not None and a.source == "estimated" and a.deployment == self._deployment
+        )
+        if estimate_in_force and (curve is None or not curve.good):
+            self._applied = None  # the curve it came from is gone: back to the raw compass
+        if a is None or estimate_in_force or a.deployment != self._deployment:
+            self._estimate_due = True
+        t = self._t if self._t is not None else 0.0
+        self._update(t, events)
+        return events
+
+    # ----------------------------------------------------------------------------------------
+    # attitude
+
+    def _on_xdr(self, t: float, s: XDR) -> list[Event]:
+        pitch, roll = _attitude.attitude_of(s)
+        if pitch is None and roll is None:
+            return []  # an XDR of other transducers
+        if pitch is not None:
+            self._pitch = (t, pitch)
+        if roll is not None:
+            self._roll = (t, roll)
+        return []
+
+    def _attitude_at(self, t: float) -> tuple[float, float] | None:
+        """(pitch, roll) when both are fresh at t, else None (the vehicle taken as level)."""
+        p, r = self._pitch, self._roll
+        if p is None or r is None:
+            return None
+        age = self.config.attitude_max_age_s
+        if t - p[0] > age or t - r[0] > age or p[0] > t + age or r[0] > t + age:
+            return None
+        return p[1], r[1]
 
     def set_config(self, config: EngineConfig) -> list[Event]:
         if not isinstance(config, EngineConfig):
@@ -1130,6 +1270,7 @@ class Engine:
         first = not self._moving
         self._moving = True
         self._last_motion_t = t
+        self._estimate_due = True  # a new heading (or site): a new estimate once it stands
         self._restart_window()
         self._results.clear()
         if first or self._gate not in MOVING_GATES:
@@ -1188,14 +1329,19 @@ class Engine:
         pointing = s.pointing_rel_deg
         assert pointing is not None  # checked by the gate
         win = self._win
+        level = self._level
         if win and prev_t is not None and t - prev_t > self.config.acu_gap_s:
             self._count("acu_gap")
             self._restart_window()
+        if win and (level is not None) != self._win_level:
+            self._count("attitude_changed")  # one window, one frame
+            self._restart_window()
         if not win:
             self._start_window(t)
+            self._win_level = level is not None
         self._gate = None
-        p = pointing % 360.0
-        win.append((t, p, s.el_deg))
+        p = pointing % 360.0 if level is None else level[0]
+        win.append((t, p, s.el_deg, level))
         if len(win) > self.config.window_samples:
             win.popleft()
             self._parc.rebuild(w[1] for w in win)
@@ -1250,8 +1396,21 @@ class Engine:
             self._raise(t, "no_fix", events)
             return "fix_stale"
         self._alarm_off(t, "no_fix", events)
+        att = self._attitude_at(t)
+        self._level = None
+        deck_el: float | None = None
+        if att is not None:
+            lp = _attitude.level_pointing(
+                pointing % 360.0, self._expected_elevation(fix), att[0], att[1]
+            )
+            if lp is None:
+                return "attitude_invalid"
+            deck_el = lp[1]
+            self._level = (lp[0], att[0], att[1], _wrap180(lp[0] - pointing))
         if s.el_deg is not None:
-            expected = self._expected_elevation(fix)
+            # with attitude, the ACU's elevation (above the deck) against the deck elevation
+            # that the satellite's look-angle elevation implies at this azimuth
+            expected = self._expected_elevation(fix) if deck_el is None else deck_el
             if abs(s.el_deg - expected) > cfg.max_elevation_error_deg:
                 self._raise(
                     t,
@@ -1354,6 +1513,11 @@ class Engine:
             self._gate = "reference_failed"
             return
         els = [w[2] for w in win if w[2] is not None]
+        levels = [w[3] for w in win if w[3] is not None]
+        nl = len(levels)
+        pitch_m = sum(lv[1] for lv in levels) / nl if nl else None
+        roll_m = sum(lv[2] for lv in levels) / nl if nl else None
+        shift_m = sum(lv[3] for lv in levels) / nl if nl else None
         self._compass_noise_deg = carc.rms()
         value = _wrap180(ref.azimuth_deg - pointing - compass)
         if not -_INF < value < _INF:  # cannot happen with finite inputs; never apply garbage
@@ -1376,6 +1540,9 @@ class Engine:
             alt_m=alt,
             acu_elevation_deg=sum(els) / len(els) if els else None,
             expected_elevation_deg=expected_el,
+            pitch_deg=pitch_m,
+            roll_deg=roll_m,
+            attitude_shift_deg=shift_m,
         )
         self._counts["windows"] += 1
         self._last_result = result
@@ -1415,6 +1582,9 @@ class Engine:
             + self.config.pointing_uncertainty_deg**2
         )
         lon0 = results[0].lon
+        tilted = [r for r in results if r.pitch_deg is not None and r.roll_deg is not None]
+        pitch = sum(r.pitch_deg or 0.0 for r in tilted) / len(tilted) if tilted else None
+        roll = sum(r.roll_deg or 0.0 for r in tilted) / len(tilted) if tilted else None
         return CorrectionInputs(
             ref_az_deg=_circ_mean_spread([r.ref_az_deg for r in results])[0],
             pointing_az_deg=_circ_mean_spread([r.pointing_az_deg for r in results])[0],
@@ -1428,6 +1598,8 @@ class Engine:
             results=results,
             spread_deg=spread,
             uncertainty_deg=u,
+            pitch_deg=pitch,
+            roll_deg=roll,
         )
 
     # ----------------------------------------------------------------------------------------
@@ -1438,7 +1610,13 @@ class Engine:
     ) -> None:
         cfg = self.config
         a = self._applied
-        same_site = a is not None and a.deployment == self._deployment and a.source != "override"
+        # an estimate from the deviation curve counts as nothing applied in this deployment
+        same_site = (
+            a is not None
+            and a.deployment == self._deployment
+            and a.source != "override"
+            and a.source != "estimated"
+        )
         if (
             a is not None
             and same_site
@@ -1526,10 +1704,13 @@ class Engine:
         reason: str | None,
         inputs: CorrectionInputs | None,
         events: list[Event],
+        estimate: DeviationEstimate | None = None,
     ) -> None:
         prev = self._applied
         cfg = self.config
         u = inputs.uncertainty_deg if inputs is not None else cfg.override_uncertainty_deg
+        if estimate is not None:
+            u = estimate.uncertainty_deg
         self._applied = _Applied(
             id=cid,
             value_deg=value,
@@ -1537,9 +1718,10 @@ class Engine:
             t_applied=t,
             t_verified=t,
             deployment=self._deployment,
-            stale=None,
+            stale="estimated" if source == "estimated" else None,
             uncertainty_deg=u,
             inputs=inputs,
+            estimate=estimate,
         )
         self._decided[cid] = "applied"
         events.append(
@@ -1552,6 +1734,7 @@ class Engine:
                 reason,
                 prev.value_deg if prev is not None else None,
                 inputs,
+                estimate,
             )
         )
 
@@ -1609,6 +1792,56 @@ class Engine:
         if self._alarms.pop(key, None) is not None:
             events.append(AlarmCleared(t, key, reason, author))
 
+    def _maybe_estimate(self, t: float, events: list[Event]) -> None:
+        """Apply the deviation curve's correction at the compass heading now, as an estimate,
+        if this deployment has nothing measured in force and the vehicle has stood 3 s."""
+        curve = self._deviation
+        if curve is None or not curve.good:
+            return
+        lm = self._last_motion_t
+        if self._moving and lm is not None and t - lm <= _MOVING_HOLD_S:
+            return  # still moving: the heading is not settled
+        raw = self._heading_raw
+        if raw is None or self._compass_lost:
+            return  # wait for a valid compass heading
+        a = self._applied
+        if a is not None and (
+            a.source == "override" or (a.deployment == self._deployment and a.stale != "estimated")
+        ):
+            self._estimate_due = False  # an override, or a measured / restored correction here
+            return
+        self._estimate_due = False
+        cfg = self.config
+        try:
+            value = _wrap180(curve.predict(raw))
+            se = curve.prediction_se(raw)
+            sigma = curve.sigma_deg or 0.0
+        except ValueError:
+            return
+        if not math.isfinite(value) or abs(value) > cfg.max_correction_deg:
+            self._count("correction_too_large")
+            return  # never applied automatically, estimated or not
+        if (
+            a is not None
+            and a.source == "estimated"
+            and a.deployment == self._deployment
+            and abs(_wrap180(value - a.value_deg)) <= 0.05
+        ):
+            return  # the estimate in force stands
+        u = math.sqrt(sigma * sigma + se * se + cfg.pointing_uncertainty_deg**2)
+        estimate = DeviationEstimate(raw, u, se, sigma, curve.n)
+        self._apply(
+            t,
+            self._new_id(),
+            value,
+            "estimated",
+            "engine",
+            "deviation curve",
+            None,
+            events,
+            estimate,
+        )
+
     def _check_age(self, t: float) -> None:
         a = self._applied
         if (
@@ -1658,6 +1891,8 @@ class Engine:
             self._out = (a.value_deg, "M", math.hypot(cfg.override_uncertainty_deg, noise), a.id)
         elif a.stale is None:
             self._out = (a.value_deg, "A", math.hypot(a.uncertainty_deg, noise), a.id)
+        elif a.stale == "estimated":  # the fit's own uncertainty; nothing has gone stale
+            self._out = (a.value_deg, "E", math.hypot(a.uncertainty_deg, noise), a.id)
         else:
             u = math.sqrt(a.uncertainty_deg**2 + noise**2 + cfg.stale_uncertainty_deg**2)
             self._out = (a.value_deg, "E", u, a.id)
@@ -1686,6 +1921,8 @@ class Engine:
             self._relocating = False
             if self._gate == "settling" or self._gate in MOVING_GATES:
                 self._gate = None
+        if self._estimate_due and self._deviation is not None:
+            self._maybe_estimate(t, events)
         self._refresh_output()
         step = self._derive_step(t)
         mode: Mode = "V" if (self._compass_lost or self._heading_raw is None) else self._out[1]

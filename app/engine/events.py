@@ -14,8 +14,10 @@ Role = Literal["compass", "gps", "acu"]
 Approval = Literal["auto", "manual"]
 # Output mode, as THS sends it: A satellite-verified, E stale or estimated, M manual, V not valid.
 Mode = Literal["A", "E", "M", "V"]
-# Where the applied correction came from.
-CorrectionSource = Literal["satellite", "override", "restored"]
+# Where the applied correction came from: measured from the satellite, set by an operator,
+# restored after a restart, or estimated from the learned deviation curve (mode E, until the
+# satellite verifies one).
+CorrectionSource = Literal["satellite", "override", "restored", "estimated"]
 # Where the magnetic variation that turned a magnetic heading into a true one came from.
 VariationSource = Literal["sentence", "rmc", "wmm"]
 
@@ -28,7 +30,10 @@ VariationSource = Literal["sentence", "rmc", "wmm"]
 class Result:
     """One result of the procedure: one complete pointing window and what it gives.
 
-    ``value_deg = wrap180(ref_az_deg - pointing_az_deg - compass_deg)``.
+    ``value_deg = wrap180(ref_az_deg - pointing_az_deg - compass_deg)``. With a fresh attitude
+    (XDR pitch and roll) the pointing azimuth is in the local-level frame
+    (:mod:`app.engine.attitude`), and ``attitude_shift_deg`` says how far that moved it from
+    the azimuth the ACU reported relative to the bow.
     """
 
     t_start: float  # time of the window's first ACU sample
@@ -45,6 +50,10 @@ class Result:
     alt_m: float  # ellipsoidal height used for the look angle (0 when the GPS gave none)
     acu_elevation_deg: float | None  # mean elevation the ACU reported, if it reported one
     expected_elevation_deg: float  # look-angle elevation at the mean position
+    # the vehicle's attitude over the window (means; None: no fresh attitude, taken as level)
+    pitch_deg: float | None = None  # bow up positive
+    roll_deg: float | None = None  # starboard down positive
+    attitude_shift_deg: float | None = None  # level pointing − pointing relative to the bow
 
 
 @dataclass(frozen=True, slots=True)
@@ -63,6 +72,23 @@ class CorrectionInputs:
     results: tuple[Result, ...]
     spread_deg: float  # largest deviation of a result from the correction
     uncertainty_deg: float  # of the correction itself, see docs/engine.md
+    # mean attitude over the results that had one (None: none had, the vehicle taken as level)
+    pitch_deg: float | None = None
+    roll_deg: float | None = None
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass(frozen=True, slots=True)
+class DeviationEstimate:
+    """What an estimated correction (source ``estimated``) was predicted from."""
+
+    compass_deg: float  # the compass heading the learned curve was evaluated at
+    uncertainty_deg: float  # of the estimate: √(s² + se² + pointing_uncertainty²)
+    prediction_se_deg: float  # standard error of the fitted curve at that heading
+    sigma_deg: float  # the fit's residual standard error
+    samples: int  # samples behind the curve
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -123,7 +149,8 @@ class CorrectionApplied:
     author: str  # "engine" for automatic approval, else the operator
     reason: str | None
     previous_deg: float | None  # the correction it replaces, if any
-    inputs: CorrectionInputs | None  # None for an override or a restored correction
+    inputs: CorrectionInputs | None  # None for an override, a restored or an estimated one
+    estimate: DeviationEstimate | None = None  # for source "estimated": what it came from
 
 
 @dataclass(frozen=True, slots=True)

@@ -6,7 +6,8 @@ docs/simulator.md):
 
 - compass error        e(t) = δ(h_mag) + disturbance(t) + noise; the compass reads h + e
 - true correction      Δ = wrap180(h − compass) = −(δ(h_mag) + disturbance)  (noise-free)
-- ACU relative azimuth = wrap360(look azimuth to the satellite it tracks − h) + noise
+- ACU relative azimuth = wrap360(look azimuth to the satellite it tracks − h) + noise, seen in
+                         the vehicle frame when the vehicle is tilted (:func:`vehicle_pointing`)
 - ACU absolute azimuth = wrap360(heading fed to the ACU + relative azimuth)
 
 where h is the true heading, h_mag = h − declination the magnetic heading, and δ the compass's
@@ -22,13 +23,35 @@ from dataclasses import dataclass
 from datetime import datetime, timedelta
 
 from app.geodesy import look_angle, wrap180, wrap360
-from app.nmea.sentences import GGA, HDG, HDT, PSATS, RMC, AcuMode
+from app.nmea.sentences import GGA, HDG, HDT, PSATS, RMC, XDR, AcuMode
 from app.satellites import Satellite
 from app.sim.scenario import RADAR_STAGES, AcuConfig, CompassConfig, GpsConfig
 from app.sim.vehicle import Pose, Vehicle
 
 _M_PER_DEG_LAT = 111_132.0
 _KN_PER_MPS = 1.0 / 0.514444
+
+
+def vehicle_pointing(
+    az_level_deg: float, el_level_deg: float, pitch_deg: float, roll_deg: float
+) -> tuple[float, float]:
+    """A direction given in the local-level frame (azimuth from the bow's horizontal
+    projection, elevation above the horizon) as the vehicle-mounted antenna sees it (azimuth
+    from the bow in the deck plane, elevation above the deck).
+
+    Frames forward-right-down; the vehicle is turned from level by pitch θ (about the
+    starboard axis, bow up positive) and then roll φ (about the bow axis, starboard down
+    positive), so a vehicle vector goes to level as R_y(θ) R_x(φ). Here the inverse: undo the
+    pitch, then the roll. (Written on its own: the engine's app/engine/attitude.py goes the
+    other way, and the tests check the two against each other.)
+    """
+    a, e = math.radians(az_level_deg), math.radians(el_level_deg)
+    x, y, z = math.cos(e) * math.cos(a), math.cos(e) * math.sin(a), -math.sin(e)
+    th, ph = math.radians(pitch_deg), math.radians(roll_deg)
+    x, z = x * math.cos(th) - z * math.sin(th), x * math.sin(th) + z * math.cos(th)
+    y, z = y * math.cos(ph) + z * math.sin(ph), -y * math.sin(ph) + z * math.cos(ph)
+    az = math.degrees(math.atan2(y, x)) % 360.0
+    return (0.0 if az >= 360.0 else az), math.degrees(math.atan2(-z, math.hypot(x, y)))
 
 
 def deviation_deg(coeffs: tuple[float, float, float, float, float], heading_deg: float) -> float:
@@ -99,6 +122,21 @@ class Compass:
         decl = self.declination(pose.lat_deg, pose.lon_deg)
         variation = decl if self._variation_present(t) else None
         return HDG(self.cfg.talker, wrap360(reading - decl), 0.0, variation)
+
+    def attitude_sample(self, pose: Pose) -> XDR:
+        """Pitch and roll as the compass's XDR sends them (0.1° resolution, some noise)."""
+        n = self.cfg.attitude_noise_deg
+
+        def noisy(v: float) -> float:
+            return round(v + (self.rng.gauss(0.0, n) if n > 0 else 0.0), 1) + 0.0
+
+        return XDR(
+            self.cfg.talker,
+            (
+                ("A", noisy(pose.pitch_deg), "D", self.cfg.pitch_name),
+                ("A", noisy(pose.roll_deg), "D", "ROLL"),
+            ),
+        )
 
 
 # --------------------------------------------------------------------------------------------
@@ -222,8 +260,12 @@ class Acu:
         return la.azimuth_deg, la.elevation_deg, pose
 
     def true_relative_deg(self, t: float) -> float:
-        az, _, pose = self._look(t, self.target)
-        return wrap360(az - pose.heading_deg)
+        """Where the satellite is relative to the bow, as the (vehicle-mounted) antenna sees it."""
+        az, el, pose = self._look(t, self.target)
+        if not (pose.pitch_deg or pose.roll_deg):
+            return wrap360(az - pose.heading_deg)
+        rel, _ = vehicle_pointing(wrap360(az - pose.heading_deg), el, pose.pitch_deg, pose.roll_deg)
+        return rel
 
     @property
     def on_configured(self) -> bool:
@@ -347,7 +389,12 @@ class Acu:
             noise = self.rng.gauss(0.0, cfg.pointing_noise_deg) if cfg.pointing_noise_deg else 0.0
             if cfg.spike_probability and self.rng.random() < cfg.spike_probability:
                 noise += self.rng.choice((-1.0, 1.0)) * self.rng.uniform(0.5, 1.0) * cfg.spike_deg
-            rel = wrap360(az - pose.heading_deg + noise)
+            rel = az - pose.heading_deg
+            if pose.pitch_deg or pose.roll_deg:
+                # the pedestal is fixed to the vehicle: azimuth in the deck plane, elevation
+                # above the deck
+                rel, elev = vehicle_pointing(wrap360(rel), elev, pose.pitch_deg, pose.roll_deg)
+            rel = wrap360(rel + noise)
             el = elev
             if cfg.elevation_noise_deg:
                 el += self.rng.gauss(0.0, cfg.elevation_noise_deg)

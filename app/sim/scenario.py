@@ -73,6 +73,8 @@ class Deployment:
     heading_deg: float
     drive_s: float
     stay_s: float  # may be inf
+    pitch_deg: float = 0.0  # the parked vehicle's attitude: bow up positive
+    roll_deg: float = 0.0  # starboard side down positive
 
 
 @dataclass(frozen=True, slots=True)
@@ -90,6 +92,10 @@ class CompassConfig:
     variation_deg: float | None = None  # None: World Magnetic Model (engine helper) if present
     flicker_on_s: float = 6.0  # "flicker": variation present this long after an RMC...
     flicker_off_s: float = 20.0  # ...then absent about this long
+    attitude: bool = False  # also send the vehicle's pitch and roll as $--XDR
+    attitude_rate_hz: float = 1.0
+    attitude_noise_deg: float = 0.05
+    pitch_name: str = "PTCH"  # PTCH or PITCH (both are in use)
 
 
 @dataclass(frozen=True, slots=True)
@@ -310,8 +316,14 @@ def _compass(t: _Table) -> CompassConfig:
         variation_deg=t.opt_number("variation_deg", lo=-180.0, hi=180.0),
         flicker_on_s=t.number("flicker_on_s", d.flicker_on_s, lo=0.1),
         flicker_off_s=t.number("flicker_off_s", d.flicker_off_s, lo=0.1),
+        attitude=t.boolean("attitude", d.attitude),
+        attitude_rate_hz=t.number("attitude_rate_hz", d.attitude_rate_hz, lo=0.1, hi=50.0),
+        attitude_noise_deg=t.number("attitude_noise_deg", d.attitude_noise_deg, lo=0.0, hi=5.0),
+        pitch_name=t.string("pitch_name", d.pitch_name, ("PTCH", "PITCH")),
     )
     t.done()
+    if cfg.attitude_rate_hz > cfg.rate_hz:
+        raise ScenarioError(f"{t.where}.attitude_rate_hz: must not exceed rate_hz")
     return cfg
 
 
@@ -425,6 +437,8 @@ def parse_scenario(
                 heading_deg=wrap360(t.number("heading_deg", lo=-360.0, hi=720.0)),
                 drive_s=drive_s,
                 stay_s=t.number("stay_s", lo=1.0, inf_ok=True),
+                pitch_deg=t.number("pitch_deg", 0.0, lo=-30.0, hi=30.0),
+                roll_deg=t.number("roll_deg", 0.0, lo=-30.0, hi=30.0),
             )
         )
         t.done()

@@ -22,10 +22,10 @@ from pathlib import Path
 from typing import Any
 
 from app import satellites
-from app.geodesy import look_angle, wrap360
+from app.geodesy import look_angle, wrap180, wrap360
 from app.nmea import build
 from app.nmea.sentences import HDT, Sentence
-from app.sim.models import Acu, Compass, Gps, Radar
+from app.sim.models import Acu, Compass, Gps, Radar, vehicle_pointing
 from app.sim.scenario import Event, Scenario, load_scenario
 from app.sim.vehicle import Driving, Parked, Pose, Segment, Vehicle, make_drive
 
@@ -112,6 +112,11 @@ class TruthSample:
     acu_heading_deg: float | None  # the heading the ACU is using
     gps_fix: bool
     radar: tuple[str, ...]
+    pitch_deg: float = 0.0  # the vehicle's attitude: bow up positive
+    roll_deg: float = 0.0  # starboard side down positive
+    # level − vehicle-frame azimuth of the configured satellite: what an engine that takes the
+    # vehicle as level gets its correction wrong by
+    tilt_shift_deg: float = 0.0
 
     def as_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -161,6 +166,12 @@ class Simulator:
         self._k = {"compass": 0, "gps": 0, "acu": 0, "truth": 0}
         self.truth_interval_s = truth_interval_s
         self._truth: deque[TruthSample] = deque(maxlen=truth_limit)
+        # XDR pitch/roll with every n-th compass sentence (0: none)
+        self._attitude_every = (
+            max(1, round(sc.compass.rate_hz / sc.compass.attitude_rate_hz))
+            if sc.compass.attitude
+            else 0
+        )
         self.controls = Controls(self)
 
     def _rng(self, name: str) -> random.Random:
@@ -199,10 +210,12 @@ class Simulator:
                 self._truth.append(self.truth(nxt))
                 self._k["truth"] += 1
             elif tc == nxt:
+                k = self._k["compass"]
                 self._k["compass"] += 1
-                out.append(
-                    (nxt, "compass", self._format(self.compass.sample(nxt, self.vehicle.pose(nxt))))
-                )
+                pose = self.vehicle.pose(nxt)
+                out.append((nxt, "compass", self._format(self.compass.sample(nxt, pose))))
+                if self._attitude_every and k % self._attitude_every == 0:
+                    out.append((nxt, "compass", build.xdr(self.compass.attitude_sample(pose))))
             elif tg == nxt:
                 self._k["gps"] += 1
                 gga, rmc = self.gps.sample(nxt, self.vehicle)
@@ -244,9 +257,14 @@ class Simulator:
         ct = self.compass.truth(pose)
         self.acu.update(t)
         sc = self.scenario
-        ref = look_angle(
+        look = look_angle(
             pose.lat_deg, pose.lon_deg, sc.satellite.lon_deg, pose.alt_m + sc.gps.geoid_sep_m
-        ).azimuth_deg
+        )
+        ref = look.azimuth_deg
+        rel_level = wrap360(ref - pose.heading_deg)
+        rel_vehicle, _ = vehicle_pointing(
+            rel_level, look.elevation_deg, pose.pitch_deg, pose.roll_deg
+        )
         return TruthSample(
             t=t,
             heading_deg=pose.heading_deg,
@@ -266,6 +284,9 @@ class Simulator:
             acu_heading_deg=self._heading_fed(),
             gps_fix=self.gps.fix,
             radar=tuple(s for s in ("power", "rotating", "radiating") if s in self.radar.stages),
+            pitch_deg=pose.pitch_deg,
+            roll_deg=pose.roll_deg,
+            tilt_shift_deg=wrap180(rel_level - rel_vehicle),
         )
 
     # -- events --------------------------------------------------------------------------
@@ -377,7 +398,9 @@ def _plan(sc: Scenario) -> list[Segment]:
     t = 0.0
     prev: Pose | None = None
     for i, d in enumerate(sc.deployments):
-        pose = Pose(d.site.lat_deg, d.site.lon_deg, d.site.alt_m, d.heading_deg)
+        pose = Pose(
+            d.site.lat_deg, d.site.lon_deg, d.site.alt_m, d.heading_deg, d.pitch_deg, d.roll_deg
+        )
         if prev is not None:
             segs.append(make_drive(t, t + d.drive_s, prev, pose, i))
             t += d.drive_s

@@ -29,6 +29,9 @@ class Pose:
     lon_deg: float
     alt_m: float
     heading_deg: float
+    # attitude (Tait-Bryan heading -> pitch -> roll): bow up and starboard down positive
+    pitch_deg: float = 0.0
+    roll_deg: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -73,6 +76,8 @@ def _drive_pose(d: Driving, t: float) -> Pose:
     u = (t - d.t0) / (d.t1 - d.t0)
     f = _smoother(u)
     alt = d.start.alt_m + (d.end.alt_m - d.start.alt_m) * f
+    pitch = d.start.pitch_deg + (d.end.pitch_deg - d.start.pitch_deg) * f
+    roll = d.start.roll_deg + (d.end.roll_deg - d.start.roll_deg) * f
     if d.distance_m < 1.0:
         # turning on a small loop: out sideways and back, heading swinging round
         side = _LOOP_RADIUS_M * math.sin(math.pi * f)
@@ -80,7 +85,7 @@ def _drive_pose(d: Driving, t: float) -> Pose:
             d.start.lat_deg, d.start.lon_deg, wrap360(d.start.heading_deg + 90.0), side
         )
         heading = _blend_heading(d.start.heading_deg, d.end.heading_deg, u)
-        return Pose(float(g["lat2"]), float(g["lon2"]), alt, heading)
+        return Pose(float(g["lat2"]), float(g["lon2"]), alt, heading, pitch, roll)
     g = Geodesic.WGS84.Direct(d.start.lat_deg, d.start.lon_deg, d.path_az_deg, d.distance_m * f)
     road = wrap360(
         float(g["azi2"]) + _ROAD_WANDER_DEG * math.sin(2 * math.pi * t / _ROAD_WANDER_PERIOD_S)
@@ -93,7 +98,7 @@ def _drive_pose(d: Driving, t: float) -> Pose:
         )
     else:
         heading = road
-    return Pose(float(g["lat2"]), float(g["lon2"]), alt, heading)
+    return Pose(float(g["lat2"]), float(g["lon2"]), alt, heading, pitch, roll)
 
 
 class Vehicle:
