@@ -85,7 +85,8 @@ def summary_ms(durations_ns: Sequence[int]) -> dict[str, float | int | None]:
     v = sorted(durations_ns)
     n = len(v)
     if n == 0:
-        return {"n": 0, "p50_ms": None, "p99_ms": None, "max_ms": None, "mean_ms": None}
+        return {"n": 0, "p50_ms": None, "p90_ms": None, "p99_ms": None, "p999_ms": None,
+                "max_ms": None, "mean_ms": None}  # fmt: skip
 
     def q(p: float) -> float:
         return v[min(n - 1, max(0, round(p * n + 0.5) - 1))] / 1e6
@@ -93,7 +94,9 @@ def summary_ms(durations_ns: Sequence[int]) -> dict[str, float | int | None]:
     return {
         "n": n,
         "p50_ms": round(q(0.50), 4),
+        "p90_ms": round(q(0.90), 4),
         "p99_ms": round(q(0.99), 4),
+        "p999_ms": round(q(0.999), 4),
         "max_ms": round(v[-1] / 1e6, 4),
         "mean_ms": round(sum(v) / n / 1e6, 4),
     }

@@ -74,12 +74,12 @@ def _summary(lat_ns: list[int]) -> dict[str, float | None]:
     v = sorted(lat_ns)
     n = len(v)
     if not n:
-        return {"p50_ms": None, "p99_ms": None, "max_ms": None}
+        return {"p50_ms": None, "p90_ms": None, "p99_ms": None, "max_ms": None}
 
     def q(p: float) -> float:
         return round(v[min(n - 1, max(0, round(p * n + 0.5) - 1))] / 1e6, 3)
 
-    return {"p50_ms": q(0.5), "p99_ms": q(0.99), "max_ms": round(v[-1] / 1e6, 3)}
+    return {"p50_ms": q(0.5), "p90_ms": q(0.9), "p99_ms": q(0.99), "max_ms": round(v[-1] / 1e6, 3)}
 
 
 async def run(args: argparse.Namespace) -> dict[str, object]:
@@ -149,7 +149,10 @@ async def run(args: argparse.Namespace) -> dict[str, object]:
             if due >= end or i >= args.max_requests:
                 break
             delay = (due - pc()) / 1e9
-            if delay > 0:
+            if args.spin:  # stay awake: a sleeping generator measures its own wake-ups too
+                while pc() < due:  # noqa: ASYNC110 - a deliberate spin
+                    await asyncio.sleep(0)
+            elif delay > 0:
                 await asyncio.sleep(delay)
             t = asyncio.create_task(dispatch(due))
             tasks.add(t)
@@ -188,6 +191,7 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--rate", type=float, default=500.0)
     ap.add_argument("--timeout", type=float, default=5.0)
     ap.add_argument("--max-requests", type=int, default=1_000_000)
+    ap.add_argument("--spin", action="store_true", help="open loop: busy-wait for due times")
     args = ap.parse_args(argv)
     runner = asyncio.run
     with contextlib.suppress(ImportError):

@@ -194,7 +194,8 @@ def _metric(base: str, name: str) -> float | None:
 
 def _fmt(r: dict[str, Any]) -> str:
     return (
-        f"{r['rate_per_s']:,.0f} req/s, p50 {r['p50_ms']} ms, p99 {r['p99_ms']} ms, "
+        f"{r['rate_per_s']:,.0f} req/s, p50 {r['p50_ms']} ms, p90 {r['p90_ms']} ms, "
+        f"p99 {r['p99_ms']} ms, "
         f"max {r['max_ms']} ms, errors {r['error_count']} ({r['requests']} requests)"
     )
 

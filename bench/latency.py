@@ -373,7 +373,8 @@ def _fmt(c: dict[str, Any]) -> str:
     if "skipped" in c:
         return f"skipped: {c['skipped']}"
     return (
-        f"n={c['matched']}/{c['sent']} p50 {c['p50_ms']} ms  p99 {c['p99_ms']} ms  "
+        f"n={c['matched']}/{c['sent']} p50 {c['p50_ms']} ms  p90 {c['p90_ms']} ms  "
+        f"p99 {c['p99_ms']} ms  "
         f"max {c['max_ms']} ms  lost {c['lost']}"
     )
 
