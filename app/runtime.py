@@ -242,6 +242,9 @@ class Runtime:
         self._deviation: tuple[list[DeviationSample], DeviationCurve] | None = None
         self._deviation_refit_at = math.inf
         self._loop: asyncio.AbstractEventLoop | None = None
+        self.fieldwork: Any = None  # app.fieldwork.FieldWork (surveys, verifications, bearings)
+        # called with every HeadingOutput after the outputs and the hub (each must be O(1))
+        self.heading_listeners: list[Callable[[HeadingOutput], None]] = []
 
     # ------------------------------------------------------------------------ life cycle
 
@@ -292,6 +295,9 @@ class Runtime:
                 log.error("output %s: %s", o.name, e)
         for s in self.sources:
             s.start()
+        from app.fieldwork import FieldWork  # imported here: app.fieldwork imports this module
+
+        self.fieldwork = FieldWork(self)
         self._tasks.append(asyncio.create_task(self._ticker(), name="runtime-ticker"))
         log.info(
             "runtime started: %d sources, %d outputs, db %s%s",
@@ -497,6 +503,8 @@ class Runtime:
             for o in self.outputs:
                 o.offer_heading(ev.heading_deg, ev.mode)
             self.hub.publish("heading", self._heading_dict(ev))
+            for listener in self.heading_listeners:
+                listener(ev)
             return
         self._status_dirty = True
         if isinstance(ev, StateChanged):

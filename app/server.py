@@ -16,10 +16,12 @@ from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from app.api.deviation import router as deviation_api_router
+from app.api.fieldwork import router as fieldwork_api_router
 from app.api.routes import router as api_router
 from app.api.security import ApiError
 from app.config import Config, load_config
 from app.runtime import Runtime, RuntimeError_
+from app.web.fieldwork import router as fieldwork_web_router
 
 ROOT = Path(__file__).resolve().parent.parent
 log = logging.getLogger("satcompass.server")
@@ -106,6 +108,8 @@ def create_app(
 
     application.include_router(api_router)
     application.include_router(deviation_api_router)
+    application.include_router(fieldwork_api_router)
+    application.include_router(fieldwork_web_router)
     _mount_console(application)
     return application
 

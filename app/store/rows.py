@@ -229,3 +229,166 @@ def to_audit(r: sqlite3.Row) -> AuditEntry:
         r["target"],
         detail if isinstance(detail, dict) else {},
     )
+
+
+# --------------------------------------------------------------------------------------------
+# field work (installation surveys, target verifications; app/fieldwork.py, docs/fieldwork.md)
+
+FieldWorkStatus = Literal["open", "finished"]
+
+
+@dataclass(frozen=True, slots=True)
+class Survey:
+    """A candidate compass mounting position, stepped through equipment states."""
+
+    id: int
+    position: str
+    states: list[str]  # in order; the first is the baseline ("compass only")
+    duration_s: float
+    threshold_deg: float
+    note: str | None
+    status: FieldWorkStatus
+    created_by: str
+    created_at: float
+    finished_by: str | None
+    finished_at: float | None
+
+
+@dataclass(frozen=True, slots=True)
+class SurveyReading:
+    """The raw compass statistics over one state's recording."""
+
+    id: int
+    survey_id: int
+    state: str
+    started_at: float
+    ended_at: float
+    samples: int
+    mean_deg: float | None
+    std_deg: float | None
+    max_dev_deg: float | None
+    recorded_by: str
+    created_at: float
+
+
+@dataclass(frozen=True, slots=True)
+class Verification:
+    """A fixed target: by known true azimuth, or by position (azimuth_deg None)."""
+
+    id: int
+    target: str
+    azimuth_deg: float | None
+    target_lat: float | None
+    target_lon: float | None
+    note: str | None
+    status: FieldWorkStatus
+    created_by: str
+    created_at: float
+    finished_by: str | None
+    finished_at: float | None
+
+
+@dataclass(frozen=True, slots=True)
+class VerificationEntry:
+    id: int
+    verification_id: int
+    t: float
+    relative_deg: float
+    heading_deg: float
+    heading_raw_deg: float
+    average_s: float
+    samples: int
+    correction_deg: float | None
+    correction_id: int | None
+    mode: str
+    uncertainty_deg: float | None
+    true_deg: float
+    known_az_deg: float
+    error_deg: float
+    compass_error_deg: float
+    lat: float | None
+    lon: float | None
+    distance_m: float | None
+    note: str | None
+    recorded_by: str
+    created_at: float
+    excluded: bool
+    excluded_reason: str | None
+
+
+def to_survey(r: sqlite3.Row) -> Survey:
+    states = loads_json(r["states_json"])
+    return Survey(
+        id=r["id"],
+        position=r["position"],
+        states=[str(s) for s in states] if isinstance(states, list) else [],
+        duration_s=r["duration_s"],
+        threshold_deg=r["threshold_deg"],
+        note=r["note"],
+        status=cast(FieldWorkStatus, r["status"]),
+        created_by=r["created_by"],
+        created_at=r["created_at"],
+        finished_by=r["finished_by"],
+        finished_at=r["finished_at"],
+    )
+
+
+def to_survey_reading(r: sqlite3.Row) -> SurveyReading:
+    return SurveyReading(
+        id=r["id"],
+        survey_id=r["survey_id"],
+        state=r["state"],
+        started_at=r["started_at"],
+        ended_at=r["ended_at"],
+        samples=r["samples"],
+        mean_deg=r["mean_deg"],
+        std_deg=r["std_deg"],
+        max_dev_deg=r["max_dev_deg"],
+        recorded_by=r["recorded_by"],
+        created_at=r["created_at"],
+    )
+
+
+def to_verification(r: sqlite3.Row) -> Verification:
+    return Verification(
+        id=r["id"],
+        target=r["target"],
+        azimuth_deg=r["azimuth_deg"],
+        target_lat=r["target_lat"],
+        target_lon=r["target_lon"],
+        note=r["note"],
+        status=cast(FieldWorkStatus, r["status"]),
+        created_by=r["created_by"],
+        created_at=r["created_at"],
+        finished_by=r["finished_by"],
+        finished_at=r["finished_at"],
+    )
+
+
+def to_verification_entry(r: sqlite3.Row) -> VerificationEntry:
+    return VerificationEntry(
+        id=r["id"],
+        verification_id=r["verification_id"],
+        t=r["t"],
+        relative_deg=r["relative_deg"],
+        heading_deg=r["heading_deg"],
+        heading_raw_deg=r["heading_raw_deg"],
+        average_s=r["average_s"],
+        samples=r["samples"],
+        correction_deg=r["correction_deg"],
+        correction_id=r["correction_id"],
+        mode=r["mode"],
+        uncertainty_deg=r["uncertainty_deg"],
+        true_deg=r["true_deg"],
+        known_az_deg=r["known_az_deg"],
+        error_deg=r["error_deg"],
+        compass_error_deg=r["compass_error_deg"],
+        lat=r["lat"],
+        lon=r["lon"],
+        distance_m=r["distance_m"],
+        note=r["note"],
+        recorded_by=r["recorded_by"],
+        created_at=r["created_at"],
+        excluded=bool(r["excluded"]),
+        excluded_reason=r["excluded_reason"],
+    )

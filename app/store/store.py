@@ -50,16 +50,24 @@ from app.store.rows import (
     DeviationSample,
     Proposal,
     Setting,
+    Survey,
+    SurveyReading,
     Token,
     User,
+    Verification,
+    VerificationEntry,
     loads_json,
     to_action,
     to_alarm,
     to_audit,
     to_proposal,
     to_sample,
+    to_survey,
+    to_survey_reading,
     to_token,
     to_user,
+    to_verification,
+    to_verification_entry,
 )
 from app.store.schema import (
     MIGRATIONS_DIR,
@@ -1230,3 +1238,343 @@ class Store:
             w.add("target = ?", str(target))
         w.time_range(since_t, until_t)
         return w
+
+    # ================================================================ field work
+    # Installation surveys and target verifications (app/fieldwork.py, docs/fieldwork.md).
+    # A survey or verification is `open` until finished; a finished one takes no more
+    # readings or entries (`conflict`). Readings and entries list oldest first.
+
+    def add_survey(
+        self,
+        *,
+        position: str,
+        states: Sequence[str],
+        duration_s: float,
+        threshold_deg: float,
+        note: str | None = None,
+        by: str,
+    ) -> Survey:
+        """A new (open) survey of one mounting position; `states[0]` is the baseline."""
+        _need("by", by)
+        _need("position", position)
+        names = list(states) if isinstance(states, list | tuple) else []
+        if len(names) < 2 or not all(isinstance(n, str) and n.strip() for n in names):
+            raise StoreError("states: at least two non-empty names", "invalid")
+        if len({n.casefold() for n in names}) != len(names):
+            raise StoreError("states: names must be unique", "invalid")
+        duration = _finite("duration_s", duration_s, required=True)
+        threshold = _finite("threshold_deg", threshold_deg, required=True)
+        if duration is None or duration <= 0 or threshold is None or threshold <= 0:
+            raise StoreError("duration_s and threshold_deg must be > 0", "invalid")
+        now = self._clock()
+        with self._tx("add survey") as c:
+            new_id = c.execute(
+                "INSERT INTO surveys (position, states_json, duration_s, threshold_deg, note,"
+                " created_by, created_at) VALUES (?, ?, ?, ?, ?, ?, ?)",
+                (position, _dumps(names, "states"), duration, threshold, note, by, now),
+            ).lastrowid
+            self._audit(
+                c, by, "survey.add", new_id,
+                {"position": position, "states": names, "duration_s": duration},
+            )  # fmt: skip
+            r = c.execute("SELECT * FROM surveys WHERE id = ?", (new_id,)).fetchone()
+        return to_survey(r)
+
+    def get_survey(self, survey_id: int) -> Survey | None:
+        with self._read("get survey") as c:
+            r = c.execute("SELECT * FROM surveys WHERE id = ?", (survey_id,)).fetchone()
+        return None if r is None else to_survey(r)
+
+    def list_surveys(
+        self, *, status: str | None = None, limit: int = 100, offset: int = 0
+    ) -> list[Survey]:
+        """Newest first."""
+        limit, offset = _page(limit, offset)
+        w = _Where()
+        if status is not None:
+            w.add("status = ?", status)
+        with self._read("list surveys") as c:
+            rows = c.execute(
+                f"SELECT * FROM surveys{w.sql()} ORDER BY id DESC LIMIT ? OFFSET ?",
+                (*w.args, limit, offset),
+            ).fetchall()
+        return [to_survey(r) for r in rows]
+
+    def count_surveys(self, *, status: str | None = None) -> int:
+        w = _Where()
+        if status is not None:
+            w.add("status = ?", status)
+        with self._read("count surveys") as c:
+            return int(c.execute(f"SELECT COUNT(*) FROM surveys{w.sql()}", w.args).fetchone()[0])
+
+    def finish_survey(self, survey_id: int, *, by: str, at: float | None = None) -> Survey:
+        _need("by", by)
+        when = _finite("at", at) if at is not None else self._clock()
+        with self._tx("finish survey") as c:
+            self._open_row(c, "surveys", "survey", survey_id)
+            c.execute(
+                "UPDATE surveys SET status = 'finished', finished_by = ?, finished_at = ?"
+                " WHERE id = ?",
+                (by, when, survey_id),
+            )
+            self._audit(c, by, "survey.finish", survey_id)
+            r = c.execute("SELECT * FROM surveys WHERE id = ?", (survey_id,)).fetchone()
+        return to_survey(r)
+
+    def add_survey_reading(
+        self,
+        survey_id: int,
+        *,
+        state: str,
+        started_at: float,
+        ended_at: float,
+        samples: int,
+        mean_deg: float | None,
+        std_deg: float | None,
+        max_dev_deg: float | None,
+        by: str,
+    ) -> SurveyReading:
+        """One state's recording. `state` must be one of the survey's states."""
+        _need("by", by)
+        _need("state", state)
+        if isinstance(samples, bool) or not isinstance(samples, int) or samples < 0:
+            raise StoreError(f"samples={samples!r}: must be an integer >= 0", "invalid")
+        row = (
+            survey_id,
+            state,
+            _finite("started_at", started_at, required=True),
+            _finite("ended_at", ended_at, required=True),
+            samples,
+            _finite("mean_deg", mean_deg),
+            _finite("std_deg", std_deg),
+            _finite("max_dev_deg", max_dev_deg),
+            by,
+            self._clock(),
+        )
+        with self._tx("add survey reading") as c:
+            survey = to_survey(self._open_row(c, "surveys", "survey", survey_id))
+            if state not in survey.states:
+                raise StoreError(
+                    f"state {state!r} is not one of survey {survey_id}'s states", "invalid"
+                )
+            new_id = c.execute(
+                "INSERT INTO survey_readings (survey_id, state, started_at, ended_at, samples,"
+                " mean_deg, std_deg, max_dev_deg, recorded_by, created_at)"
+                " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                row,
+            ).lastrowid
+            self._audit(
+                c, by, "survey.reading", survey_id,
+                {"reading": new_id, "state": state, "samples": samples, "mean_deg": row[5]},
+            )  # fmt: skip
+            r = c.execute("SELECT * FROM survey_readings WHERE id = ?", (new_id,)).fetchone()
+        return to_survey_reading(r)
+
+    def list_survey_readings(self, survey_id: int) -> list[SurveyReading]:
+        """Oldest first (a state recorded again appears again; the newest counts)."""
+        with self._read("list survey readings") as c:
+            rows = c.execute(
+                "SELECT * FROM survey_readings WHERE survey_id = ? ORDER BY id LIMIT ?",
+                (survey_id, 10 * MAX_PAGE_SIZE),
+            ).fetchall()
+        return [to_survey_reading(r) for r in rows]
+
+    def add_verification(
+        self,
+        *,
+        target: str,
+        azimuth_deg: float | None = None,
+        target_lat: float | None = None,
+        target_lon: float | None = None,
+        note: str | None = None,
+        by: str,
+    ) -> Verification:
+        """A new (open) verification against a fixed target: either its known true azimuth,
+        or its position (`target_lat`, `target_lon`)."""
+        _need("by", by)
+        _need("target", target)
+        az = _finite("azimuth_deg", azimuth_deg)
+        lat = _finite("target_lat", target_lat)
+        lon = _finite("target_lon", target_lon)
+        if (az is None) == (lat is None or lon is None) or (lat is None) != (lon is None):
+            raise StoreError("give either azimuth_deg or both target_lat and target_lon", "invalid")
+        if az is not None and not 0.0 <= az < 360.0:
+            raise StoreError(f"azimuth_deg={az!r}: must be in [0, 360)", "invalid")
+        if lat is not None and lon is not None and not (-90 <= lat <= 90 and -180 <= lon <= 180):
+            raise StoreError(f"target position {lat!r}, {lon!r}: out of range", "invalid")
+        now = self._clock()
+        with self._tx("add verification") as c:
+            new_id = c.execute(
+                "INSERT INTO verifications (target, azimuth_deg, target_lat, target_lon, note,"
+                " created_by, created_at) VALUES (?, ?, ?, ?, ?, ?, ?)",
+                (target, az, lat, lon, note, by, now),
+            ).lastrowid
+            self._audit(
+                c, by, "verification.add", new_id,
+                {"target": target, "azimuth_deg": az, "target_lat": lat, "target_lon": lon},
+            )  # fmt: skip
+            r = c.execute("SELECT * FROM verifications WHERE id = ?", (new_id,)).fetchone()
+        return to_verification(r)
+
+    def get_verification(self, verification_id: int) -> Verification | None:
+        with self._read("get verification") as c:
+            r = c.execute("SELECT * FROM verifications WHERE id = ?", (verification_id,)).fetchone()
+        return None if r is None else to_verification(r)
+
+    def list_verifications(
+        self, *, status: str | None = None, limit: int = 100, offset: int = 0
+    ) -> list[Verification]:
+        """Newest first."""
+        limit, offset = _page(limit, offset)
+        w = _Where()
+        if status is not None:
+            w.add("status = ?", status)
+        with self._read("list verifications") as c:
+            rows = c.execute(
+                f"SELECT * FROM verifications{w.sql()} ORDER BY id DESC LIMIT ? OFFSET ?",
+                (*w.args, limit, offset),
+            ).fetchall()
+        return [to_verification(r) for r in rows]
+
+    def count_verifications(self, *, status: str | None = None) -> int:
+        w = _Where()
+        if status is not None:
+            w.add("status = ?", status)
+        with self._read("count verifications") as c:
+            return int(
+                c.execute(f"SELECT COUNT(*) FROM verifications{w.sql()}", w.args).fetchone()[0]
+            )
+
+    def finish_verification(
+        self, verification_id: int, *, by: str, at: float | None = None
+    ) -> Verification:
+        _need("by", by)
+        when = _finite("at", at) if at is not None else self._clock()
+        with self._tx("finish verification") as c:
+            self._open_row(c, "verifications", "verification", verification_id)
+            c.execute(
+                "UPDATE verifications SET status = 'finished', finished_by = ?, finished_at = ?"
+                " WHERE id = ?",
+                (by, when, verification_id),
+            )
+            self._audit(c, by, "verification.finish", verification_id)
+            r = c.execute("SELECT * FROM verifications WHERE id = ?", (verification_id,)).fetchone()
+        return to_verification(r)
+
+    def add_verification_entry(
+        self,
+        verification_id: int,
+        *,
+        t: float,
+        relative_deg: float,
+        heading_deg: float,
+        heading_raw_deg: float,
+        average_s: float = 0.0,
+        samples: int = 1,
+        correction_deg: float | None,
+        correction_id: int | None,
+        mode: str,
+        uncertainty_deg: float | None,
+        true_deg: float,
+        known_az_deg: float,
+        error_deg: float,
+        compass_error_deg: float,
+        lat: float | None = None,
+        lon: float | None = None,
+        distance_m: float | None = None,
+        note: str | None = None,
+        by: str,
+    ) -> VerificationEntry:
+        """One measurement with the values computed from it (kept as computed then)."""
+        _need("by", by)
+        if mode not in ("A", "E", "M"):
+            raise StoreError(f"mode={mode!r}: an entry needs a valid heading (A, E, M)", "invalid")
+        if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
+            raise StoreError(f"samples={samples!r}: must be an integer >= 1", "invalid")
+        if correction_id is not None and (
+            isinstance(correction_id, bool) or not isinstance(correction_id, int)
+        ):
+            raise StoreError(f"correction_id={correction_id!r}: not an id", "invalid")
+        values: dict[str, Any] = {
+            "verification_id": verification_id,
+            "t": _finite("t", t, required=True),
+            "relative_deg": _finite("relative_deg", relative_deg, required=True),
+            "heading_deg": _finite("heading_deg", heading_deg, required=True),
+            "heading_raw_deg": _finite("heading_raw_deg", heading_raw_deg, required=True),
+            "average_s": _finite("average_s", average_s, required=True),
+            "samples": samples,
+            "correction_deg": _finite("correction_deg", correction_deg),
+            "correction_id": correction_id,
+            "mode": mode,
+            "uncertainty_deg": _finite("uncertainty_deg", uncertainty_deg),
+            "true_deg": _finite("true_deg", true_deg, required=True),
+            "known_az_deg": _finite("known_az_deg", known_az_deg, required=True),
+            "error_deg": _finite("error_deg", error_deg, required=True),
+            "compass_error_deg": _finite("compass_error_deg", compass_error_deg, required=True),
+            "lat": _finite("lat", lat),
+            "lon": _finite("lon", lon),
+            "distance_m": _finite("distance_m", distance_m),
+            "note": note,
+            "recorded_by": by,
+            "created_at": self._clock(),
+        }
+        cols = ", ".join(values)
+        marks = ", ".join("?" for _ in values)
+        with self._tx("add verification entry") as c:
+            self._open_row(c, "verifications", "verification", verification_id)
+            new_id = c.execute(
+                f"INSERT INTO verification_entries ({cols}) VALUES ({marks})",
+                tuple(values.values()),
+            ).lastrowid
+            self._audit(
+                c, by, "verification.entry", verification_id,
+                {"entry": new_id, "relative_deg": values["relative_deg"],
+                 "error_deg": values["error_deg"]},
+            )  # fmt: skip
+            r = c.execute("SELECT * FROM verification_entries WHERE id = ?", (new_id,)).fetchone()
+        return to_verification_entry(r)
+
+    def set_verification_entry_excluded(
+        self, entry_id: int, excluded: bool, *, by: str, reason: str | None = None
+    ) -> VerificationEntry:
+        """Leave an entry out of its verification's summary (a mistyped bearing), or put it
+        back. Only while the verification is open."""
+        _need("by", by)
+        with self._tx("exclude verification entry") as c:
+            r = c.execute(
+                "SELECT verification_id FROM verification_entries WHERE id = ?", (entry_id,)
+            ).fetchone()
+            if r is None:
+                raise StoreError(f"verification entry {entry_id} does not exist", "not_found")
+            self._open_row(c, "verifications", "verification", r["verification_id"])
+            c.execute(
+                "UPDATE verification_entries SET excluded = ?, excluded_reason = ? WHERE id = ?",
+                (int(bool(excluded)), reason if excluded else None, entry_id),
+            )
+            self._audit(
+                c, by, "verification.exclude", r["verification_id"],
+                {"entry": entry_id, "excluded": bool(excluded), "reason": reason},
+            )  # fmt: skip
+            r = c.execute("SELECT * FROM verification_entries WHERE id = ?", (entry_id,)).fetchone()
+        return to_verification_entry(r)
+
+    def list_verification_entries(self, verification_id: int) -> list[VerificationEntry]:
+        """Oldest first, excluded entries included (marked)."""
+        with self._read("list verification entries") as c:
+            rows = c.execute(
+                "SELECT * FROM verification_entries WHERE verification_id = ? ORDER BY id LIMIT ?",
+                (verification_id, 10 * MAX_PAGE_SIZE),
+            ).fetchall()
+        return [to_verification_entry(r) for r in rows]
+
+    @staticmethod
+    def _open_row(c: sqlite3.Connection, table: str, what: str, row_id: int) -> sqlite3.Row:
+        """The row of an open survey/verification (in a write transaction); else raises."""
+        r: sqlite3.Row | None = c.execute(
+            f"SELECT * FROM {table} WHERE id = ?", (row_id,)
+        ).fetchone()
+        if r is None:
+            raise StoreError(f"{what} {row_id} does not exist", "not_found")
+        if r["status"] != "open":
+            raise StoreError(f"{what} {row_id} is finished", "conflict")
+        return r

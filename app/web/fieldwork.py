@@ -1,0 +1,726 @@
+"""The console's field-work pages: the installation survey (``/survey``) and the target
+verification (``/verify``). Thin, like app/web/routes.py, whose page helpers, CSRF check and
+confirmation box they use; the work itself is app/fieldwork.py.
+
+- Every page: viewer and up. Every POST: operator, with the session's CSRF token.
+- A survey's or verification's panel (``#survey-panel``, ``#verification-panel``) is an htmx
+  fragment: recording a state, entering a bearing, excluding an entry answer with the new
+  panel. While a state is being recorded the panel polls itself once a second and stops when
+  the reading is stored. Finishing takes two steps (the confirmation box): nothing more can be
+  recorded afterwards.
+- The pages open the console's live stream (``/console/stream``) for the compass and heading
+  readouts and the alarm band — one EventSource per page, as everywhere in the console.
+- Without script every form still works: a POST answers with a redirect to the page (or the
+  page again, with the error).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from datetime import UTC, datetime
+from typing import Any, Final
+
+from fastapi import APIRouter, Request
+from fastapi.responses import HTMLResponse, RedirectResponse, Response
+from markupsafe import Markup
+from starlette.concurrency import run_in_threadpool
+
+from app import geodesy
+from app.fieldwork import DEFAULT_DURATION_S, DEFAULT_STATES, DEFAULT_THRESHOLD_DEG
+from app.web import views
+from app.web.routes import (
+    ENV,
+    Me,
+    _acting,
+    _exc_text,
+    _field,
+    _flash,
+    _is_htmx,
+    _me,
+    _page,
+    _prefs,
+    _refusal,
+    _Refused,
+    _rt,
+    _to_login,
+    render_fragment,
+)
+
+router = APIRouter(include_in_schema=False)
+
+LIST_LIMIT: Final = 100
+MILS_PER_DEG: Final = 6400.0 / 360.0
+
+
+# --------------------------------------------------------------------------------------------
+# formatting (template filters) and parsing
+
+
+def angle2(value: Any, units: str = "deg") -> str:
+    """A small signed angle with two decimals (a shift, an error): ``+0.26°`` / ``+5 mil``."""
+    f = views.num(value)
+    if f is None:
+        return "—"
+    if units == "mil":
+        return f"{f * MILS_PER_DEG:+.1f} mil"
+    return f"{f:+.2f}°"
+
+
+def spread2(value: Any, units: str = "deg") -> str:
+    """An unsigned small angle: ``0.27°``."""
+    f = views.num(value)
+    if f is None:
+        return "—"
+    if units == "mil":
+        return f"{f * MILS_PER_DEG:.1f} mil"
+    return f"{f:.2f}°"
+
+
+def bearing2(value: Any, units: str = "deg") -> str:
+    """A bearing with two decimals: ``041.42°`` (mils: as the console shows them)."""
+    f = views.num(value)
+    if f is None:
+        return "—"
+    if units == "mil":
+        return views.bearing(f, units)
+    return f"{f % 360.0:06.2f}°"
+
+
+ENV.filters.update(angle2=angle2, spread2=spread2, bearing2=bearing2)
+
+
+def parse_angle(
+    text: str, *, low: float, high: float, what: str
+) -> tuple[float | None, str | None]:
+    """Degrees typed by an operator (``57.3``, ``57,3°``, ``1019 mil``) in [low, high)."""
+    s = text.strip().lower().replace("°", "").replace(",", ".")
+    if not s:
+        return None, f"Enter the {what}."
+    scale = 1.0
+    if s.endswith("mil"):
+        s, scale = s[:-3].strip(), 1.0 / MILS_PER_DEG
+    try:
+        value = float(s) * scale
+    except ValueError:
+        return None, f"“{text.strip()}” is not a number of degrees."
+    if not math.isfinite(value) or not low <= value < high:
+        return None, f"The {what} must be at least {low:g}° and less than {high:g}°."
+    return value, None
+
+
+def _number(text: str, what: str) -> tuple[float | None, str | None]:
+    if not text:
+        return None, None
+    try:
+        value = float(text.replace(",", "."))
+    except ValueError:
+        return None, f"“{text}” is not a number ({what})."
+    if not math.isfinite(value):
+        return None, f"The {what} must be a finite number."
+    return value, None
+
+
+async def _call(coro: Any) -> tuple[Any, str | None, str | None, int]:
+    """Await a field-work call: (result, None, None, 200) or (None, message, field, status)."""
+    from app import runtime as runtime_mod
+
+    try:
+        result = await coro
+    except runtime_mod.RuntimeError_ as e:
+        return None, _exc_text(e), e.field, e.status
+    return result, None, None, 200
+
+
+def _fw(request: Request) -> Any:
+    return getattr(_rt(request), "fieldwork", None)
+
+
+def _csv_response(text: str, name: str) -> Response:
+    stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
+    return Response(
+        text,
+        media_type="text/csv; charset=utf-8",
+        headers={
+            "Content-Disposition": f'attachment; filename="satcompass-{name}-{stamp}.csv"',
+            "Cache-Control": "no-store",
+        },
+    )
+
+
+def _not_running(request: Request) -> Response:
+    return _refusal(request, 404, "Field work is not available: the runtime is not running.")
+
+
+def _back(request: Request, url: str, html: str, status_code: int = 200) -> Response:
+    """An htmx request gets the fragment; a plain form post is sent back to the page."""
+    if _is_htmx(request):
+        return HTMLResponse(html, status_code=status_code)
+    return RedirectResponse(url, status_code=303)
+
+
+# --------------------------------------------------------------------------------------------
+# surveys
+
+
+def _best_survey(items: list[dict[str, Any]]) -> int | None:
+    """Of two or more complete surveys, the one with the smallest largest shift."""
+    done = [
+        s for s in items if s["report"]["complete"] and s["report"]["max_error_deg"] is not None
+    ]
+    if len(done) < 2:
+        return None
+    best: int = min(done, key=lambda s: s["report"]["max_error_deg"])["id"]
+    return best
+
+
+async def _surveys_page(
+    request: Request,
+    me: Me,
+    *,
+    errors: Mapping[str, str] | None = None,
+    form: Mapping[str, str] | None = None,
+    status_code: int = 200,
+) -> Response:
+    fw = _fw(request)
+    got, err, _, _ = await _call(fw.surveys(limit=LIST_LIMIT, offset=0))
+    items = list((got or {}).get("items") or [])
+    return _page(
+        request,
+        "fieldwork/surveys.html",
+        me,
+        "survey",
+        status_code=status_code,
+        surveys=items,
+        total=(got or {}).get("total", 0),
+        best=_best_survey(items),
+        recording=fw.recording(),
+        errors=dict(errors or {}) | ({"list": err} if err else {}),
+        form=form or {},
+        default_states="\n".join(DEFAULT_STATES),
+        default_duration=DEFAULT_DURATION_S,
+        default_threshold=DEFAULT_THRESHOLD_DEG,
+    )
+
+
+@router.get("/survey")
+async def surveys(request: Request) -> Response:
+    me = await run_in_threadpool(_me, request)
+    if me is None:
+        return _to_login(request)
+    if _fw(request) is None:
+        return _not_running(request)
+    return await _surveys_page(request, me)
+
+
+@router.post("/survey")
+async def survey_start(request: Request) -> Response:
+    try:
+        me, form = await _acting(request, "operator")
+    except _Refused as r:
+        return r.response
+    fw = _fw(request)
+    if fw is None:
+        return _not_running(request)
+    position = _field(form, "position")
+    states_text = form.get("states")
+    states = [
+        " ".join(line.split())
+        for line in (states_text if isinstance(states_text, str) else "").splitlines()
+        if line.strip()
+    ]
+    duration, d_err = _number(_field(form, "duration_s"), "recording time")
+    threshold, t_err = _number(_field(form, "threshold_deg"), "threshold")
+    errors = {k: v for k, v in (("duration_s", d_err), ("threshold_deg", t_err)) if v}
+    if not position:
+        errors["position"] = "Name the mounting position, e.g. “shelter ceiling centre”."
+    plain = {k: v for k, v in form.items() if isinstance(v, str) and k != "csrf_token"}
+    if not errors:
+        got, err, field, code = await _call(
+            fw.start_survey(
+                position,
+                states=states or None,
+                duration_s=duration,
+                threshold_deg=threshold,
+                note=_field(form, "note") or None,
+                author=me.name,
+                remote=request.client.host if request.client else None,
+                role=me.role,
+            )
+        )
+        if got is not None:
+            url = f"/survey/{got['id']}"
+            if _is_htmx(request):
+                return Response(status_code=204, headers={"HX-Redirect": url})
+            return RedirectResponse(url, status_code=303)
+        errors[field or "form"] = err or "refused"
+        return await _surveys_page(request, me, errors=errors, form=plain, status_code=code)
+    return await _surveys_page(request, me, errors=errors, form=plain, status_code=422)
+
+
+@router.get("/survey.csv")
+async def surveys_csv(request: Request) -> Response:
+    me = await run_in_threadpool(_me, request)
+    if me is None:
+        return _to_login(request)
+    fw = _fw(request)
+    if fw is None:
+        return _not_running(request)
+    return _csv_response(await fw.survey_csv(None), "surveys")
+
+
+@router.get("/survey/{survey_id}.csv")
+async def survey_csv(request: Request, survey_id: int) -> Response:
+    me = await run_in_threadpool(_me, request)
+    if me is None:
+        return _to_login(request)
+    fw = _fw(request)
+    if fw is None:
+        return _not_running(request)
+    text, err, _, code = await _call(fw.survey_csv(survey_id))
+    if err:
+        return _refusal(request, code, err)
+    return _csv_response(str(text), f"survey-{survey_id}")
+
+
+def _survey_panel(
+    request: Request,
+    me: Me,
+    s: dict[str, Any],
+    *,
+    message: str | None = None,
+    error: str | None = None,
+) -> str:
+    fw = _fw(request)
+    _, units = _prefs(request)
+    html = render_fragment(
+        "fieldwork/survey_panel.html",
+        s=s,
+        me=me,
+        units=units,
+        busy=fw.recording() if fw is not None else None,
+        error=error,
+    )
+    if message:
+        html += _flash(message)
+    elif error:
+        html += _flash(error, "error")
+    return html
+
+
+@router.get("/survey/{survey_id}")
+async def survey_page(request: Request, survey_id: int) -> Response:
+    me = await run_in_threadpool(_me, request)
+    if me is None:
+        return _to_login(request)
+    fw = _fw(request)
+    if fw is None:
+        return _not_running(request)
+    s, err, _, code = await _call(fw.survey(survey_id))
+    if s is None:
+        return _refusal(request, code, err or "not found")
+    return _page(
+        request, "fieldwork/survey.html", me, "survey", s=s, panel=_survey_panel(request, me, s)
+    )
+
+
+@router.get("/survey/{survey_id}/panel")
+async def survey_panel(request: Request, survey_id: int) -> Response:
+    me = await run_in_threadpool(_me, request)
+    if me is None:
+        return _to_login(request)
+    fw = _fw(request)
+    if fw is None:
+        return _not_running(request)
+    s, err, _, code = await _call(fw.survey(survey_id))
+    if s is None:
+        return HTMLResponse(render_fragment("fragments/refused.html", status=code, message=err),
+                            status_code=code)  # fmt: skip
+    return HTMLResponse(_survey_panel(request, me, s), headers={"Cache-Control": "no-store"})
+
+
+@router.post("/survey/{survey_id}/record")
+async def survey_record(request: Request, survey_id: int) -> Response:
+    try:
+        me, form = await _acting(request, "operator")
+    except _Refused as r:
+        return r.response
+    fw = _fw(request)
+    if fw is None:
+        return _not_running(request)
+    state = _field(form, "state")
+    got, err, _, code = await _call(
+        fw.record(
+            survey_id,
+            state,
+            author=me.name,
+            remote=request.client.host if request.client else None,
+            role=me.role,
+        )
+    )
+    url = f"/survey/{survey_id}"
+    if got is None:
+        current, _, _, _ = await _call(fw.survey(survey_id))
+        if current is None:
+            return _refusal(request, code, err or "refused")
+        if not _is_htmx(request):
+            return _refusal(request, code, err or "refused")
+        return HTMLResponse(_survey_panel(request, me, current, error=err), status_code=code)
+    rec = got.get("recording") or {}
+    message = f"Recording “{state}” for {views.num(rec.get('duration_s')) or 0:g} s."
+    return _back(request, url, _survey_panel(request, me, got, message=message))
+
+
+@router.post("/survey/{survey_id}/finish")
+async def survey_finish(request: Request, survey_id: int) -> Response:
+    try:
+        me, form = await _acting(request, "operator")
+    except _Refused as r:
+        return r.response
+    fw = _fw(request)
+    if fw is None:
+        return _not_running(request)
+    current, err, _, code = await _call(fw.survey(survey_id))
+    if current is None:
+        return _refusal(request, code, err or "not found")
+    if _field(form, "confirm") != "yes":
+        rep = current["report"]
+        recorded = sum(1 for row in rep["rows"] if row["recorded"])
+        html = render_fragment(
+            "fragments/confirm.html",
+            me=me,
+            title=f"Finish survey #{survey_id} ({current['position']})?",
+            lines=[
+                f"{recorded} of {len(rep['rows'])} states recorded. {rep['recommendation']}",
+                "A finished survey takes no more recordings; it stays in the list and the CSV.",
+            ],
+            action=f"/survey/{survey_id}/finish",
+            fields={},
+            target="#survey-panel",
+            cancel=f"/survey/{survey_id}/panel",
+        )
+        if not _is_htmx(request):
+            return _page(
+                request, "action.html", me, "survey", body=Markup(html), title="Finish survey"
+            )
+        return HTMLResponse(html)
+    got, err, _, code = await _call(
+        fw.finish_survey(
+            survey_id,
+            author=me.name,
+            remote=request.client.host if request.client else None,
+            role=me.role,
+        )
+    )
+    if got is None:
+        if not _is_htmx(request):
+            return _refusal(request, code, err or "refused")
+        return HTMLResponse(_survey_panel(request, me, current, error=err), status_code=code)
+    return _back(
+        request,
+        f"/survey/{survey_id}",
+        _survey_panel(request, me, got, message=f"Survey #{survey_id} finished by {me.name}."),
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# verifications
+
+
+async def _verifications_page(
+    request: Request,
+    me: Me,
+    *,
+    errors: Mapping[str, str] | None = None,
+    form: Mapping[str, str] | None = None,
+    status_code: int = 200,
+) -> Response:
+    fw = _fw(request)
+    got, err, _, _ = await _call(fw.verifications(limit=LIST_LIMIT, offset=0))
+    return _page(
+        request,
+        "fieldwork/verifications.html",
+        me,
+        "verify",
+        status_code=status_code,
+        verifications=list((got or {}).get("items") or []),
+        total=(got or {}).get("total", 0),
+        errors=dict(errors or {}) | ({"list": err} if err else {}),
+        form=form or {},
+    )
+
+
+@router.get("/verify")
+async def verifications(request: Request) -> Response:
+    me = await run_in_threadpool(_me, request)
+    if me is None:
+        return _to_login(request)
+    if _fw(request) is None:
+        return _not_running(request)
+    return await _verifications_page(request, me)
+
+
+@router.post("/verify")
+async def verification_start(request: Request) -> Response:
+    try:
+        me, form = await _acting(request, "operator")
+    except _Refused as r:
+        return r.response
+    fw = _fw(request)
+    if fw is None:
+        return _not_running(request)
+    target = _field(form, "target")
+    by = _field(form, "by") or "azimuth"
+    errors: dict[str, str] = {}
+    azimuth = lat = lon = None
+    if not target:
+        errors["target"] = "Name the target, e.g. “Jumunjin lighthouse”."
+    if by == "position":
+        for key, axis in (("lat", "lat"), ("lon", "lon")):
+            text = _field(form, key)
+            try:
+                value = geodesy.parse_degrees(text, "lat" if axis == "lat" else "lon")
+            except ValueError as e:
+                errors[key] = str(e).capitalize() + "."
+                continue
+            if key == "lat":
+                lat = value
+            else:
+                lon = value
+    else:
+        azimuth, az_err = parse_angle(
+            _field(form, "azimuth_deg"), low=0.0, high=360.0, what="target's true azimuth"
+        )
+        if az_err:
+            errors["azimuth_deg"] = az_err
+    plain = {k: v for k, v in form.items() if isinstance(v, str) and k != "csrf_token"}
+    if errors:
+        return await _verifications_page(request, me, errors=errors, form=plain, status_code=422)
+    got, err, field, code = await _call(
+        fw.start_verification(
+            target,
+            azimuth_deg=azimuth,
+            lat=lat,
+            lon=lon,
+            note=_field(form, "note") or None,
+            author=me.name,
+            remote=request.client.host if request.client else None,
+            role=me.role,
+        )
+    )
+    if got is None:
+        errors[field or "form"] = err or "refused"
+        return await _verifications_page(request, me, errors=errors, form=plain, status_code=code)
+    url = f"/verify/{got['id']}"
+    if _is_htmx(request):
+        return Response(status_code=204, headers={"HX-Redirect": url})
+    return RedirectResponse(url, status_code=303)
+
+
+def _verification_panel(
+    request: Request,
+    me: Me,
+    v: dict[str, Any],
+    *,
+    message: str | None = None,
+    errors: Mapping[str, str] | None = None,
+    value: str = "",
+) -> str:
+    _, units = _prefs(request)
+    html = render_fragment(
+        "fieldwork/verification_panel.html",
+        v=v,
+        me=me,
+        units=units,
+        errors=dict(errors or {}),
+        value=value,
+    )
+    if message:
+        html += _flash(message)
+    return html
+
+
+@router.get("/verify/{verification_id}.csv")
+async def verification_csv(request: Request, verification_id: int) -> Response:
+    me = await run_in_threadpool(_me, request)
+    if me is None:
+        return _to_login(request)
+    fw = _fw(request)
+    if fw is None:
+        return _not_running(request)
+    text, err, _, code = await _call(fw.verification_csv(verification_id))
+    if err:
+        return _refusal(request, code, err)
+    return _csv_response(str(text), f"verification-{verification_id}")
+
+
+@router.get("/verify/{verification_id}")
+async def verification_page(request: Request, verification_id: int) -> Response:
+    me = await run_in_threadpool(_me, request)
+    if me is None:
+        return _to_login(request)
+    fw = _fw(request)
+    if fw is None:
+        return _not_running(request)
+    v, err, _, code = await _call(fw.verification(verification_id))
+    if v is None:
+        return _refusal(request, code, err or "not found")
+    return _page(
+        request, "fieldwork/verification.html", me, "verify", v=v,
+        panel=_verification_panel(request, me, v),
+    )  # fmt: skip
+
+
+@router.get("/verify/{verification_id}/panel")
+async def verification_panel(request: Request, verification_id: int) -> Response:
+    me = await run_in_threadpool(_me, request)
+    if me is None:
+        return _to_login(request)
+    fw = _fw(request)
+    if fw is None:
+        return _not_running(request)
+    v, err, _, code = await _call(fw.verification(verification_id))
+    if v is None:
+        return HTMLResponse(render_fragment("fragments/refused.html", status=code, message=err),
+                            status_code=code)  # fmt: skip
+    return HTMLResponse(_verification_panel(request, me, v), headers={"Cache-Control": "no-store"})
+
+
+@router.post("/verify/{verification_id}/entries")
+async def verification_entry(request: Request, verification_id: int) -> Response:
+    try:
+        me, form = await _acting(request, "operator")
+    except _Refused as r:
+        return r.response
+    fw = _fw(request)
+    if fw is None:
+        return _not_running(request)
+    text = _field(form, "relative_deg")
+    relative, rel_err = parse_angle(text, low=-180.0, high=360.0, what="radar's relative bearing")
+    current, err, _, code = await _call(fw.verification(verification_id))
+    if current is None:
+        return _refusal(request, code, err or "not found")
+    url = f"/verify/{verification_id}"
+    if rel_err or relative is None:
+        html = _verification_panel(
+            request, me, current, errors={"relative_deg": rel_err or "?"}, value=text
+        )
+        return (
+            HTMLResponse(html, status_code=422)
+            if _is_htmx(request)
+            else _refusal(request, 422, rel_err or "?")
+        )
+    got, err, field, code = await _call(
+        fw.add_entry(
+            verification_id,
+            relative,
+            note=_field(form, "note") or None,
+            author=me.name,
+            remote=request.client.host if request.client else None,
+            role=me.role,
+        )
+    )
+    if got is None:
+        if not _is_htmx(request):
+            return _refusal(request, code, err or "refused")
+        html = _verification_panel(
+            request, me, current, errors={field or "relative_deg": err or "refused"}, value=text
+        )
+        return HTMLResponse(html, status_code=code)
+    entry = got["entries"][-1] if got.get("entries") else {}
+    _, units = _prefs(request)
+    message = (
+        f"Entry #{entry.get('id')}: true bearing {bearing2(entry.get('true_deg'), units)}, "
+        f"error {angle2(entry.get('error_deg'), units)}."
+    )
+    return _back(request, url, _verification_panel(request, me, got, message=message))
+
+
+@router.post("/verify/{verification_id}/entries/{entry_id}/exclude")
+async def verification_exclude(request: Request, verification_id: int, entry_id: int) -> Response:
+    try:
+        me, form = await _acting(request, "operator")
+    except _Refused as r:
+        return r.response
+    fw = _fw(request)
+    if fw is None:
+        return _not_running(request)
+    excluded = _field(form, "excluded") != "0"
+    reason = _field(form, "reason") or ("put back" if not excluded else "")
+    got, err, _, code = await _call(
+        fw.exclude_entry(
+            verification_id,
+            entry_id,
+            excluded,
+            reason=reason or None,
+            author=me.name,
+            remote=request.client.host if request.client else None,
+            role=me.role,
+        )
+    )
+    if got is None:
+        current, _, _, _ = await _call(fw.verification(verification_id))
+        if current is None or not _is_htmx(request):
+            return _refusal(request, code, err or "refused")
+        html = _verification_panel(request, me, current, errors={f"exclude-{entry_id}": err or ""})
+        return HTMLResponse(html, status_code=code)
+    word = "left out" if excluded else "put back"
+    return _back(
+        request,
+        f"/verify/{verification_id}",
+        _verification_panel(request, me, got, message=f"Entry #{entry_id} {word} by {me.name}."),
+    )
+
+
+@router.post("/verify/{verification_id}/finish")
+async def verification_finish(request: Request, verification_id: int) -> Response:
+    try:
+        me, form = await _acting(request, "operator")
+    except _Refused as r:
+        return r.response
+    fw = _fw(request)
+    if fw is None:
+        return _not_running(request)
+    current, err, _, code = await _call(fw.verification(verification_id))
+    if current is None:
+        return _refusal(request, code, err or "not found")
+    if _field(form, "confirm") != "yes":
+        html = render_fragment(
+            "fragments/confirm.html",
+            me=me,
+            title=f"Finish verification #{verification_id} ({current['target']})?",
+            lines=[
+                current["summary"]["summary"],
+                "A finished verification takes no more entries; it stays in the list and the CSV.",
+            ],
+            action=f"/verify/{verification_id}/finish",
+            fields={},
+            target="#verification-panel",
+            cancel=f"/verify/{verification_id}/panel",
+        )
+        if not _is_htmx(request):
+            return _page(
+                request, "action.html", me, "verify", body=Markup(html), title="Finish verification"
+            )
+        return HTMLResponse(html)
+    got, err, _, code = await _call(
+        fw.finish_verification(
+            verification_id,
+            author=me.name,
+            remote=request.client.host if request.client else None,
+            role=me.role,
+        )
+    )
+    if got is None:
+        if not _is_htmx(request):
+            return _refusal(request, code, err or "refused")
+        return HTMLResponse(
+            _verification_panel(request, me, current, errors={"form": err or ""}), status_code=code
+        )
+    return _back(
+        request,
+        f"/verify/{verification_id}",
+        _verification_panel(
+            request, me, got, message=f"Verification #{verification_id} finished by {me.name}."
+        ),
+    )
