@@ -86,15 +86,18 @@ def proposal_inputs(**over: object) -> dict[str, object]:
 # --------------------------------------------------------------------------------------------
 # schema and migrations
 
+LATEST = len(load_migrations())  # the schema version this program brings
+NEXT = LATEST + 1  # what a new migration file in a test is numbered
+
 
 def test_open_creates_directory_and_full_schema(db: Path) -> None:
     assert not db.parent.exists()
     with Store(db) as s:
-        assert s.schema_version() == len(load_migrations()) == 1
+        assert s.schema_version() == len(load_migrations()) == LATEST >= 2
         info = s.info()
         assert info["journal_mode"] == "wal"
         assert info["synchronous"] == "full"
-        assert info["schema_version"] == 1
+        assert info["schema_version"] == LATEST
     names = {r[0] for r in raw(db).execute("SELECT name FROM sqlite_master WHERE type='table'")}
     assert names >= TABLES
 
@@ -104,10 +107,11 @@ def test_reopen_is_idempotent_and_keeps_data(db: Path) -> None:
         s.put_setting("talker", "HE", by="test")
     for _ in range(3):
         with Store(db) as s:
-            assert s.schema_version() == 1
+            assert s.schema_version() == LATEST
             assert s.get_setting("talker") == "HE"
     rows = raw(db).execute("SELECT version, name FROM schema_version").fetchall()
-    assert [tuple(r) for r in rows] == [(1, "initial")]
+    assert [tuple(r) for r in rows] == [(m.version, m.name) for m in load_migrations()]
+    assert tuple(rows[0]) == (1, "initial")
 
 
 def test_new_migration_is_applied_on_reopen(db: Path, tmp_path: Path) -> None:
@@ -115,12 +119,12 @@ def test_new_migration_is_applied_on_reopen(db: Path, tmp_path: Path) -> None:
     shutil.copytree(MIGRATIONS_DIR, migs)
     with Store(db, migrations_dir=migs) as s:
         s.add_alarm(t=1.0, kind="stale", message="compass silent")
-    (migs / "0002_alarm_severity.sql").write_text(
+    (migs / f"{NEXT:04d}_alarm_severity.sql").write_text(
         "-- second version\nALTER TABLE alarms ADD COLUMN severity TEXT NOT NULL DEFAULT 'warn';\n"
         "CREATE INDEX alarms_by_severity ON alarms (severity);\n"
     )
     with Store(db, migrations_dir=migs) as s:
-        assert s.schema_version() == 2
+        assert s.schema_version() == NEXT
         assert len(s.list_alarms()) == 1
     assert raw(db).execute("SELECT severity FROM alarms").fetchone()[0] == "warn"
 
@@ -129,25 +133,25 @@ def test_failed_migration_is_rolled_back_whole(db: Path, tmp_path: Path) -> None
     migs = tmp_path / "migs"
     shutil.copytree(MIGRATIONS_DIR, migs)
     Store(db, migrations_dir=migs).close()
-    (migs / "0002_broken.sql").write_text(
+    (migs / f"{NEXT:04d}_broken.sql").write_text(
         "CREATE TABLE half_done (x INTEGER);\nALTER TABLE no_such_table ADD COLUMN y TEXT;\n"
     )
     with pytest.raises(StoreError) as e:
         Store(db, migrations_dir=migs)
     assert "no_such_table" in str(e.value)
     conn = raw(db)
-    assert conn.execute("SELECT MAX(version) FROM schema_version").fetchone()[0] == 1
+    assert conn.execute("SELECT MAX(version) FROM schema_version").fetchone()[0] == LATEST
     assert conn.execute("SELECT name FROM sqlite_master WHERE name='half_done'").fetchone() is None
 
 
 def test_migration_gap_is_refused(tmp_path: Path) -> None:
     migs = tmp_path / "migs"
     shutil.copytree(MIGRATIONS_DIR, migs)
-    (migs / "0003_later.sql").write_text("CREATE TABLE t3 (x);\n")
+    (migs / f"{NEXT + 1:04d}_later.sql").write_text("CREATE TABLE t3 (x);\n")
     with pytest.raises(StoreError) as e:
         load_migrations(migs)
     assert e.value.kind == "schema"
-    assert "expected version 2, found 3" in str(e.value)
+    assert f"expected version {NEXT}, found {NEXT + 1}" in str(e.value)
 
 
 def test_database_newer_than_program_is_refused(db: Path) -> None:
