@@ -409,3 +409,25 @@ def test_small_compass_step_is_refined_quietly_in_auto_and_only_confirmed_in_man
     plain = run_engine(log, config=EngineConfig(refine_threshold_deg=0.5))
     assert [a for a in plain.applied if a.t >= t_step] == []
     assert abs(plain.applied[-1].value_deg - tr.correction_at(tr.t_leave - 1.0)) > 0.2
+
+
+@pytest.mark.parametrize(("step_deg", "seed"), [(-0.5, 3), (0.5, 4), (1.0, 5)])
+def test_a_window_straddling_a_compass_step_gives_no_result(step_deg: float, seed: int) -> None:
+    """The radar powers up mid-window and a ceiling-mounted compass shifts by half a degree:
+    inside the 2° motion gate and small enough that a mixed window's result could still agree
+    with its neighbours. Such windows are discarded, so every correction applied after the
+    step is within 0.1° of the truth at its time."""
+    step_at = 95.0
+    deps = [
+        Deployment(*_site(2), heading_deg=300.0, duration_s=300.0,
+                   compass_steps=[(step_at, step_deg)])
+    ]  # fmt: skip
+    log = generate(Scenario(deps, deviation=_dev(1.5), seed=seed))
+    tr = log.truth[0]
+    t_step = tr.t_stop + step_at
+    run = run_engine(log)
+    after = [a for a in run.applied if a.t >= t_step]
+    assert after, "the step was never followed"
+    for a in after:
+        assert abs(a.value_deg - tr.correction_at(a.t)) <= 0.1, (a.t - t_step, a.value_deg)
+    assert run.engine.snapshot().gate_counts.get("compass_step", 0) >= 1

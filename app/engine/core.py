@@ -180,6 +180,9 @@ class EngineConfig:
     # auto approval: a confirming correction further than this from the applied one replaces it
     # quietly (a refinement, no alarm): the newest three agreeing results are the best estimate
     refine_threshold_deg: float = 0.1
+    # a window whose compass means of the first and second half differ by more than this (or
+    # than 4 standard errors, if larger) straddles a compass step: discarded, not a result
+    compass_step_deg: float = 0.15
     max_correction_age_s: float = 3600.0
     compass_timeout_s: float = 2.0
     acu_gap_s: float = 5.0
@@ -302,6 +305,8 @@ GATES: Final[dict[str, str]] = {
     "result_spread": "the results spread beyond ±{result_tolerance_deg:g}°: the oldest result "
     "is dropped",
     "correction_too_large": "the correction exceeds ±{max_correction_deg:g}°: only proposed",
+    "compass_step": "the compass shifted inside the window (more than {compass_step_deg:g}° "
+    "between its halves): the window restarts",
     "attitude_changed": "the vehicle attitude (pitch/roll) appeared or went stale: the "
     "pointing window restarts",
     "attitude_invalid": "the reported pitch/roll cannot place the antenna at the satellite's "
@@ -1471,6 +1476,25 @@ class Engine:
         self._carc.n = 0
         self._fixq.clear()
 
+    def _compass_stepped(self) -> bool:
+        """True when the compass means of the window's first and second halves (in time)
+        differ by more than chance allows: max(compass_step_deg, 4 standard errors of the
+        difference, from the samples' own scatter). Once per window, O(samples)."""
+        cq = self._cq
+        n = len(cq)
+        if n < 8:
+            return False
+        mid = (cq[0][0] + cq[-1][0]) / 2.0
+        first, second = _Arc(), _Arc()
+        for tt, h in cq:
+            (first if tt < mid else second).add(h)
+        if first.n < 4 or second.n < 4:
+            return False
+        diff = abs(_wrap180(first.mean() - second.mean()))
+        rms = self._carc.rms()
+        se = rms * math.sqrt(1.0 / first.n + 1.0 / second.n)
+        return diff > max(self.config.compass_step_deg, 4.0 * se)
+
     def _compass_spread_ok(self, t: float, events: list[Event]) -> bool:
         """Motion check on the compass samples of the window so far (exact, O(1))."""
         if self._carc.n > 1 and self._carc.spread() > self.config.max_compass_spread_deg:
@@ -1497,6 +1521,13 @@ class Engine:
         compass, cspread = carc.mean(), carc.spread()
         if cspread > cfg.max_compass_spread_deg:
             self._motion(t, "moving_compass", events)
+            return
+        if self._compass_stepped():
+            # the compass shifted inside the window (the radar powering up): a result from
+            # it would mix two compass errors; start a clean window after the step
+            self._count("compass_step")
+            self._restart_window()
+            self._results.clear()  # results from before the step measured another error
             return
         fixes = [f for f in self._fixq if f[0] <= t1] or ([self._fix] if self._fix else [])
         assert fixes
@@ -1626,6 +1657,9 @@ class Engine:
             if (
                 self.approval == "auto"
                 and abs(_wrap180(value - a.value_deg)) > cfg.refine_threshold_deg
+                # only from results that agree this closely among themselves: three results
+                # spread over a run of small compass steps would blend them
+                and inputs.spread_deg <= cfg.refine_threshold_deg
             ):
                 self._apply(
                     t, self._new_id(), value, "satellite", "engine", "refined", inputs, events
