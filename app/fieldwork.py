@@ -49,10 +49,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import TYPE_CHECKING, Any, Final, TypeVar
 
-from geographiclib.geodesic import Geodesic
-
 from app.engine import HeadingOutput
-from app.geodesy import wrap180, wrap360
+from app.geodesy import azimuth_and_distance, wrap180, wrap360
 from app.runtime import Conflict, Invalid, NotFound, Unavailable, iso
 from app.store import StoreError
 from app.store.rows import Survey, SurveyReading, Verification, VerificationEntry
@@ -372,8 +370,7 @@ def target_azimuth(
 ) -> tuple[float, float]:
     """(true azimuth in [0, 360), distance in metres) from a position to a target along the
     WGS84 geodesic (Karney's method, as app.geodesy uses for the sub-satellite point)."""
-    g = Geodesic.WGS84.Inverse(lat_deg, lon_deg, target_lat, target_lon)
-    return wrap360(float(g["azi1"])), float(g["s12"])
+    return azimuth_and_distance(lat_deg, lon_deg, target_lat, target_lon)
 
 
 def entry_values(

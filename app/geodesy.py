@@ -337,6 +337,17 @@ def expected_elevation(
     return look_angle(lat_deg, lon_deg, sat_lon_deg, alt_m).elevation_deg
 
 
+def azimuth_and_distance(
+    lat1_deg: float, lon1_deg: float, lat2_deg: float, lon2_deg: float
+) -> tuple[float, float]:
+    """(initial true azimuth in [0, 360), distance in metres) from one position to another
+    along the WGS84 geodesic (Karney)."""
+    _check_position(lat1_deg, lon1_deg)
+    _check_position(lat2_deg, lon2_deg)
+    g = Geodesic.WGS84.Inverse(lat1_deg, lon1_deg, lat2_deg, lon2_deg)
+    return wrap360(float(g["azi1"])), float(g["s12"])
+
+
 def horizontal_distance_m(
     lat1_deg: float, lon1_deg: float, lat2_deg: float, lon2_deg: float
 ) -> float:
