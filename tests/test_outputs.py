@@ -4,6 +4,7 @@ receive valid HDT/THS (checked with the independent parser pynmea2)."""
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import os
 import socket
 import tty
@@ -79,17 +80,39 @@ def test_rate_cap_and_steady_repeat() -> None:
             sentences=["THS"],
         )  # fmt: skip
         await out.transport.start()
-        out.offer_heading(10.0, "A")  # sent
-        clock.now += 0.1
-        out.offer_heading(11.0, "A")  # within the period: held
+        # a burst of two goes out at once (one late sentence must not delay the next) ...
+        out.offer_heading(10.0, "A")
+        clock.now += 0.05
+        out.offer_heading(10.5, "A")
+        assert [float(parse_all(rx.recv(2048))[0].data[0]) for _ in range(2)] == [10.0, 10.5]
+        clock.now += 0.05
+        out.offer_heading(11.0, "A")  # ... a third within the period is held
         out.tick()
-        assert len(parse_all(rx.recv(2048))) == 1
         with pytest.raises(TimeoutError):
             rx.recv(2048)
-        clock.now += 0.4  # 0.5 s after the first send: the held value goes out
+        clock.now += 0.4  # a token is back (0.9 period, 10 % slack): the held value goes out
         out.tick()
         (ths,) = parse_all(rx.recv(2048))
         assert float(ths.data[0]) == pytest.approx(11.0)
+        # over a long run the cap holds: a 20 Hz compass into a 2 Hz output gets ~2.2 Hz
+        sent = 0
+        for _ in range(200):  # 10 s
+            clock.now += 0.05
+            out.offer_heading(12.0, "A")
+            out.tick()
+            with contextlib.suppress(TimeoutError):
+                while True:
+                    rx.settimeout(0.001)
+                    rx.recv(2048)
+                    sent += 1
+        clock.now += 0.45  # let the last held heading out
+        out.tick()
+        with contextlib.suppress(TimeoutError):
+            while True:
+                rx.recv(2048)
+                sent += 1
+        rx.settimeout(0.2)
+        assert 20 <= sent <= 2 + 10.5 * 2.0 / 0.9 + 1
         clock.now += 0.5  # one period without news: not yet repeated (the compass may be late)
         out.tick()
         with pytest.raises(TimeoutError):
@@ -97,7 +120,7 @@ def test_rate_cap_and_steady_repeat() -> None:
         clock.now += 0.25  # 1.5 periods without news: the latest is repeated
         out.tick()
         (ths,) = parse_all(rx.recv(2048))
-        assert float(ths.data[0]) == pytest.approx(11.0) and ths.data[1] == "A"
+        assert float(ths.data[0]) == pytest.approx(12.0) and ths.data[1] == "A"
         clock.now += 1.5  # past max_age_s (2 s) since the heading came: repeated as not valid
         out.tick()
         (ths,) = parse_all(rx.recv(2048))

@@ -65,6 +65,12 @@ class Output:
         self._pending = False
         self._last_sent = -1e18  # any send, fresh or repeated
         self._last_fresh = -1e18  # the last send of a new heading
+        # the rate cap is a token bucket: refilled at rate_hz / 0.9 (10 % slack, so a 10 Hz
+        # compass into a 10 Hz output is never halved by jitter), holding at most BURST sends,
+        # so one late sentence does not push every later one back (a "time since the last send"
+        # rule carries such a hold over from heading to heading)
+        self._tokens = self.BURST
+        self._tokens_t: float | None = None
         self._fresh_t = -1e18  # when the latest heading was offered
         self.max_age_s = max_age_s
         self.health = OutputHealth()
@@ -72,17 +78,28 @@ class Output:
     # ---------------------------------------------------------------------------- heading
 
     def offer_heading(self, heading_deg: float | None, mode: str) -> None:
-        """A new corrected heading: sent now unless the last *new* heading went out less than
-        0.9 period ago (the rate cap; 10 % slack so a 10 Hz compass into a 10 Hz output is not
-        halved by jitter). Repeats do not count against it: a keep-alive sent a moment before a
-        fresh heading must not hold the fresh one back."""
+        """A new corrected heading: sent now unless the rate cap's bucket is empty (then at the
+        next tick that finds a token). Repeats do not count against the cap: a keep-alive sent
+        a moment before a fresh heading must not hold the fresh one back."""
         now = self._clock()
         self._latest = (heading_deg, mode)
         self._fresh_t = now
-        if now - self._last_fresh >= 0.9 * self.period_s:
+        if self._take_token(now):
             self._send(now, fresh=True)
         else:
             self._pending = True
+
+    BURST = 2.0
+
+    def _take_token(self, now: float) -> bool:
+        if self._tokens_t is not None:
+            refill = (now - self._tokens_t) / (0.9 * self.period_s)
+            self._tokens = min(self.BURST, self._tokens + max(0.0, refill))
+        self._tokens_t = now
+        if self._tokens >= 1.0:
+            self._tokens -= 1.0
+            return True
+        return False
 
     def tick(self) -> None:
         """Called often (e.g. every 20 ms): sends a held heading once the cap allows, and
@@ -91,7 +108,7 @@ class Output:
         ``max_age_s`` is repeated as not valid (THS mode V), whatever the engine last said."""
         now = self._clock()
         if self._pending:
-            if now - self._last_fresh >= 0.9 * self.period_s:
+            if self._take_token(now):
                 self._send(now, fresh=True)
         elif now - self._last_sent >= self.period_s and (
             now - self._last_fresh >= 1.5 * self.period_s
