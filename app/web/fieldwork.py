@@ -17,7 +17,7 @@ confirmation box they use; the work itself is app/fieldwork.py.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from datetime import UTC, datetime
 from typing import Any, Final
 
@@ -25,6 +25,7 @@ from fastapi import APIRouter, Request
 from fastapi.responses import HTMLResponse, RedirectResponse, Response
 from markupsafe import Markup
 from starlette.concurrency import run_in_threadpool
+from starlette.datastructures import FormData
 
 from app import geodesy
 from app.fieldwork import DEFAULT_DURATION_S, DEFAULT_STATES, DEFAULT_THRESHOLD_DEG
@@ -159,6 +160,136 @@ def _back(request: Request, url: str, html: str, status_code: int = 200) -> Resp
     return RedirectResponse(url, status_code=303)
 
 
+async def _viewing(request: Request) -> tuple[Me, Any] | Response:
+    """(me, field work) for a page, or the answer: to the login page, or not running."""
+    me = await run_in_threadpool(_me, request)
+    if me is None:
+        return _to_login(request)
+    fw = _fw(request)
+    if fw is None:
+        return _not_running(request)
+    return me, fw
+
+
+async def _operating(request: Request) -> tuple[Me, FormData, Any] | Response:
+    """(me, form, field work) for an operator's POST, or the refusal / not running."""
+    try:
+        me, form = await _acting(request, "operator")
+    except _Refused as r:
+        return r.response
+    fw = _fw(request)
+    if fw is None:
+        return _not_running(request)
+    return me, form, fw
+
+
+def _by(request: Request, me: Me) -> dict[str, Any]:
+    """Who does it: the audit fields every field-work change takes."""
+    return {
+        "author": me.name,
+        "remote": request.client.host if request.client else None,
+        "role": me.role,
+    }
+
+
+def _plain(form: FormData) -> dict[str, str]:
+    """The form as typed, to show it again (without the CSRF token)."""
+    return {k: v for k, v in form.items() if isinstance(v, str) and k != "csrf_token"}
+
+
+def _started(request: Request, url: str) -> Response:
+    if _is_htmx(request):
+        return Response(status_code=204, headers={"HX-Redirect": url})
+    return RedirectResponse(url, status_code=303)
+
+
+async def _item_csv(request: Request, coro: Any, name: str) -> Response:
+    text, err, _, code = await _call(coro)
+    if err:
+        return _refusal(request, code, err)
+    return _csv_response(str(text), name)
+
+
+def _refused_fragment(code: int, err: str | None) -> Response:
+    return HTMLResponse(
+        render_fragment("fragments/refused.html", status=code, message=err), status_code=code
+    )
+
+
+Panel = Callable[..., str]
+
+
+async def _item_page(
+    request: Request, get: Callable[[Any], Any], template: str, tab: str, key: str, panel: Panel
+) -> Response:
+    """A survey's or verification's page (``get(fw)`` reads it)."""
+    seen = await _viewing(request)
+    if isinstance(seen, Response):
+        return seen
+    me, fw = seen
+    item, err, _, code = await _call(get(fw))
+    if item is None:
+        return _refusal(request, code, err or "not found")
+    return _page(request, template, me, tab, **{key: item}, panel=panel(request, me, item))
+
+
+async def _item_panel(request: Request, get: Callable[[Any], Any], panel: Panel) -> Response:
+    """A survey's or verification's panel fragment (polled, never cached)."""
+    seen = await _viewing(request)
+    if isinstance(seen, Response):
+        return seen
+    me, fw = seen
+    item, err, _, code = await _call(get(fw))
+    if item is None:
+        return _refused_fragment(code, err)
+    return HTMLResponse(panel(request, me, item), headers={"Cache-Control": "no-store"})
+
+
+async def _finish(
+    request: Request,
+    *,
+    get: Callable[[Any], Any],
+    finish: Callable[[Any, dict[str, Any]], Any],
+    confirm: Callable[[dict[str, Any]], tuple[str, list[str]]],
+    url: str,
+    tab: str,
+    what: str,
+    target: str,
+    panel: Panel,
+    failed: Callable[[str | None], dict[str, Any]],
+    done: Callable[[str], str],
+) -> Response:
+    """Finishing in two steps: the confirmation box, then the finish (``what``: its title)."""
+    acting = await _operating(request)
+    if isinstance(acting, Response):
+        return acting
+    me, form, fw = acting
+    current, err, _, code = await _call(get(fw))
+    if current is None:
+        return _refusal(request, code, err or "not found")
+    if _field(form, "confirm") != "yes":
+        title, lines = confirm(current)
+        html = render_fragment(
+            "fragments/confirm.html",
+            me=me,
+            title=title,
+            lines=lines,
+            action=f"{url}/finish",
+            fields={},
+            target=target,
+            cancel=f"{url}/panel",
+        )
+        if not _is_htmx(request):
+            return _page(request, "action.html", me, tab, body=Markup(html), title=what)
+        return HTMLResponse(html)
+    got, err, _, code = await _call(finish(fw, _by(request, me)))
+    if got is None:
+        if not _is_htmx(request):
+            return _refusal(request, code, err or "refused")
+        return HTMLResponse(panel(request, me, current, **failed(err)), status_code=code)
+    return _back(request, url, panel(request, me, got, message=done(me.name)))
+
+
 # --------------------------------------------------------------------------------------------
 # surveys
 
@@ -205,23 +336,18 @@ async def _surveys_page(
 
 @router.get("/survey")
 async def surveys(request: Request) -> Response:
-    me = await run_in_threadpool(_me, request)
-    if me is None:
-        return _to_login(request)
-    if _fw(request) is None:
-        return _not_running(request)
-    return await _surveys_page(request, me)
+    seen = await _viewing(request)
+    if isinstance(seen, Response):
+        return seen
+    return await _surveys_page(request, seen[0])
 
 
 @router.post("/survey")
 async def survey_start(request: Request) -> Response:
-    try:
-        me, form = await _acting(request, "operator")
-    except _Refused as r:
-        return r.response
-    fw = _fw(request)
-    if fw is None:
-        return _not_running(request)
+    acting = await _operating(request)
+    if isinstance(acting, Response):
+        return acting
+    me, form, fw = acting
     position = _field(form, "position")
     states_text = form.get("states")
     states = [
@@ -234,53 +360,39 @@ async def survey_start(request: Request) -> Response:
     errors = {k: v for k, v in (("duration_s", d_err), ("threshold_deg", t_err)) if v}
     if not position:
         errors["position"] = "Name the mounting position, e.g. “shelter ceiling centre”."
-    plain = {k: v for k, v in form.items() if isinstance(v, str) and k != "csrf_token"}
-    if not errors:
-        got, err, field, code = await _call(
-            fw.start_survey(
-                position,
-                states=states or None,
-                duration_s=duration,
-                threshold_deg=threshold,
-                note=_field(form, "note") or None,
-                author=me.name,
-                remote=request.client.host if request.client else None,
-                role=me.role,
-            )
+    plain = _plain(form)
+    if errors:
+        return await _surveys_page(request, me, errors=errors, form=plain, status_code=422)
+    got, err, field, code = await _call(
+        fw.start_survey(
+            position,
+            states=states or None,
+            duration_s=duration,
+            threshold_deg=threshold,
+            note=_field(form, "note") or None,
+            **_by(request, me),
         )
-        if got is not None:
-            url = f"/survey/{got['id']}"
-            if _is_htmx(request):
-                return Response(status_code=204, headers={"HX-Redirect": url})
-            return RedirectResponse(url, status_code=303)
+    )
+    if got is None:
         errors[field or "form"] = err or "refused"
         return await _surveys_page(request, me, errors=errors, form=plain, status_code=code)
-    return await _surveys_page(request, me, errors=errors, form=plain, status_code=422)
+    return _started(request, f"/survey/{got['id']}")
 
 
 @router.get("/survey.csv")
 async def surveys_csv(request: Request) -> Response:
-    me = await run_in_threadpool(_me, request)
-    if me is None:
-        return _to_login(request)
-    fw = _fw(request)
-    if fw is None:
-        return _not_running(request)
-    return _csv_response(await fw.survey_csv(None), "surveys")
+    seen = await _viewing(request)
+    if isinstance(seen, Response):
+        return seen
+    return _csv_response(await seen[1].survey_csv(None), "surveys")
 
 
 @router.get("/survey/{survey_id}.csv")
 async def survey_csv(request: Request, survey_id: int) -> Response:
-    me = await run_in_threadpool(_me, request)
-    if me is None:
-        return _to_login(request)
-    fw = _fw(request)
-    if fw is None:
-        return _not_running(request)
-    text, err, _, code = await _call(fw.survey_csv(survey_id))
-    if err:
-        return _refusal(request, code, err)
-    return _csv_response(str(text), f"survey-{survey_id}")
+    seen = await _viewing(request)
+    if isinstance(seen, Response):
+        return seen
+    return await _item_csv(request, seen[1].survey_csv(survey_id), f"survey-{survey_id}")
 
 
 def _survey_panel(
@@ -310,116 +422,62 @@ def _survey_panel(
 
 @router.get("/survey/{survey_id}")
 async def survey_page(request: Request, survey_id: int) -> Response:
-    me = await run_in_threadpool(_me, request)
-    if me is None:
-        return _to_login(request)
-    fw = _fw(request)
-    if fw is None:
-        return _not_running(request)
-    s, err, _, code = await _call(fw.survey(survey_id))
-    if s is None:
-        return _refusal(request, code, err or "not found")
-    return _page(
-        request, "fieldwork/survey.html", me, "survey", s=s, panel=_survey_panel(request, me, s)
+    return await _item_page(
+        request,
+        lambda fw: fw.survey(survey_id),
+        "fieldwork/survey.html",
+        "survey",
+        "s",
+        _survey_panel,
     )
 
 
 @router.get("/survey/{survey_id}/panel")
 async def survey_panel(request: Request, survey_id: int) -> Response:
-    me = await run_in_threadpool(_me, request)
-    if me is None:
-        return _to_login(request)
-    fw = _fw(request)
-    if fw is None:
-        return _not_running(request)
-    s, err, _, code = await _call(fw.survey(survey_id))
-    if s is None:
-        return HTMLResponse(render_fragment("fragments/refused.html", status=code, message=err),
-                            status_code=code)  # fmt: skip
-    return HTMLResponse(_survey_panel(request, me, s), headers={"Cache-Control": "no-store"})
+    return await _item_panel(request, lambda fw: fw.survey(survey_id), _survey_panel)
 
 
 @router.post("/survey/{survey_id}/record")
 async def survey_record(request: Request, survey_id: int) -> Response:
-    try:
-        me, form = await _acting(request, "operator")
-    except _Refused as r:
-        return r.response
-    fw = _fw(request)
-    if fw is None:
-        return _not_running(request)
+    acting = await _operating(request)
+    if isinstance(acting, Response):
+        return acting
+    me, form, fw = acting
     state = _field(form, "state")
-    got, err, _, code = await _call(
-        fw.record(
-            survey_id,
-            state,
-            author=me.name,
-            remote=request.client.host if request.client else None,
-            role=me.role,
-        )
-    )
-    url = f"/survey/{survey_id}"
+    got, err, _, code = await _call(fw.record(survey_id, state, **_by(request, me)))
     if got is None:
         current, _, _, _ = await _call(fw.survey(survey_id))
-        if current is None:
-            return _refusal(request, code, err or "refused")
-        if not _is_htmx(request):
+        if current is None or not _is_htmx(request):
             return _refusal(request, code, err or "refused")
         return HTMLResponse(_survey_panel(request, me, current, error=err), status_code=code)
     rec = got.get("recording") or {}
     message = f"Recording “{state}” for {views.num(rec.get('duration_s')) or 0:g} s."
-    return _back(request, url, _survey_panel(request, me, got, message=message))
+    return _back(request, f"/survey/{survey_id}", _survey_panel(request, me, got, message=message))
+
+
+def _survey_confirm(survey_id: int, current: dict[str, Any]) -> tuple[str, list[str]]:
+    rep = current["report"]
+    recorded = sum(1 for row in rep["rows"] if row["recorded"])
+    return f"Finish survey #{survey_id} ({current['position']})?", [
+        f"{recorded} of {len(rep['rows'])} states recorded. {rep['recommendation']}",
+        "A finished survey takes no more recordings; it stays in the list and the CSV.",
+    ]
 
 
 @router.post("/survey/{survey_id}/finish")
 async def survey_finish(request: Request, survey_id: int) -> Response:
-    try:
-        me, form = await _acting(request, "operator")
-    except _Refused as r:
-        return r.response
-    fw = _fw(request)
-    if fw is None:
-        return _not_running(request)
-    current, err, _, code = await _call(fw.survey(survey_id))
-    if current is None:
-        return _refusal(request, code, err or "not found")
-    if _field(form, "confirm") != "yes":
-        rep = current["report"]
-        recorded = sum(1 for row in rep["rows"] if row["recorded"])
-        html = render_fragment(
-            "fragments/confirm.html",
-            me=me,
-            title=f"Finish survey #{survey_id} ({current['position']})?",
-            lines=[
-                f"{recorded} of {len(rep['rows'])} states recorded. {rep['recommendation']}",
-                "A finished survey takes no more recordings; it stays in the list and the CSV.",
-            ],
-            action=f"/survey/{survey_id}/finish",
-            fields={},
-            target="#survey-panel",
-            cancel=f"/survey/{survey_id}/panel",
-        )
-        if not _is_htmx(request):
-            return _page(
-                request, "action.html", me, "survey", body=Markup(html), title="Finish survey"
-            )
-        return HTMLResponse(html)
-    got, err, _, code = await _call(
-        fw.finish_survey(
-            survey_id,
-            author=me.name,
-            remote=request.client.host if request.client else None,
-            role=me.role,
-        )
-    )
-    if got is None:
-        if not _is_htmx(request):
-            return _refusal(request, code, err or "refused")
-        return HTMLResponse(_survey_panel(request, me, current, error=err), status_code=code)
-    return _back(
+    return await _finish(
         request,
-        f"/survey/{survey_id}",
-        _survey_panel(request, me, got, message=f"Survey #{survey_id} finished by {me.name}."),
+        get=lambda fw: fw.survey(survey_id),
+        finish=lambda fw, by: fw.finish_survey(survey_id, **by),
+        confirm=lambda current: _survey_confirm(survey_id, current),
+        url=f"/survey/{survey_id}",
+        tab="survey",
+        what="Finish survey",
+        target="#survey-panel",
+        panel=_survey_panel,
+        failed=lambda err: {"error": err},
+        done=lambda name: f"Survey #{survey_id} finished by {name}.",
     )
 
 
@@ -452,23 +510,18 @@ async def _verifications_page(
 
 @router.get("/verify")
 async def verifications(request: Request) -> Response:
-    me = await run_in_threadpool(_me, request)
-    if me is None:
-        return _to_login(request)
-    if _fw(request) is None:
-        return _not_running(request)
-    return await _verifications_page(request, me)
+    seen = await _viewing(request)
+    if isinstance(seen, Response):
+        return seen
+    return await _verifications_page(request, seen[0])
 
 
 @router.post("/verify")
 async def verification_start(request: Request) -> Response:
-    try:
-        me, form = await _acting(request, "operator")
-    except _Refused as r:
-        return r.response
-    fw = _fw(request)
-    if fw is None:
-        return _not_running(request)
+    acting = await _operating(request)
+    if isinstance(acting, Response):
+        return acting
+    me, form, fw = acting
     target = _field(form, "target")
     by = _field(form, "by") or "azimuth"
     errors: dict[str, str] = {}
@@ -493,7 +546,7 @@ async def verification_start(request: Request) -> Response:
         )
         if az_err:
             errors["azimuth_deg"] = az_err
-    plain = {k: v for k, v in form.items() if isinstance(v, str) and k != "csrf_token"}
+    plain = _plain(form)
     if errors:
         return await _verifications_page(request, me, errors=errors, form=plain, status_code=422)
     got, err, field, code = await _call(
@@ -503,18 +556,13 @@ async def verification_start(request: Request) -> Response:
             lat=lat,
             lon=lon,
             note=_field(form, "note") or None,
-            author=me.name,
-            remote=request.client.host if request.client else None,
-            role=me.role,
+            **_by(request, me),
         )
     )
     if got is None:
         errors[field or "form"] = err or "refused"
         return await _verifications_page(request, me, errors=errors, form=plain, status_code=code)
-    url = f"/verify/{got['id']}"
-    if _is_htmx(request):
-        return Response(status_code=204, headers={"HX-Redirect": url})
-    return RedirectResponse(url, status_code=303)
+    return _started(request, f"/verify/{got['id']}")
 
 
 def _verification_panel(
@@ -542,65 +590,44 @@ def _verification_panel(
 
 @router.get("/verify/{verification_id}.csv")
 async def verification_csv(request: Request, verification_id: int) -> Response:
-    me = await run_in_threadpool(_me, request)
-    if me is None:
-        return _to_login(request)
-    fw = _fw(request)
-    if fw is None:
-        return _not_running(request)
-    text, err, _, code = await _call(fw.verification_csv(verification_id))
-    if err:
-        return _refusal(request, code, err)
-    return _csv_response(str(text), f"verification-{verification_id}")
+    seen = await _viewing(request)
+    if isinstance(seen, Response):
+        return seen
+    return await _item_csv(
+        request, seen[1].verification_csv(verification_id), f"verification-{verification_id}"
+    )
 
 
 @router.get("/verify/{verification_id}")
 async def verification_page(request: Request, verification_id: int) -> Response:
-    me = await run_in_threadpool(_me, request)
-    if me is None:
-        return _to_login(request)
-    fw = _fw(request)
-    if fw is None:
-        return _not_running(request)
-    v, err, _, code = await _call(fw.verification(verification_id))
-    if v is None:
-        return _refusal(request, code, err or "not found")
-    return _page(
-        request, "fieldwork/verification.html", me, "verify", v=v,
-        panel=_verification_panel(request, me, v),
-    )  # fmt: skip
+    return await _item_page(
+        request,
+        lambda fw: fw.verification(verification_id),
+        "fieldwork/verification.html",
+        "verify",
+        "v",
+        _verification_panel,
+    )
 
 
 @router.get("/verify/{verification_id}/panel")
 async def verification_panel(request: Request, verification_id: int) -> Response:
-    me = await run_in_threadpool(_me, request)
-    if me is None:
-        return _to_login(request)
-    fw = _fw(request)
-    if fw is None:
-        return _not_running(request)
-    v, err, _, code = await _call(fw.verification(verification_id))
-    if v is None:
-        return HTMLResponse(render_fragment("fragments/refused.html", status=code, message=err),
-                            status_code=code)  # fmt: skip
-    return HTMLResponse(_verification_panel(request, me, v), headers={"Cache-Control": "no-store"})
+    return await _item_panel(
+        request, lambda fw: fw.verification(verification_id), _verification_panel
+    )
 
 
 @router.post("/verify/{verification_id}/entries")
 async def verification_entry(request: Request, verification_id: int) -> Response:
-    try:
-        me, form = await _acting(request, "operator")
-    except _Refused as r:
-        return r.response
-    fw = _fw(request)
-    if fw is None:
-        return _not_running(request)
+    acting = await _operating(request)
+    if isinstance(acting, Response):
+        return acting
+    me, form, fw = acting
     text = _field(form, "relative_deg")
     relative, rel_err = parse_angle(text, low=-180.0, high=360.0, what="radar's relative bearing")
     current, err, _, code = await _call(fw.verification(verification_id))
     if current is None:
         return _refusal(request, code, err or "not found")
-    url = f"/verify/{verification_id}"
     if rel_err or relative is None:
         html = _verification_panel(
             request, me, current, errors={"relative_deg": rel_err or "?"}, value=text
@@ -612,12 +639,7 @@ async def verification_entry(request: Request, verification_id: int) -> Response
         )
     got, err, field, code = await _call(
         fw.add_entry(
-            verification_id,
-            relative,
-            note=_field(form, "note") or None,
-            author=me.name,
-            remote=request.client.host if request.client else None,
-            role=me.role,
+            verification_id, relative, note=_field(form, "note") or None, **_by(request, me)
         )
     )
     if got is None:
@@ -633,29 +655,24 @@ async def verification_entry(request: Request, verification_id: int) -> Response
         f"Entry #{entry.get('id')}: true bearing {bearing2(entry.get('true_deg'), units)}, "
         f"error {angle2(entry.get('error_deg'), units)}."
     )
-    return _back(request, url, _verification_panel(request, me, got, message=message))
+    return _back(
+        request,
+        f"/verify/{verification_id}",
+        _verification_panel(request, me, got, message=message),
+    )
 
 
 @router.post("/verify/{verification_id}/entries/{entry_id}/exclude")
 async def verification_exclude(request: Request, verification_id: int, entry_id: int) -> Response:
-    try:
-        me, form = await _acting(request, "operator")
-    except _Refused as r:
-        return r.response
-    fw = _fw(request)
-    if fw is None:
-        return _not_running(request)
+    acting = await _operating(request)
+    if isinstance(acting, Response):
+        return acting
+    me, form, fw = acting
     excluded = _field(form, "excluded") != "0"
     reason = _field(form, "reason") or ("put back" if not excluded else "")
     got, err, _, code = await _call(
         fw.exclude_entry(
-            verification_id,
-            entry_id,
-            excluded,
-            reason=reason or None,
-            author=me.name,
-            remote=request.client.host if request.client else None,
-            role=me.role,
+            verification_id, entry_id, excluded, reason=reason or None, **_by(request, me)
         )
     )
     if got is None:
@@ -672,55 +689,25 @@ async def verification_exclude(request: Request, verification_id: int, entry_id:
     )
 
 
+def _verification_confirm(verification_id: int, current: dict[str, Any]) -> tuple[str, list[str]]:
+    return f"Finish verification #{verification_id} ({current['target']})?", [
+        current["summary"]["summary"],
+        "A finished verification takes no more entries; it stays in the list and the CSV.",
+    ]
+
+
 @router.post("/verify/{verification_id}/finish")
 async def verification_finish(request: Request, verification_id: int) -> Response:
-    try:
-        me, form = await _acting(request, "operator")
-    except _Refused as r:
-        return r.response
-    fw = _fw(request)
-    if fw is None:
-        return _not_running(request)
-    current, err, _, code = await _call(fw.verification(verification_id))
-    if current is None:
-        return _refusal(request, code, err or "not found")
-    if _field(form, "confirm") != "yes":
-        html = render_fragment(
-            "fragments/confirm.html",
-            me=me,
-            title=f"Finish verification #{verification_id} ({current['target']})?",
-            lines=[
-                current["summary"]["summary"],
-                "A finished verification takes no more entries; it stays in the list and the CSV.",
-            ],
-            action=f"/verify/{verification_id}/finish",
-            fields={},
-            target="#verification-panel",
-            cancel=f"/verify/{verification_id}/panel",
-        )
-        if not _is_htmx(request):
-            return _page(
-                request, "action.html", me, "verify", body=Markup(html), title="Finish verification"
-            )
-        return HTMLResponse(html)
-    got, err, _, code = await _call(
-        fw.finish_verification(
-            verification_id,
-            author=me.name,
-            remote=request.client.host if request.client else None,
-            role=me.role,
-        )
-    )
-    if got is None:
-        if not _is_htmx(request):
-            return _refusal(request, code, err or "refused")
-        return HTMLResponse(
-            _verification_panel(request, me, current, errors={"form": err or ""}), status_code=code
-        )
-    return _back(
+    return await _finish(
         request,
-        f"/verify/{verification_id}",
-        _verification_panel(
-            request, me, got, message=f"Verification #{verification_id} finished by {me.name}."
-        ),
+        get=lambda fw: fw.verification(verification_id),
+        finish=lambda fw, by: fw.finish_verification(verification_id, **by),
+        confirm=lambda current: _verification_confirm(verification_id, current),
+        url=f"/verify/{verification_id}",
+        tab="verify",
+        what="Finish verification",
+        target="#verification-panel",
+        panel=_verification_panel,
+        failed=lambda err: {"errors": {"form": err or ""}},
+        done=lambda name: f"Verification #{verification_id} finished by {name}.",
     )
