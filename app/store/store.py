@@ -1266,60 +1266,30 @@ class Store:
         threshold = _finite("threshold_deg", threshold_deg, required=True)
         if duration is None or duration <= 0 or threshold is None or threshold <= 0:
             raise StoreError("duration_s and threshold_deg must be > 0", "invalid")
-        now = self._clock()
-        with self._tx("add survey") as c:
-            new_id = c.execute(
-                "INSERT INTO surveys (position, states_json, duration_s, threshold_deg, note,"
-                " created_by, created_at) VALUES (?, ?, ?, ?, ?, ?, ?)",
-                (position, _dumps(names, "states"), duration, threshold, note, by, now),
-            ).lastrowid
-            self._audit(
-                c, by, "survey.add", new_id,
-                {"position": position, "states": names, "duration_s": duration},
-            )  # fmt: skip
-            r = c.execute("SELECT * FROM surveys WHERE id = ?", (new_id,)).fetchone()
-        return to_survey(r)
+        values = {
+            "position": position,
+            "states_json": _dumps(names, "states"),
+            "duration_s": duration,
+            "threshold_deg": threshold,
+        }
+        detail = {"position": position, "states": names, "duration_s": duration}
+        return to_survey(self._fw_add("surveys", "survey", values, note, by, detail))
 
     def get_survey(self, survey_id: int) -> Survey | None:
-        with self._read("get survey") as c:
-            r = c.execute("SELECT * FROM surveys WHERE id = ?", (survey_id,)).fetchone()
+        r = self._fw_get("surveys", "survey", survey_id)
         return None if r is None else to_survey(r)
 
     def list_surveys(
         self, *, status: str | None = None, limit: int = 100, offset: int = 0
     ) -> list[Survey]:
         """Newest first."""
-        limit, offset = _page(limit, offset)
-        w = _Where()
-        if status is not None:
-            w.add("status = ?", status)
-        with self._read("list surveys") as c:
-            rows = c.execute(
-                f"SELECT * FROM surveys{w.sql()} ORDER BY id DESC LIMIT ? OFFSET ?",
-                (*w.args, limit, offset),
-            ).fetchall()
-        return [to_survey(r) for r in rows]
+        return [to_survey(r) for r in self._fw_list("surveys", status, limit, offset)]
 
     def count_surveys(self, *, status: str | None = None) -> int:
-        w = _Where()
-        if status is not None:
-            w.add("status = ?", status)
-        with self._read("count surveys") as c:
-            return int(c.execute(f"SELECT COUNT(*) FROM surveys{w.sql()}", w.args).fetchone()[0])
+        return self._fw_count("surveys", status)
 
     def finish_survey(self, survey_id: int, *, by: str, at: float | None = None) -> Survey:
-        _need("by", by)
-        when = _finite("at", at) if at is not None else self._clock()
-        with self._tx("finish survey") as c:
-            self._open_row(c, "surveys", "survey", survey_id)
-            c.execute(
-                "UPDATE surveys SET status = 'finished', finished_by = ?, finished_at = ?"
-                " WHERE id = ?",
-                (by, when, survey_id),
-            )
-            self._audit(c, by, "survey.finish", survey_id)
-            r = c.execute("SELECT * FROM surveys WHERE id = ?", (survey_id,)).fetchone()
-        return to_survey(r)
+        return to_survey(self._fw_finish("surveys", "survey", survey_id, by, at))
 
     def add_survey_reading(
         self,
@@ -1339,44 +1309,36 @@ class Store:
         _need("state", state)
         if isinstance(samples, bool) or not isinstance(samples, int) or samples < 0:
             raise StoreError(f"samples={samples!r}: must be an integer >= 0", "invalid")
-        row = (
-            survey_id,
-            state,
-            _finite("started_at", started_at, required=True),
-            _finite("ended_at", ended_at, required=True),
-            samples,
-            _finite("mean_deg", mean_deg),
-            _finite("std_deg", std_deg),
-            _finite("max_dev_deg", max_dev_deg),
-            by,
-            self._clock(),
-        )
+        values = {
+            "survey_id": survey_id,
+            "state": state,
+            "started_at": _finite("started_at", started_at, required=True),
+            "ended_at": _finite("ended_at", ended_at, required=True),
+            "samples": samples,
+            "mean_deg": _finite("mean_deg", mean_deg),
+            "std_deg": _finite("std_deg", std_deg),
+            "max_dev_deg": _finite("max_dev_deg", max_dev_deg),
+            "recorded_by": by,
+            "created_at": self._clock(),
+        }
         with self._tx("add survey reading") as c:
             survey = to_survey(self._open_row(c, "surveys", "survey", survey_id))
             if state not in survey.states:
                 raise StoreError(
                     f"state {state!r} is not one of survey {survey_id}'s states", "invalid"
                 )
-            new_id = c.execute(
-                "INSERT INTO survey_readings (survey_id, state, started_at, ended_at, samples,"
-                " mean_deg, std_deg, max_dev_deg, recorded_by, created_at)"
-                " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                row,
-            ).lastrowid
+            new_id = self._fw_insert(c, "survey_readings", values)
             self._audit(
                 c, by, "survey.reading", survey_id,
-                {"reading": new_id, "state": state, "samples": samples, "mean_deg": row[5]},
+                {"reading": new_id, "state": state, "samples": samples,
+                 "mean_deg": values["mean_deg"]},
             )  # fmt: skip
-            r = c.execute("SELECT * FROM survey_readings WHERE id = ?", (new_id,)).fetchone()
+            r = self._fw_row(c, "survey_readings", new_id)
         return to_survey_reading(r)
 
     def list_survey_readings(self, survey_id: int) -> list[SurveyReading]:
         """Oldest first (a state recorded again appears again; the newest counts)."""
-        with self._read("list survey readings") as c:
-            rows = c.execute(
-                "SELECT * FROM survey_readings WHERE survey_id = ? ORDER BY id LIMIT ?",
-                (survey_id, 10 * MAX_PAGE_SIZE),
-            ).fetchall()
+        rows = self._fw_children("survey_readings", "survey_id", survey_id)
         return [to_survey_reading(r) for r in rows]
 
     def add_verification(
@@ -1402,63 +1364,28 @@ class Store:
             raise StoreError(f"azimuth_deg={az!r}: must be in [0, 360)", "invalid")
         if lat is not None and lon is not None and not (-90 <= lat <= 90 and -180 <= lon <= 180):
             raise StoreError(f"target position {lat!r}, {lon!r}: out of range", "invalid")
-        now = self._clock()
-        with self._tx("add verification") as c:
-            new_id = c.execute(
-                "INSERT INTO verifications (target, azimuth_deg, target_lat, target_lon, note,"
-                " created_by, created_at) VALUES (?, ?, ?, ?, ?, ?, ?)",
-                (target, az, lat, lon, note, by, now),
-            ).lastrowid
-            self._audit(
-                c, by, "verification.add", new_id,
-                {"target": target, "azimuth_deg": az, "target_lat": lat, "target_lon": lon},
-            )  # fmt: skip
-            r = c.execute("SELECT * FROM verifications WHERE id = ?", (new_id,)).fetchone()
-        return to_verification(r)
+        values = {"target": target, "azimuth_deg": az, "target_lat": lat, "target_lon": lon}
+        return to_verification(
+            self._fw_add("verifications", "verification", values, note, by, dict(values))
+        )
 
     def get_verification(self, verification_id: int) -> Verification | None:
-        with self._read("get verification") as c:
-            r = c.execute("SELECT * FROM verifications WHERE id = ?", (verification_id,)).fetchone()
+        r = self._fw_get("verifications", "verification", verification_id)
         return None if r is None else to_verification(r)
 
     def list_verifications(
         self, *, status: str | None = None, limit: int = 100, offset: int = 0
     ) -> list[Verification]:
         """Newest first."""
-        limit, offset = _page(limit, offset)
-        w = _Where()
-        if status is not None:
-            w.add("status = ?", status)
-        with self._read("list verifications") as c:
-            rows = c.execute(
-                f"SELECT * FROM verifications{w.sql()} ORDER BY id DESC LIMIT ? OFFSET ?",
-                (*w.args, limit, offset),
-            ).fetchall()
-        return [to_verification(r) for r in rows]
+        return [to_verification(r) for r in self._fw_list("verifications", status, limit, offset)]
 
     def count_verifications(self, *, status: str | None = None) -> int:
-        w = _Where()
-        if status is not None:
-            w.add("status = ?", status)
-        with self._read("count verifications") as c:
-            return int(
-                c.execute(f"SELECT COUNT(*) FROM verifications{w.sql()}", w.args).fetchone()[0]
-            )
+        return self._fw_count("verifications", status)
 
     def finish_verification(
         self, verification_id: int, *, by: str, at: float | None = None
     ) -> Verification:
-        _need("by", by)
-        when = _finite("at", at) if at is not None else self._clock()
-        with self._tx("finish verification") as c:
-            self._open_row(c, "verifications", "verification", verification_id)
-            c.execute(
-                "UPDATE verifications SET status = 'finished', finished_by = ?, finished_at = ?"
-                " WHERE id = ?",
-                (by, when, verification_id),
-            )
-            self._audit(c, by, "verification.finish", verification_id)
-            r = c.execute("SELECT * FROM verifications WHERE id = ?", (verification_id,)).fetchone()
+        r = self._fw_finish("verifications", "verification", verification_id, by, at)
         return to_verification(r)
 
     def add_verification_entry(
@@ -1518,20 +1445,15 @@ class Store:
             "recorded_by": by,
             "created_at": self._clock(),
         }
-        cols = ", ".join(values)
-        marks = ", ".join("?" for _ in values)
         with self._tx("add verification entry") as c:
             self._open_row(c, "verifications", "verification", verification_id)
-            new_id = c.execute(
-                f"INSERT INTO verification_entries ({cols}) VALUES ({marks})",
-                tuple(values.values()),
-            ).lastrowid
+            new_id = self._fw_insert(c, "verification_entries", values)
             self._audit(
                 c, by, "verification.entry", verification_id,
                 {"entry": new_id, "relative_deg": values["relative_deg"],
                  "error_deg": values["error_deg"]},
             )  # fmt: skip
-            r = c.execute("SELECT * FROM verification_entries WHERE id = ?", (new_id,)).fetchone()
+            r = self._fw_row(c, "verification_entries", new_id)
         return to_verification_entry(r)
 
     def set_verification_entry_excluded(
@@ -1555,17 +1477,99 @@ class Store:
                 c, by, "verification.exclude", r["verification_id"],
                 {"entry": entry_id, "excluded": bool(excluded), "reason": reason},
             )  # fmt: skip
-            r = c.execute("SELECT * FROM verification_entries WHERE id = ?", (entry_id,)).fetchone()
+            r = self._fw_row(c, "verification_entries", entry_id)
         return to_verification_entry(r)
 
     def list_verification_entries(self, verification_id: int) -> list[VerificationEntry]:
         """Oldest first, excluded entries included (marked)."""
-        with self._read("list verification entries") as c:
-            rows = c.execute(
-                "SELECT * FROM verification_entries WHERE verification_id = ? ORDER BY id LIMIT ?",
-                (verification_id, 10 * MAX_PAGE_SIZE),
-            ).fetchall()
+        rows = self._fw_children("verification_entries", "verification_id", verification_id)
         return [to_verification_entry(r) for r in rows]
+
+    # The survey and verification halves share these: `table` is the SQL table, `what` the
+    # singular noun in labels, audit actions and messages ("survey", "verification").
+
+    def _fw_add(
+        self,
+        table: str,
+        what: str,
+        values: dict[str, Any],
+        note: str | None,
+        by: str,
+        detail: dict[str, Any],
+    ) -> sqlite3.Row:
+        """Insert a new (open) survey/verification row (note, created_by/at added)."""
+        row = values | {"note": note, "created_by": by, "created_at": self._clock()}
+        with self._tx(f"add {what}") as c:
+            new_id = self._fw_insert(c, table, row)
+            self._audit(c, by, f"{what}.add", new_id, detail)
+            return self._fw_row(c, table, new_id)
+
+    def _fw_get(self, table: str, what: str, row_id: int) -> sqlite3.Row | None:
+        with self._read(f"get {what}") as c:
+            r: sqlite3.Row | None = c.execute(
+                f"SELECT * FROM {table} WHERE id = ?", (row_id,)
+            ).fetchone()
+        return r
+
+    def _fw_list(
+        self, table: str, status: str | None, limit: int, offset: int
+    ) -> list[sqlite3.Row]:
+        """Newest first."""
+        limit, offset = _page(limit, offset)
+        w = self._fw_status(status)
+        with self._read(f"list {table}") as c:
+            return c.execute(
+                f"SELECT * FROM {table}{w.sql()} ORDER BY id DESC LIMIT ? OFFSET ?",
+                (*w.args, limit, offset),
+            ).fetchall()
+
+    def _fw_count(self, table: str, status: str | None) -> int:
+        w = self._fw_status(status)
+        with self._read(f"count {table}") as c:
+            return int(c.execute(f"SELECT COUNT(*) FROM {table}{w.sql()}", w.args).fetchone()[0])
+
+    def _fw_finish(
+        self, table: str, what: str, row_id: int, by: str, at: float | None
+    ) -> sqlite3.Row:
+        _need("by", by)
+        when = _finite("at", at) if at is not None else self._clock()
+        with self._tx(f"finish {what}") as c:
+            self._open_row(c, table, what, row_id)
+            c.execute(
+                f"UPDATE {table} SET status = 'finished', finished_by = ?, finished_at = ?"
+                " WHERE id = ?",
+                (by, when, row_id),
+            )
+            self._audit(c, by, f"{what}.finish", row_id)
+            return self._fw_row(c, table, row_id)
+
+    def _fw_children(self, table: str, parent: str, parent_id: int) -> list[sqlite3.Row]:
+        """A survey's readings or a verification's entries, oldest first."""
+        with self._read(f"list {table.replace('_', ' ')}") as c:
+            return c.execute(
+                f"SELECT * FROM {table} WHERE {parent} = ? ORDER BY id LIMIT ?",
+                (parent_id, 10 * MAX_PAGE_SIZE),
+            ).fetchall()
+
+    @staticmethod
+    def _fw_status(status: str | None) -> _Where:
+        w = _Where()
+        if status is not None:
+            w.add("status = ?", status)
+        return w
+
+    @staticmethod
+    def _fw_insert(c: sqlite3.Connection, table: str, values: dict[str, Any]) -> int | None:
+        cols = ", ".join(values)
+        marks = ", ".join("?" for _ in values)
+        return c.execute(
+            f"INSERT INTO {table} ({cols}) VALUES ({marks})", tuple(values.values())
+        ).lastrowid
+
+    @staticmethod
+    def _fw_row(c: sqlite3.Connection, table: str, row_id: int | None) -> sqlite3.Row:
+        r: sqlite3.Row = c.execute(f"SELECT * FROM {table} WHERE id = ?", (row_id,)).fetchone()
+        return r
 
     @staticmethod
     def _open_row(c: sqlite3.Connection, table: str, what: str, row_id: int) -> sqlite3.Row:
