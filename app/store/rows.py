@@ -316,79 +316,29 @@ class VerificationEntry:
     excluded_reason: str | None
 
 
+def _columns(r: sqlite3.Row, names: dict[str, Any], *computed: str) -> dict[str, Any]:
+    """The row's columns named as a field-work dataclass's fields, but the `computed` ones."""
+    return {name: r[name] for name in names if name not in computed}
+
+
 def to_survey(r: sqlite3.Row) -> Survey:
     states = loads_json(r["states_json"])
     return Survey(
-        id=r["id"],
-        position=r["position"],
+        **_columns(r, Survey.__dataclass_fields__, "states"),
         states=[str(s) for s in states] if isinstance(states, list) else [],
-        duration_s=r["duration_s"],
-        threshold_deg=r["threshold_deg"],
-        note=r["note"],
-        status=cast(FieldWorkStatus, r["status"]),
-        created_by=r["created_by"],
-        created_at=r["created_at"],
-        finished_by=r["finished_by"],
-        finished_at=r["finished_at"],
     )
 
 
 def to_survey_reading(r: sqlite3.Row) -> SurveyReading:
-    return SurveyReading(
-        id=r["id"],
-        survey_id=r["survey_id"],
-        state=r["state"],
-        started_at=r["started_at"],
-        ended_at=r["ended_at"],
-        samples=r["samples"],
-        mean_deg=r["mean_deg"],
-        std_deg=r["std_deg"],
-        max_dev_deg=r["max_dev_deg"],
-        recorded_by=r["recorded_by"],
-        created_at=r["created_at"],
-    )
+    return SurveyReading(**_columns(r, SurveyReading.__dataclass_fields__))
 
 
 def to_verification(r: sqlite3.Row) -> Verification:
-    return Verification(
-        id=r["id"],
-        target=r["target"],
-        azimuth_deg=r["azimuth_deg"],
-        target_lat=r["target_lat"],
-        target_lon=r["target_lon"],
-        note=r["note"],
-        status=cast(FieldWorkStatus, r["status"]),
-        created_by=r["created_by"],
-        created_at=r["created_at"],
-        finished_by=r["finished_by"],
-        finished_at=r["finished_at"],
-    )
+    return Verification(**_columns(r, Verification.__dataclass_fields__))
 
 
 def to_verification_entry(r: sqlite3.Row) -> VerificationEntry:
     return VerificationEntry(
-        id=r["id"],
-        verification_id=r["verification_id"],
-        t=r["t"],
-        relative_deg=r["relative_deg"],
-        heading_deg=r["heading_deg"],
-        heading_raw_deg=r["heading_raw_deg"],
-        average_s=r["average_s"],
-        samples=r["samples"],
-        correction_deg=r["correction_deg"],
-        correction_id=r["correction_id"],
-        mode=r["mode"],
-        uncertainty_deg=r["uncertainty_deg"],
-        true_deg=r["true_deg"],
-        known_az_deg=r["known_az_deg"],
-        error_deg=r["error_deg"],
-        compass_error_deg=r["compass_error_deg"],
-        lat=r["lat"],
-        lon=r["lon"],
-        distance_m=r["distance_m"],
-        note=r["note"],
-        recorded_by=r["recorded_by"],
-        created_at=r["created_at"],
+        **_columns(r, VerificationEntry.__dataclass_fields__, "excluded"),
         excluded=bool(r["excluded"]),
-        excluded_reason=r["excluded_reason"],
     )
