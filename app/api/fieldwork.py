@@ -10,6 +10,7 @@ and run (started, recorded, finished) with `operate`.
 
 from __future__ import annotations
 
+from collections.abc import Awaitable
 from datetime import UTC, datetime
 from typing import Annotated, Any
 
@@ -50,6 +51,17 @@ def _fw(request: Request) -> Any:
     if fw is None:
         raise ApiError(503, "unavailable", "the runtime is not running")
     return fw
+
+
+def _by(request: Request, p: Principal) -> dict[str, Any]:
+    """Who does it: the audit fields every field-work change takes."""
+    return {"author": p.name, "remote": remote_of(request), "role": p.role}
+
+
+async def _answer(call: Awaitable[Any]) -> dict[str, Any]:
+    """A field-work call's answer (a JSON object)."""
+    result: dict[str, Any] = await call
+    return result
 
 
 def _epoch(t: datetime | None) -> float | None:
@@ -167,23 +179,21 @@ async def bearing_batch(request: Request, body: BatchBody, _: Read) -> dict[str,
 async def list_surveys(
     request: Request, _: Read, limit: Limit = 50, offset: Offset = 0
 ) -> dict[str, Any]:
-    result: dict[str, Any] = await _fw(request).surveys(limit=limit, offset=offset)
-    return result
+    return await _answer(_fw(request).surveys(limit=limit, offset=offset))
 
 
 @router.post("/surveys", status_code=201, summary="Start a survey of a mounting position")
 async def start_survey(request: Request, body: SurveyBody, p: Operate) -> dict[str, Any]:
-    result: dict[str, Any] = await _fw(request).start_survey(
-        body.position,
-        states=body.states,
-        duration_s=body.duration_s,
-        threshold_deg=body.threshold_deg,
-        note=body.note,
-        author=p.name,
-        remote=remote_of(request),
-        role=p.role,
+    return await _answer(
+        _fw(request).start_survey(
+            body.position,
+            states=body.states,
+            duration_s=body.duration_s,
+            threshold_deg=body.threshold_deg,
+            note=body.note,
+            **_by(request, p),
+        )
     )
-    return result
 
 
 @router.get("/surveys.csv", summary="Every survey's table as CSV", response_class=Response)
@@ -200,8 +210,7 @@ async def survey_csv(request: Request, survey_id: Id, _: Read) -> Response:
 
 @router.get("/surveys/{survey_id}", summary="A survey: its table, recommendation, recording")
 async def get_survey(request: Request, survey_id: Id, _: Read) -> dict[str, Any]:
-    result: dict[str, Any] = await _fw(request).survey(survey_id)
-    return result
+    return await _answer(_fw(request).survey(survey_id))
 
 
 @router.post(
@@ -212,23 +221,19 @@ async def get_survey(request: Request, survey_id: Id, _: Read) -> dict[str, Any]
 async def record_state(
     request: Request, survey_id: Id, body: RecordBody, p: Operate
 ) -> dict[str, Any]:
-    result: dict[str, Any] = await _fw(request).record(
-        survey_id,
-        body.state,
-        duration_s=body.duration_s,
-        author=p.name,
-        remote=remote_of(request),
-        role=p.role,
+    return await _answer(
+        _fw(request).record(
+            survey_id,
+            body.state,
+            duration_s=body.duration_s,
+            **_by(request, p),
+        )
     )
-    return result
 
 
 @router.post("/surveys/{survey_id}/finish", summary="Finish a survey (no more recordings)")
 async def finish_survey(request: Request, survey_id: Id, p: Operate) -> dict[str, Any]:
-    result: dict[str, Any] = await _fw(request).finish_survey(
-        survey_id, author=p.name, remote=remote_of(request), role=p.role
-    )
-    return result
+    return await _answer(_fw(request).finish_survey(survey_id, **_by(request, p)))
 
 
 # ------------------------------------------------------------------------------------ verifications
@@ -238,25 +243,23 @@ async def finish_survey(request: Request, survey_id: Id, p: Operate) -> dict[str
 async def list_verifications(
     request: Request, _: Read, limit: Limit = 50, offset: Offset = 0
 ) -> dict[str, Any]:
-    result: dict[str, Any] = await _fw(request).verifications(limit=limit, offset=offset)
-    return result
+    return await _answer(_fw(request).verifications(limit=limit, offset=offset))
 
 
 @router.post("/verifications", status_code=201, summary="Start a verification against a target")
 async def start_verification(
     request: Request, body: VerificationBody, p: Operate
 ) -> dict[str, Any]:
-    result: dict[str, Any] = await _fw(request).start_verification(
-        body.target,
-        azimuth_deg=body.azimuth_deg,
-        lat=body.lat,
-        lon=body.lon,
-        note=body.note,
-        author=p.name,
-        remote=remote_of(request),
-        role=p.role,
+    return await _answer(
+        _fw(request).start_verification(
+            body.target,
+            azimuth_deg=body.azimuth_deg,
+            lat=body.lat,
+            lon=body.lon,
+            note=body.note,
+            **_by(request, p),
+        )
     )
-    return result
 
 
 @router.get(
@@ -271,8 +274,7 @@ async def verification_csv(request: Request, verification_id: Id, _: Read) -> Re
 
 @router.get("/verifications/{verification_id}", summary="A verification: entries and summary")
 async def get_verification(request: Request, verification_id: Id, _: Read) -> dict[str, Any]:
-    result: dict[str, Any] = await _fw(request).verification(verification_id)
-    return result
+    return await _answer(_fw(request).verification(verification_id))
 
 
 @router.post(
@@ -283,17 +285,16 @@ async def get_verification(request: Request, verification_id: Id, _: Read) -> di
 async def add_entry(
     request: Request, verification_id: Id, body: EntryBody, p: Operate
 ) -> dict[str, Any]:
-    result: dict[str, Any] = await _fw(request).add_entry(
-        verification_id,
-        body.relative_deg,
-        at=_epoch(body.time),
-        average_s=body.average_s,
-        note=body.note,
-        author=p.name,
-        remote=remote_of(request),
-        role=p.role,
+    return await _answer(
+        _fw(request).add_entry(
+            verification_id,
+            body.relative_deg,
+            at=_epoch(body.time),
+            average_s=body.average_s,
+            note=body.note,
+            **_by(request, p),
+        )
     )
-    return result
 
 
 @router.post(
@@ -303,21 +304,17 @@ async def add_entry(
 async def exclude_entry(
     request: Request, verification_id: Id, entry_id: Id, body: ExcludeBody, p: Operate
 ) -> dict[str, Any]:
-    result: dict[str, Any] = await _fw(request).exclude_entry(
-        verification_id,
-        entry_id,
-        body.excluded,
-        reason=body.reason,
-        author=p.name,
-        remote=remote_of(request),
-        role=p.role,
+    return await _answer(
+        _fw(request).exclude_entry(
+            verification_id,
+            entry_id,
+            body.excluded,
+            reason=body.reason,
+            **_by(request, p),
+        )
     )
-    return result
 
 
 @router.post("/verifications/{verification_id}/finish", summary="Finish a verification")
 async def finish_verification(request: Request, verification_id: Id, p: Operate) -> dict[str, Any]:
-    result: dict[str, Any] = await _fw(request).finish_verification(
-        verification_id, author=p.name, remote=remote_of(request), role=p.role
-    )
-    return result
+    return await _answer(_fw(request).finish_verification(verification_id, **_by(request, p)))
