@@ -11,71 +11,28 @@ import re
 import time
 from collections.abc import Iterator
 from datetime import UTC, datetime, timedelta
-from pathlib import Path
 from typing import Any
 
 import httpx
 import pytest
+from fieldwork_support import near_radar, serving_scenario, wrap180, wrap360
 from geographiclib.geodesic import Geodesic
-from serving import Server, serve, wait_until
+from serving import Server, wait_until
 
-SCENARIO = """
-name = "fieldwork-api"
-description = "API tests: parked, compass next to the radar units, quick radar stages"
-start = "2026-12-01T01:00:00Z"
-duration_s = 3600
-satellite = "Koreasat 5"
-interactive = true
-
-[sites.gangneung]
-lat = 37.7720
-lon = 128.9470
-alt_m = 15.0
-
-[[deployment]]
-site = "gangneung"
-heading_deg = 42.0
-stay_s = inf
-
-[compass]
-rate_hz = 10.0
-mount = "near_radar"
-
-[gps]
-rate_hz = 2.0
-
-[acu]
-rate_hz = 10.0
-init_s = 0.5
-search_s = 1.0
-search_s_per_deg = 0.0
-spike_probability = 0.0
-
-[radar]
-rotate_after_s = 3.0
-radiate_after_s = 6.0
-"""
+SCENARIO = near_radar(
+    "fieldwork-api",
+    "API tests: parked, compass next to the radar units, quick radar stages",
+    radar=(3.0, 6.0),
+)
 
 # near_radar: the compass moves 2.5° at power, 3.5° more rotating, 4.6° more radiating
 EXPECTED_SHIFTS = [2.5, 6.0, 10.6]
 PASSWORD = "fieldwork-viewer-1"
 
 
-def wrap360(x: float) -> float:
-    return x % 360.0
-
-
-def wrap180(x: float) -> float:
-    r = x % 360.0
-    return r - 360.0 if r > 180.0 else r
-
-
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
-    tmp: Path = tmp_path_factory.mktemp("fieldwork-api")
-    scenario = tmp / "fieldwork.toml"
-    scenario.write_text(SCENARIO)
-    with serve(tmp, scenario=scenario, env={"SATCOMPASS_ENGINE__SETTLE_S": "1"}) as s:
+    with serving_scenario(tmp_path_factory, "fieldwork-api", SCENARIO) as s:
         r = s.cli("user", "add", "viewer1", "--role", "viewer", stdin=PASSWORD + "\n")
         assert r.returncode == 0, r.stderr
         yield s

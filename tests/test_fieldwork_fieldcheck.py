@@ -9,72 +9,31 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Iterator
-from pathlib import Path
 from typing import Any
 
 import httpx
 import pytest
-from serving import Server, serve, wait_until
+from fieldwork_support import scenario, serving_scenario, wrap180
+from serving import Server, wait_until
 
 STAY_S = 10  # per heading; the heading is satellite-verified about 5 s after the vehicle stops
 HEADINGS = (30.0, 150.0, 270.0)
 KNOWN_AZ = 100.0
 
-SCENARIO = f"""
-name = "fieldwork-check"
-description = "the field check: one site, three headings"
-start = "2026-12-01T01:00:00Z"
-duration_s = 3600
-satellite = "Koreasat 5"
-
-[sites.gangneung]
-lat = 37.7720
-lon = 128.9470
-alt_m = 15.0
-
-[[deployment]]
-site = "gangneung"
-heading_deg = {HEADINGS[0]}
-stay_s = {STAY_S}
-
-[[deployment]]
-site = "gangneung"
-heading_deg = {HEADINGS[1]}
-drive_s = 3
-stay_s = {STAY_S}
-
-[[deployment]]
-site = "gangneung"
-heading_deg = {HEADINGS[2]}
-drive_s = 3
-stay_s = inf
-
-[compass]
-rate_hz = 10.0
-
-[gps]
-rate_hz = 2.0
-
-[acu]
-rate_hz = 10.0
-init_s = 0.5
-search_s = 1.0
-search_s_per_deg = 0.0
-spike_probability = 0.0
-"""
-
-
-def wrap180(x: float) -> float:
-    r = x % 360.0
-    return r - 360.0 if r > 180.0 else r
+SCENARIO = scenario(
+    "fieldwork-check",
+    "the field check: one site, three headings",
+    [
+        {"heading_deg": HEADINGS[0], "stay_s": STAY_S},
+        {"heading_deg": HEADINGS[1], "drive_s": 3, "stay_s": STAY_S},
+        {"heading_deg": HEADINGS[2], "drive_s": 3, "stay_s": math.inf},
+    ],
+)
 
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
-    tmp: Path = tmp_path_factory.mktemp("fieldcheck")
-    scenario = tmp / "fieldcheck.toml"
-    scenario.write_text(SCENARIO)
-    with serve(tmp, scenario=scenario, env={"SATCOMPASS_ENGINE__SETTLE_S": "1"}) as s:
+    with serving_scenario(tmp_path_factory, "fieldcheck", SCENARIO) as s:
         yield s
 
 

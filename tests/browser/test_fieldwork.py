@@ -10,19 +10,15 @@ stays on the test server, no Content-Security-Policy violation, no script error.
 from __future__ import annotations
 
 import json
-import os
 import re
-import subprocess
-import sys
-import time
 from collections.abc import Iterator
-from pathlib import Path
 from typing import Any
 
-import httpx
 import pytest
-from console_support import ROOT, Watch, csp_violations, login, shot
+from console_support import Watch, csp_violations, login, shot
 from playwright.sync_api import Browser, ConsoleMessage, Page, Request, expect
+
+from tests.fieldwork_support import near_radar, serving_scenario
 
 pytestmark = pytest.mark.browser
 
@@ -30,42 +26,11 @@ PASSWORD = "fieldwork-admin-pw-1"
 KNOWN_AZ = 100.0
 NIGHT_MAX_LUMINANCE = 0.3
 
-SCENARIO = """
-name = "fieldwork-browser"
-description = "Browser tests of field work: parked, compass next to the radar units"
-start = "2026-12-01T01:00:00Z"
-duration_s = 3600
-satellite = "Koreasat 5"
-interactive = true
-
-[sites.gangneung]
-lat = 37.7720
-lon = 128.9470
-alt_m = 15.0
-
-[[deployment]]
-site = "gangneung"
-heading_deg = 42.0
-stay_s = inf
-
-[compass]
-rate_hz = 10.0
-mount = "near_radar"
-
-[gps]
-rate_hz = 2.0
-
-[acu]
-rate_hz = 10.0
-init_s = 0.5
-search_s = 1.0
-search_s_per_deg = 0.0
-spike_probability = 0.0
-
-[radar]
-rotate_after_s = 600.0
-radiate_after_s = 1200.0
-"""
+SCENARIO = near_radar(
+    "fieldwork-browser",
+    "Browser tests of field work: parked, compass next to the radar units",
+    radar=(600.0, 1200.0),
+)
 
 CSP_LISTENER = """
 window.__cspViolations = [];
@@ -109,45 +74,9 @@ LUMINANCE_JS = """
 
 @pytest.fixture(scope="module")
 def fw_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
-    tmp: Path = tmp_path_factory.mktemp("fieldwork-browser")
-    scenario = tmp / "fieldwork.toml"
-    scenario.write_text(SCENARIO)
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = int(s.getsockname()[1])
-    base = f"http://127.0.0.1:{port}"
-    env = {
-        **os.environ,
-        "SATCOMPASS_ADMIN_PASSWORD": PASSWORD,
-        "SATCOMPASS_ENGINE__SETTLE_S": "1",
-        "PYTHONUNBUFFERED": "1",
-    }
-    log = (tmp / "server.log").open("wb")
-    cmd = [sys.executable, "-m", "app.cli", "serve", f"--simulate={scenario}", "--host",
-           "127.0.0.1", "--port", str(port), "--db", str(tmp / "fieldwork.db")]  # fmt: skip
-    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT)
-    try:
-        deadline = time.monotonic() + 30.0
-        while True:
-            assert proc.poll() is None, (tmp / "server.log").read_text()[-3000:]
-            try:
-                if httpx.get(base + "/api/v1/readyz", timeout=1.0).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                pass
-            assert time.monotonic() < deadline, "server not ready"
-            time.sleep(0.1)
-        yield base
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=5)
-        log.close()
+    env = {"SATCOMPASS_ADMIN_PASSWORD": PASSWORD}
+    with serving_scenario(tmp_path_factory, "fieldwork-browser", SCENARIO, env) as s:
+        yield s.base
 
 
 @pytest.fixture
