@@ -71,7 +71,8 @@ def _epoch(t: datetime | None) -> float | None:
     return (t if t.tzinfo is not None else t.replace(tzinfo=UTC)).timestamp()
 
 
-def _csv(text: str, name: str) -> Response:
+def csv_download(text: str, name: str) -> Response:
+    """A CSV export as a download (also the console's, app/web/fieldwork.py)."""
     stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
     return Response(
         text,
@@ -198,14 +199,14 @@ async def start_survey(request: Request, body: SurveyBody, p: Operate) -> dict[s
 
 @router.get("/surveys.csv", summary="Every survey's table as CSV", response_class=Response)
 async def surveys_csv(request: Request, _: Read) -> Response:
-    return _csv(await _fw(request).survey_csv(None), "surveys")
+    return csv_download(await _fw(request).survey_csv(None), "surveys")
 
 
 @router.get(
     "/surveys/{survey_id}.csv", summary="One survey's table as CSV", response_class=Response
 )
 async def survey_csv(request: Request, survey_id: Id, _: Read) -> Response:
-    return _csv(await _fw(request).survey_csv(survey_id), f"survey-{survey_id}")
+    return csv_download(await _fw(request).survey_csv(survey_id), f"survey-{survey_id}")
 
 
 @router.get("/surveys/{survey_id}", summary="A survey: its table, recommendation, recording")
@@ -269,7 +270,7 @@ async def start_verification(
 )
 async def verification_csv(request: Request, verification_id: Id, _: Read) -> Response:
     text = await _fw(request).verification_csv(verification_id)
-    return _csv(text, f"verification-{verification_id}")
+    return csv_download(text, f"verification-{verification_id}")
 
 
 @router.get("/verifications/{verification_id}", summary="A verification: entries and summary")

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping
-from datetime import UTC, datetime
 from typing import Any, Final
 
 from fastapi import APIRouter, Request
@@ -28,6 +27,7 @@ from starlette.concurrency import run_in_threadpool
 from starlette.datastructures import FormData
 
 from app import geodesy
+from app.api.fieldwork import csv_download
 from app.fieldwork import DEFAULT_DURATION_S, DEFAULT_STATES, DEFAULT_THRESHOLD_DEG
 from app.web import views
 from app.web.routes import (
@@ -58,24 +58,24 @@ MILS_PER_DEG: Final = 6400.0 / 360.0
 # formatting (template filters) and parsing
 
 
-def angle2(value: Any, units: str = "deg") -> str:
-    """A small signed angle with two decimals (a shift, an error): ``+0.26°`` / ``+5 mil``."""
+def _angle(value: Any, units: str, sign: str) -> str:
+    """A small angle with two decimals (`sign`: "+" signed, "" not); mils with one."""
     f = views.num(value)
     if f is None:
         return "—"
     if units == "mil":
-        return f"{f * MILS_PER_DEG:+.1f} mil"
-    return f"{f:+.2f}°"
+        return f"{f * MILS_PER_DEG:{sign}.1f} mil"
+    return f"{f:{sign}.2f}°"
+
+
+def angle2(value: Any, units: str = "deg") -> str:
+    """A small signed angle with two decimals (a shift, an error): ``+0.26°`` / ``+5 mil``."""
+    return _angle(value, units, "+")
 
 
 def spread2(value: Any, units: str = "deg") -> str:
     """An unsigned small angle: ``0.27°``."""
-    f = views.num(value)
-    if f is None:
-        return "—"
-    if units == "mil":
-        return f"{f * MILS_PER_DEG:.1f} mil"
-    return f"{f:.2f}°"
+    return _angle(value, units, "")
 
 
 def bearing2(value: Any, units: str = "deg") -> str:
@@ -137,18 +137,6 @@ def _fw(request: Request) -> Any:
     return getattr(_rt(request), "fieldwork", None)
 
 
-def _csv_response(text: str, name: str) -> Response:
-    stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
-    return Response(
-        text,
-        media_type="text/csv; charset=utf-8",
-        headers={
-            "Content-Disposition": f'attachment; filename="satcompass-{name}-{stamp}.csv"',
-            "Cache-Control": "no-store",
-        },
-    )
-
-
 def _not_running(request: Request) -> Response:
     return _refusal(request, 404, "Field work is not available: the runtime is not running.")
 
@@ -207,7 +195,7 @@ async def _item_csv(request: Request, coro: Any, name: str) -> Response:
     text, err, _, code = await _call(coro)
     if err:
         return _refusal(request, code, err)
-    return _csv_response(str(text), name)
+    return csv_download(str(text), name)
 
 
 def _refused_fragment(code: int, err: str | None) -> Response:
@@ -384,7 +372,7 @@ async def surveys_csv(request: Request) -> Response:
     seen = await _viewing(request)
     if isinstance(seen, Response):
         return seen
-    return _csv_response(await seen[1].survey_csv(None), "surveys")
+    return csv_download(await seen[1].survey_csv(None), "surveys")
 
 
 @router.get("/survey/{survey_id}.csv")
