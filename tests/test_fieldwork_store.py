@@ -22,6 +22,15 @@ def store(tmp_path: Path) -> Iterator[Store]:
     s.close()
 
 
+def reading_kw(**over: Any) -> dict[str, Any]:
+    kw: dict[str, Any] = {
+        "state": "compass only", "started_at": 1.0, "ended_at": 2.0, "samples": 1,
+        "mean_deg": 1.0, "std_deg": 0.0, "max_dev_deg": 0.0, "by": "op",
+    }  # fmt: skip
+    kw.update(over)
+    return kw
+
+
 def entry_kw(**over: Any) -> dict[str, Any]:
     kw: dict[str, Any] = {
         "t": 1000.0, "relative_deg": 58.0, "heading_deg": 41.4, "heading_raw_deg": 43.3,
@@ -62,18 +71,12 @@ def test_survey_lifecycle(store: Store) -> None:
     assert [r.id for r in store.list_survey_readings(s.id)] == [r1.id, r2.id]
     assert r2.mean_deg is None and r2.samples == 0
     with pytest.raises(StoreError) as e:
-        store.add_survey_reading(
-            s.id, state="not a state", started_at=1.0, ended_at=2.0, samples=1, mean_deg=1.0,
-            std_deg=0.0, max_dev_deg=0.0, by="op",
-        )  # fmt: skip
+        store.add_survey_reading(s.id, **reading_kw(state="not a state"))
     assert e.value.kind == "invalid"
     done = store.finish_survey(s.id, by="sup")
     assert done.status == "finished" and done.finished_by == "sup"
     with pytest.raises(StoreError) as e:
-        store.add_survey_reading(
-            s.id, state="compass only", started_at=1.0, ended_at=2.0, samples=1, mean_deg=1.0,
-            std_deg=0.0, max_dev_deg=0.0, by="op",
-        )  # fmt: skip
+        store.add_survey_reading(s.id, **reading_kw())
     assert e.value.kind == "conflict"
     with pytest.raises(StoreError) as e:
         store.finish_survey(s.id, by="sup")
