@@ -16,7 +16,7 @@ from typing import Any
 
 import pytest
 from console_support import Watch, csp_violations, login, shot
-from playwright.sync_api import Browser, ConsoleMessage, Page, Request, expect
+from playwright.sync_api import Page, expect
 
 from tests.fieldwork_support import near_radar, serving_scenario
 
@@ -31,24 +31,6 @@ SCENARIO = near_radar(
     "Browser tests of field work: parked, compass next to the radar units",
     radar=(600.0, 1200.0),
 )
-
-CSP_LISTENER = """
-window.__cspViolations = [];
-document.addEventListener('securitypolicyviolation', function (e) {
-  window.__cspViolations.push(e.violatedDirective + ' ' + e.blockedURI);
-});
-window.__eventSources = [];
-(function () {
-  const Native = window.EventSource;
-  function Counted(url, options) {
-    window.__eventSources.push(String(url));
-    return new Native(url, options);
-  }
-  Counted.prototype = Native.prototype;
-  Counted.CONNECTING = 0; Counted.OPEN = 1; Counted.CLOSED = 2;
-  window.EventSource = Counted;
-})();
-"""
 
 LUMINANCE_JS = """
 () => {
@@ -72,39 +54,24 @@ LUMINANCE_JS = """
 """
 
 
+# The conftest's page watch (`watch`: every request on the test server, no CSP violation, no
+# script error) against this module's own server: `server` and the context arguments are
+# overridden here, for this module only.
+
+
 @pytest.fixture(scope="module")
-def fw_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
+def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     env = {"SATCOMPASS_ADMIN_PASSWORD": PASSWORD}
     with serving_scenario(tmp_path_factory, "fieldwork-browser", SCENARIO, env) as s:
         yield s.base
 
 
-@pytest.fixture
-def fw_page(browser: Browser, fw_server: str) -> Iterator[Page]:
-    context = browser.new_context(
-        base_url=fw_server, viewport={"width": 1280, "height": 800}, locale="en-GB",
-        timezone_id="UTC", accept_downloads=True,
-    )  # fmt: skip
-    page = context.new_page()
-    w = Watch(fw_server)
-
-    def on_request(r: Request) -> None:
-        if not r.url.startswith(("data:", "about:", "blob:")):
-            w.requests.append(r.url)
-
-    def on_console(m: ConsoleMessage) -> None:
-        if m.type == "error":
-            w.console_errors.append(m.text)
-
-    page.on("request", on_request)
-    page.on("console", on_console)
-    page.on("pageerror", lambda e: w.page_errors.append(str(e)))
-    page.add_init_script(CSP_LISTENER)
-    yield page
-    context.close()
-    assert w.outside() == [], f"requests left 127.0.0.1: {w.outside()}"
-    assert w.csp_console() == [], f"CSP violations on the console: {w.csp_console()}"
-    assert w.page_errors == [], f"script errors: {w.page_errors}"
+@pytest.fixture(scope="module")
+def browser_context_args(server: str) -> dict[str, Any]:
+    return {
+        "base_url": server, "viewport": {"width": 1280, "height": 800}, "locale": "en-GB",
+        "timezone_id": "UTC", "accept_downloads": True,
+    }  # fmt: skip
 
 
 def _csrf(page: Page) -> str:
@@ -131,8 +98,7 @@ def _day(page: Page) -> None:
     expect(page.locator("html")).to_have_class(re.compile("palette-day"))
 
 
-def test_verification_entered_by_hand(fw_page: Page) -> None:
-    page = fw_page
+def test_verification_entered_by_hand(page: Page, watch: Watch) -> None:
     login(page, "admin", PASSWORD)
     page.get_by_role("link", name="Fieldwork").click()
     page.get_by_role("link", name="Target verification").click()
@@ -199,8 +165,7 @@ def test_verification_entered_by_hand(fw_page: Page) -> None:
     assert csp_violations(page) == []
 
 
-def test_survey_sees_the_radar_power_up(fw_page: Page) -> None:
-    page = fw_page
+def test_survey_sees_the_radar_power_up(page: Page, watch: Watch) -> None:
     login(page, "admin", PASSWORD)
     page.get_by_role("link", name="Fieldwork").click()
     expect(page.get_by_role("heading", name="Installation survey")).to_be_visible()
