@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from typing import Any, Final
 
 from fastapi import APIRouter, Request
@@ -191,13 +192,6 @@ def _started(request: Request, url: str) -> Response:
     return RedirectResponse(url, status_code=303)
 
 
-async def _item_csv(request: Request, coro: Any, name: str) -> Response:
-    text, err, _, code = await _call(coro)
-    if err:
-        return _refusal(request, code, err)
-    return csv_download(str(text), name)
-
-
 def _refused_fragment(code: int, err: str | None) -> Response:
     return HTMLResponse(
         render_fragment("fragments/refused.html", status=code, message=err), status_code=code
@@ -207,56 +201,68 @@ def _refused_fragment(code: int, err: str | None) -> Response:
 Panel = Callable[..., str]
 
 
-async def _item_page(
-    request: Request, get: Callable[[Any], Any], template: str, tab: str, key: str, panel: Panel
-) -> Response:
-    """A survey's or verification's page (``get(fw)`` reads it)."""
+@dataclass(frozen=True)
+class _Kind:
+    """Survey or verification: what the shared routes below differ in."""
+
+    url: str  # "/survey", "/verify"
+    tab: str  # the console tab
+    noun: str  # "survey", "verification": field-work methods, templates, ids and words
+    key: str  # the page template's name for it
+    panel: Panel  # renders the #<noun>-panel fragment
+    failed: Callable[[str | None], dict[str, Any]]  # panel arguments for a refused finish
+    confirm: Callable[[int, dict[str, Any]], tuple[str, list[str]]]  # the finish box
+
+
+async def _item_csv(request: Request, kind: _Kind, item_id: int) -> Response:
+    seen = await _viewing(request)
+    if isinstance(seen, Response):
+        return seen
+    text, err, _, code = await _call(getattr(seen[1], f"{kind.noun}_csv")(item_id))
+    if err:
+        return _refusal(request, code, err)
+    return csv_download(str(text), f"{kind.noun}-{item_id}")
+
+
+async def _item_page(request: Request, kind: _Kind, item_id: int) -> Response:
+    """A survey's or verification's page."""
     seen = await _viewing(request)
     if isinstance(seen, Response):
         return seen
     me, fw = seen
-    item, err, _, code = await _call(get(fw))
+    item, err, _, code = await _call(getattr(fw, kind.noun)(item_id))
     if item is None:
         return _refusal(request, code, err or "not found")
-    return _page(request, template, me, tab, **{key: item}, panel=panel(request, me, item))
+    return _page(
+        request, f"fieldwork/{kind.noun}.html", me, kind.tab,
+        **{kind.key: item}, panel=kind.panel(request, me, item),
+    )  # fmt: skip
 
 
-async def _item_panel(request: Request, get: Callable[[Any], Any], panel: Panel) -> Response:
+async def _item_panel(request: Request, kind: _Kind, item_id: int) -> Response:
     """A survey's or verification's panel fragment (polled, never cached)."""
     seen = await _viewing(request)
     if isinstance(seen, Response):
         return seen
     me, fw = seen
-    item, err, _, code = await _call(get(fw))
+    item, err, _, code = await _call(getattr(fw, kind.noun)(item_id))
     if item is None:
         return _refused_fragment(code, err)
-    return HTMLResponse(panel(request, me, item), headers={"Cache-Control": "no-store"})
+    return HTMLResponse(kind.panel(request, me, item), headers={"Cache-Control": "no-store"})
 
 
-async def _finish(
-    request: Request,
-    *,
-    get: Callable[[Any], Any],
-    finish: Callable[[Any, dict[str, Any]], Any],
-    confirm: Callable[[dict[str, Any]], tuple[str, list[str]]],
-    url: str,
-    tab: str,
-    what: str,
-    target: str,
-    panel: Panel,
-    failed: Callable[[str | None], dict[str, Any]],
-    done: Callable[[str], str],
-) -> Response:
-    """Finishing in two steps: the confirmation box, then the finish (``what``: its title)."""
+async def _finish(request: Request, kind: _Kind, item_id: int) -> Response:
+    """Finishing in two steps: the confirmation box, then the finish."""
     acting = await _operating(request)
     if isinstance(acting, Response):
         return acting
     me, form, fw = acting
-    current, err, _, code = await _call(get(fw))
+    current, err, _, code = await _call(getattr(fw, kind.noun)(item_id))
     if current is None:
         return _refusal(request, code, err or "not found")
+    url = f"{kind.url}/{item_id}"
     if _field(form, "confirm") != "yes":
-        title, lines = confirm(current)
+        title, lines = kind.confirm(item_id, current)
         html = render_fragment(
             "fragments/confirm.html",
             me=me,
@@ -264,18 +270,20 @@ async def _finish(
             lines=lines,
             action=f"{url}/finish",
             fields={},
-            target=target,
+            target=f"#{kind.noun}-panel",
             cancel=f"{url}/panel",
         )
         if not _is_htmx(request):
-            return _page(request, "action.html", me, tab, body=Markup(html), title=what)
+            what = f"Finish {kind.noun}"
+            return _page(request, "action.html", me, kind.tab, body=Markup(html), title=what)
         return HTMLResponse(html)
-    got, err, _, code = await _call(finish(fw, _by(request, me)))
+    got, err, _, code = await _call(getattr(fw, f"finish_{kind.noun}")(item_id, **_by(request, me)))
     if got is None:
         if not _is_htmx(request):
             return _refusal(request, code, err or "refused")
-        return HTMLResponse(panel(request, me, current, **failed(err)), status_code=code)
-    return _back(request, url, panel(request, me, got, message=done(me.name)))
+        return HTMLResponse(kind.panel(request, me, current, **kind.failed(err)), status_code=code)
+    done = f"{kind.noun.capitalize()} #{item_id} finished by {me.name}."
+    return _back(request, url, kind.panel(request, me, got, message=done))
 
 
 # --------------------------------------------------------------------------------------------
@@ -377,10 +385,7 @@ async def surveys_csv(request: Request) -> Response:
 
 @router.get("/survey/{survey_id}.csv")
 async def survey_csv(request: Request, survey_id: int) -> Response:
-    seen = await _viewing(request)
-    if isinstance(seen, Response):
-        return seen
-    return await _item_csv(request, seen[1].survey_csv(survey_id), f"survey-{survey_id}")
+    return await _item_csv(request, SURVEY, survey_id)
 
 
 def _survey_panel(
@@ -410,19 +415,12 @@ def _survey_panel(
 
 @router.get("/survey/{survey_id}")
 async def survey_page(request: Request, survey_id: int) -> Response:
-    return await _item_page(
-        request,
-        lambda fw: fw.survey(survey_id),
-        "fieldwork/survey.html",
-        "survey",
-        "s",
-        _survey_panel,
-    )
+    return await _item_page(request, SURVEY, survey_id)
 
 
 @router.get("/survey/{survey_id}/panel")
 async def survey_panel(request: Request, survey_id: int) -> Response:
-    return await _item_panel(request, lambda fw: fw.survey(survey_id), _survey_panel)
+    return await _item_panel(request, SURVEY, survey_id)
 
 
 @router.post("/survey/{survey_id}/record")
@@ -454,19 +452,12 @@ def _survey_confirm(survey_id: int, current: dict[str, Any]) -> tuple[str, list[
 
 @router.post("/survey/{survey_id}/finish")
 async def survey_finish(request: Request, survey_id: int) -> Response:
-    return await _finish(
-        request,
-        get=lambda fw: fw.survey(survey_id),
-        finish=lambda fw, by: fw.finish_survey(survey_id, **by),
-        confirm=lambda current: _survey_confirm(survey_id, current),
-        url=f"/survey/{survey_id}",
-        tab="survey",
-        what="Finish survey",
-        target="#survey-panel",
-        panel=_survey_panel,
-        failed=lambda err: {"error": err},
-        done=lambda name: f"Survey #{survey_id} finished by {name}.",
-    )
+    return await _finish(request, SURVEY, survey_id)
+
+
+SURVEY: Final = _Kind(
+    "/survey", "survey", "survey", "s", _survey_panel, lambda err: {"error": err}, _survey_confirm
+)
 
 
 # --------------------------------------------------------------------------------------------
@@ -578,31 +569,17 @@ def _verification_panel(
 
 @router.get("/verify/{verification_id}.csv")
 async def verification_csv(request: Request, verification_id: int) -> Response:
-    seen = await _viewing(request)
-    if isinstance(seen, Response):
-        return seen
-    return await _item_csv(
-        request, seen[1].verification_csv(verification_id), f"verification-{verification_id}"
-    )
+    return await _item_csv(request, VERIFY, verification_id)
 
 
 @router.get("/verify/{verification_id}")
 async def verification_page(request: Request, verification_id: int) -> Response:
-    return await _item_page(
-        request,
-        lambda fw: fw.verification(verification_id),
-        "fieldwork/verification.html",
-        "verify",
-        "v",
-        _verification_panel,
-    )
+    return await _item_page(request, VERIFY, verification_id)
 
 
 @router.get("/verify/{verification_id}/panel")
 async def verification_panel(request: Request, verification_id: int) -> Response:
-    return await _item_panel(
-        request, lambda fw: fw.verification(verification_id), _verification_panel
-    )
+    return await _item_panel(request, VERIFY, verification_id)
 
 
 @router.post("/verify/{verification_id}/entries")
@@ -686,16 +663,10 @@ def _verification_confirm(verification_id: int, current: dict[str, Any]) -> tupl
 
 @router.post("/verify/{verification_id}/finish")
 async def verification_finish(request: Request, verification_id: int) -> Response:
-    return await _finish(
-        request,
-        get=lambda fw: fw.verification(verification_id),
-        finish=lambda fw, by: fw.finish_verification(verification_id, **by),
-        confirm=lambda current: _verification_confirm(verification_id, current),
-        url=f"/verify/{verification_id}",
-        tab="verify",
-        what="Finish verification",
-        target="#verification-panel",
-        panel=_verification_panel,
-        failed=lambda err: {"errors": {"form": err or ""}},
-        done=lambda name: f"Verification #{verification_id} finished by {name}.",
-    )
+    return await _finish(request, VERIFY, verification_id)
+
+
+VERIFY: Final = _Kind(
+    "/verify", "verify", "verification", "v", _verification_panel,
+    lambda err: {"errors": {"form": err or ""}}, _verification_confirm,
+)  # fmt: skip
