@@ -92,6 +92,7 @@ T = TypeVar("T")
 OUTPUT_TICK_S = 0.02
 ENGINE_TICK_S = 1.0
 STATUS_MIN_INTERVAL_S = 0.5
+POSITION_CACHE_S = 0.2
 DEVIATION_REFIT_S = 3600.0  # samples age out: refit this often even when none arrive
 DEVIATION_MAX_SAMPLES = 5000  # newest first; a year of deployments is a few hundred
 DEVIATION_MODEL = "A + B sin c + C cos c + D sin 2c + E cos 2c"
@@ -238,6 +239,7 @@ class Runtime:
         self._start_t = clock()
         self._admin_password: str | None = None
         self._settings_overrides: dict[str, Any] = {}
+        self._pos_cache: tuple[float, dict[str, Any] | None, str] | None = None
         # the learned deviation: the samples of the last fit (newest first) and the curve
         self._deviation: tuple[list[DeviationSample], DeviationCurve] | None = None
         self._deviation_refit_at = math.inf
@@ -835,19 +837,31 @@ class Runtime:
 
     # ------------------------------------------------------------------------ reads
 
+    def _position_and_step(self) -> tuple[dict[str, Any] | None, str]:
+        """The engine's position and step, from a snapshot at most POSITION_CACHE_S old: the
+        heading (10 Hz per stream client, and every GET /heading) must not build a full
+        snapshot each time; the GPS moves it at 1-2 Hz."""
+        now = self._clock()
+        cached = self._pos_cache
+        if cached is None or now - cached[0] > POSITION_CACHE_S:
+            st = self.engine.snapshot()
+            cached = self._pos_cache = (now, st.position, st.step)
+        _, p, step = cached
+        if p is None:
+            return None, step
+        pos = {
+            "lat": p["lat"],
+            "lon": p["lon"],
+            "alt_m": p["alt_m"],
+            "sog_kn": p.get("sog_kn"),
+            "age_s": max(0.0, now - p["t"]),
+        }
+        return pos, step
+
     def _heading_dict(self, h: HeadingOutput | None) -> dict[str, Any]:
-        snap_pos = None
-        st = self.engine.snapshot()
-        if st.position is not None:
-            p = st.position
-            snap_pos = {
-                "lat": p["lat"],
-                "lon": p["lon"],
-                "alt_m": p["alt_m"],
-                "sog_kn": p.get("sog_kn"),
-                "age_s": max(0.0, self._clock() - p["t"]),
-            }
-        state = st.step
+        snap_pos, state = self._position_and_step()
+        if h is not None:
+            state = getattr(h, "step", None) or state
         if h is None:
             return {
                 "time": iso(self._clock()),

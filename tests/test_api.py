@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import re
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -362,3 +363,19 @@ def test_status_reference_azimuth_follows_the_satellite_setting(
         assert wait_until(lambda: gate() == "wrong_satellite", 10.0)
     finally:
         httpx.put(server.base + "/api/v1/settings", json={"satellite": "Koreasat 5"}, headers=admin)
+
+
+def test_a_revoked_token_is_refused_within_a_second(server: Server) -> None:
+    """Verified tokens are cached for TOKEN_CACHE_S (1 s) so the hot read does not ask the
+    store each time; a revocation (here by the CLI, another process) still takes effect."""
+    token = server.token("read", "soon-revoked")
+    h = bearer(token)
+    assert httpx.get(server.base + "/api/v1/heading", headers=h).status_code == 200
+    listed = server.cli("token", "list", "--json")
+    tid = next(t["id"] for t in json.loads(listed.stdout) if t["name"] == "soon-revoked")
+    assert server.cli("token", "revoke", str(tid)).returncode == 0
+    t0 = time.monotonic()
+    wait_until(
+        lambda: httpx.get(server.base + "/api/v1/heading", headers=h).status_code == 401, 3.0
+    )
+    assert time.monotonic() - t0 < 1.5

@@ -105,9 +105,9 @@ class SatelliteBody(_Body):
 
 
 @router.get("/heading", summary="The corrected heading now")
-def get_heading(request: Request, _: Read) -> dict[str, Any]:
-    result: dict[str, Any] = _rt(request).heading()
-    return result
+async def get_heading(request: Request, _: Read) -> JSONResponse:
+    # the hottest read (fire control polls it): answered as it is, without FastAPI's encoder
+    return JSONResponse(_rt(request).heading())
 
 
 @router.get("/status", summary="Procedure state, gates, device and output health")

@@ -9,6 +9,7 @@ may do what they ask. Shared by the API and the console routes.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -97,10 +98,39 @@ async def _csrf_submitted(request: Request) -> str | None:
     return None
 
 
+# A verified bearer token is trusted for this long without asking the store again (the hot
+# read, GET /heading, is polled by fire control): a revocation takes effect within it.
+TOKEN_CACHE_S = 1.0
+_TOKEN_CACHE_MAX = 1024
+
+
+def _cached_token(request: Request) -> Principal | None:
+    header = request.headers.get("authorization")
+    if header is None:
+        return None
+    cache: dict[str, tuple[float, Principal]] = getattr(request.app.state, "token_cache", {})
+    hit = cache.get(header)
+    if hit is not None and time.monotonic() < hit[0]:
+        return hit[1]
+    return None
+
+
+def _remember_token(request: Request, p: Principal) -> None:
+    state = request.app.state
+    cache: dict[str, tuple[float, Principal]] | None = getattr(state, "token_cache", None)
+    if cache is None or len(cache) >= _TOKEN_CACHE_MAX:
+        cache = state.token_cache = {}
+    cache[request.headers["authorization"]] = (time.monotonic() + TOKEN_CACHE_S, p)
+
+
 async def authorize(request: Request, need: str) -> Principal:
     """The caller if they may act at level ``need``; else 401 (no credentials) / 403."""
-    # in a thread: verifying a token may write its last-used time, which can wait on a lock
-    p = await run_in_threadpool(principal_of, request)
+    p = _cached_token(request)
+    if p is None:
+        # in a thread: verifying a token may write its last-used time, which can wait on a lock
+        p = await run_in_threadpool(principal_of, request)
+        if p is not None and p.via == "token":
+            _remember_token(request, p)
     if p is None:
         raise ApiError(401, "unauthorized", "sign in or send 'Authorization: Bearer <token>'")
     if not p.can(need):
