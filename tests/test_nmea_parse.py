@@ -282,6 +282,8 @@ def test_field_checks_reject_lines_whose_checksum_is_right(body: str, reason: st
         ("$GPHDT,274.07,T*03\r\n", "non_ascii"),  # the framer strips line ends, not parse
         ("$GPHDT,274.07,T\x00*03", "non_ascii"),
         ("$GPHDT,274.07°,T*03", "non_ascii"),
+        # `$` swapped for `!` leaves the checksum intact (it starts after the start character)
+        ("!GPHDT,274.07,T*03", "bad_start"),
     ],
 )
 def test_framing_and_checksum_rejections(line: str, reason: str) -> None:
@@ -292,6 +294,7 @@ def test_framing_and_checksum_rejections(line: str, reason: str) -> None:
 def test_every_documented_reason_is_produced_somewhere_in_these_tests() -> None:
     produced = {reason for _, reason in FIELD_REJECTIONS} | {
         "empty", "no_start", "checksum", "no_checksum", "bad_checksum", "non_ascii", "internal",
+        "bad_start",
     }  # fmt: skip
     assert set(REASONS) == produced
 

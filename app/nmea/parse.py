@@ -54,6 +54,7 @@ from app.nmea.sentences import (
 )
 
 REASONS: dict[str, str] = {
+    "bad_start": "a sentence we decode that begins with '!' (the start of encapsulated sentences)",
     "empty": "empty line",
     "no_start": "does not begin with $ or !",
     "non_ascii": "holds a character outside printable ASCII",
@@ -693,6 +694,8 @@ def parse(line: str, *, allow_no_checksum: bool = False) -> ParseResult:
         decoder = addr[2]
         if decoder is None:
             return Unknown(addr[0], addr[1])
+        if c == "!":  # `!` starts encapsulated sentences (AIS VDM...), none of the types we decode
+            return Rejected("bad_start", f"{addr[1]} begins with '!', not '$'", line)
         return decoder(addr[0], fields)
     except _Bad as e:
         return Rejected(e.reason, e.detail, line)
