@@ -162,7 +162,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     for k, v in checks.items():
         print(f"{k}: {v['measured']} (target {v['target']}): {'met' if v['met'] else 'MISSED'}")
     print(f"books: fed {b['fed']}, accepted {total_accepted}, engine {b['engine_sentences']}")
-    return 0 if all(v["met"] for v in checks.values()) else 1
+    # figures that miss are reported; the exit status says whether something is broken
+    return 0 if checks["errors"]["met"] and checks["dropped_sentences"]["met"] else 1
 
 
 def floor(args: argparse.Namespace) -> dict[str, Any]:

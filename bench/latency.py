@@ -366,7 +366,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     for key, v in verdicts.items():
         print(f"{key}: p99 {cells[key]['p99_ms']} ms, target <= {TARGET_P99_MS} ms: "
               f"{'met' if v['met'] else 'MISSED'}")  # fmt: skip
-    return 0
+    # figures that miss are reported; the exit status says whether something is broken
+    broken = [k for k, c in cells.items() if "matched" in c and c["matched"] < 0.95 * c["sent"]]
+    if broken:
+        print(f"BROKEN: fewer than 95 % of the headings came out in {', '.join(broken)}")
+    return 1 if broken else 0
 
 
 def _fmt(c: dict[str, Any]) -> str:
