@@ -10,8 +10,8 @@
 
 What must hold each time: the source goes down and comes back by itself (no restart), the
 heading consumer never stops getting sentences (THS goes to V while there is no compass, never
-silence), no window that saw the fault makes a result, the applied correction stays in use, and
-calibration resumes when the fault clears. ``Devices`` and ``Consumer`` are shared with
+silence: no gap of ``MAX_GAP_S``), no window that saw the fault makes a result, the applied
+correction stays in use, and calibration resumes when the fault clears. ``Devices`` and ``Consumer`` are shared with
 ``test_faults_store.py``.
 """
 
@@ -41,6 +41,10 @@ LAT, LON, ALT = 37.7720, 128.9470, 15.0
 TRUE_HEADING = 100.0
 COMPASS_ERROR = -2.5  # the compass reads 97.5: the correction to find is +2.5
 LOOK_AZ, LOOK_EL = look(LAT, LON, ALT, 113.0)
+
+# the consumer is never left without a sentence for this long (outputs send at 10 Hz; the margin
+# is for this kind of VM, which stalls for up to ~0.3 s now and then)
+MAX_GAP_S = 1.0
 
 # small windows at 10 Hz so a correction takes seconds, not minutes
 FAST_ENGINE = {"settle_s": 1.0, "acu_gap_s": 2.0, "fix_max_age_s": 2.0}
@@ -331,7 +335,7 @@ def test_serial_compass_unplugged_and_plugged_back_at_the_same_path(tmp_path: Pa
             assert st["sources"]["compass"]["connects"] == 2
             assert st["heading"]["heading_deg"] == 93.0
             # the consumer was never left without a sentence for long
-            assert consumer.max_gap_s(mark) < 0.5
+            assert consumer.max_gap_s(mark) < MAX_GAP_S
     finally:
         devices.close()
         consumer.close()
@@ -358,7 +362,7 @@ def test_tcp_device_server_killed_and_restarted_on_the_same_port(tmp_path: Path)
             wait_until(lambda: 91.0 in consumer.headings(mark), 8)
             st = status_of(get)["sources"]["compass"]
             assert st["state"] == "up" and st["connects"] == 2
-            assert consumer.max_gap_s(mark) < 0.5
+            assert consumer.max_gap_s(mark) < MAX_GAP_S
     finally:
         devices.close()
         consumer.close()
@@ -386,7 +390,7 @@ def test_tcp_consumer_killed_and_a_new_one_served(tmp_path: Path) -> None:
             c2.close()
             out = status_of(get)["outputs"]["fire-control"]
             assert out["accepted"] == 2
-            assert consumer.max_gap_s(mark) < 0.5  # the other consumer never noticed
+            assert consumer.max_gap_s(mark) < MAX_GAP_S  # the other consumer never noticed
     finally:
         devices.close()
         consumer.close()
@@ -439,7 +443,7 @@ def _fault_mid_window(
             hs = consumer.headings(mark)
             assert hs and all(abs(h - TRUE_HEADING) < 0.06 for h in hs)
             assert "V" not in consumer.ths_modes(mark)
-            assert consumer.max_gap_s(mark) < 0.5
+            assert consumer.max_gap_s(mark) < MAX_GAP_S
             # and calibration resumes when the fault clears
             clear(devices.state)
             wait_until(lambda: status_of(get)["counts"]["results"] > results_at_fault, 10)

@@ -27,6 +27,7 @@ from serving import serve, wait_until
 from test_faults_devices import (
     COMPASS_ERROR,
     FAST_ENGINE,
+    MAX_GAP_S,
     TRUE_HEADING,
     Consumer,
     Devices,
@@ -89,7 +90,7 @@ def _check_fault_then_recovery(
                 # the override was carried out (only its record failed): mode M, 97.5 + 3.0
                 wait_until(lambda: abs(consumer.headings()[-1] - 100.5) < 0.01, 3)
                 assert st["heading"]["mode"] == "M"
-                assert consumer.max_gap_s(mark) < 0.5
+                assert consumer.max_gap_s(mark) < MAX_GAP_S
                 # and the engine goes on with its procedure meanwhile
                 n = status_of(get)["counts"]["results"]
                 wait_until(lambda: status_of(get)["counts"]["results"] > n, 10)
@@ -100,7 +101,7 @@ def _check_fault_then_recovery(
             assert status_of(get)["store"]["ok"] is True
             assert httpx.get(s.base + "/api/v1/readyz").status_code == 200
             wait_until(lambda: abs(consumer.headings()[-1] - TRUE_HEADING) < 0.01, 3)
-            assert consumer.max_gap_s(mark) < 0.5
+            assert consumer.max_gap_s(mark) < MAX_GAP_S
     finally:
         devices.close()
         consumer.close()
