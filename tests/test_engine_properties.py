@@ -86,16 +86,22 @@ def test_no_correction_ever_comes_from_a_window_holding_an_unlocked_sample(
 def test_window_mean_and_spread_match_the_circular_definitions(
     centre: float, deviations: list[float]
 ) -> None:
-    """The windows' O(1) statistics against geodesy's circular mean and spread, across 0/360."""
-    from app.engine.core import _Arc
+    """The per-sample O(1) statistics (within the ±2° the gates let through) and the exact
+    once-per-window statistics against geodesy's circular mean and spread, across 0/360."""
+    from app.engine.core import _Arc, _circ_mean_spread
     from app.geodesy import circular_mean, circular_spread
 
     angles = [(centre + d) % 360.0 for d in deviations]
-    arc = _Arc()
-    arc.rebuild(angles)
     expected = circular_mean(angles)
+    mean, spread = _circ_mean_spread(angles)
+    assert abs(wrap180(mean - expected)) < 1e-9
+    assert abs(spread - circular_spread(angles, expected)) < 1e-9
+    gated = [(centre + d / 2.0) % 360.0 for d in deviations]  # within ±2°
+    arc = _Arc()
+    arc.rebuild(gated)
+    expected = circular_mean(gated)
     assert abs(wrap180(arc.mean() - expected)) < 1e-3
-    assert abs(arc.spread() - circular_spread(angles, expected)) < 1e-3
+    assert abs(arc.spread() - circular_spread(gated, expected)) < 1e-3
 
 
 @settings(max_examples=10, deadline=None, derandomize=True)

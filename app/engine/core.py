@@ -491,7 +491,7 @@ def _circ_mean_spread(values: list[float]) -> tuple[float, float]:
         c += math.cos(r)
     if math.hypot(s, c) < 1e-9 * len(values):
         return 0.0, 180.0
-    m = math.degrees(math.atan2(s, c)) % 360.0
+    m = _wrap360(math.degrees(math.atan2(s, c)))
     spread = 0.0
     for v in values:
         d = abs((v - m + 180.0) % 360.0 - 180.0)
@@ -500,25 +500,21 @@ def _circ_mean_spread(values: list[float]) -> tuple[float, float]:
     return m, spread
 
 
-_RAD: Final = math.pi / 180.0
-
-
 class _Arc:
     """Angles that lie in a small arc, with O(1) running statistics.
 
     Each angle is kept as its deviation from the first one, unwrapped (359.9° and 0.1° are 0.2°
-    apart). The mean is the circular mean (atan2 of the summed sines and cosines of the
-    deviations, kept as running sums: exact, and free of the 0/360 wrap). The spread (largest
-    deviation from that mean) comes from the running lowest and highest deviation.
+    apart). Mean and spread (largest deviation from the mean) come from running sums and the
+    running lowest and highest deviation: O(1) per sample, for the per-sample gates. The
+    result of a window uses the exact circular mean and spread of its samples instead.
     """
 
-    __slots__ = ("anchor", "cc", "hi", "lo", "n", "sd", "sd2", "ss")
+    __slots__ = ("anchor", "hi", "lo", "n", "sd", "sd2")
 
     def __init__(self) -> None:
         self.anchor = 0.0
         self.n = 0
         self.sd = self.sd2 = self.lo = self.hi = 0.0
-        self.ss = self.cc = 0.0  # sums of sin and cos of the deviations: the exact mean
 
     def clear(self) -> None:
         self.n = 0
@@ -528,7 +524,6 @@ class _Arc:
             self.anchor = a
             self.n = 1
             self.sd = self.sd2 = self.lo = self.hi = 0.0
-            self.ss, self.cc = 0.0, 1.0
             return
         d = a - self.anchor
         if d > 180.0:
@@ -538,9 +533,6 @@ class _Arc:
         self.n += 1
         self.sd += d
         self.sd2 += d * d
-        r = d * _RAD
-        self.ss += math.sin(r)
-        self.cc += math.cos(r)
         if d < self.lo:
             self.lo = d
         elif d > self.hi:
@@ -551,16 +543,14 @@ class _Arc:
         for a in angles:
             self.add(a)
 
-    def _mean_dev(self) -> float:
-        """The circular mean as a deviation from the anchor (exact, not the arithmetic mean of
-        the deviations, which differs by ~1e-3° at a few degrees of spread)."""
-        return math.atan2(self.ss, self.cc) / _RAD
-
     def mean(self) -> float:
-        return _wrap360(self.anchor + self._mean_dev())
+        """The first angle plus the mean deviation: within 1e-4° of the circular mean while the
+        deviations stay within the gates (±2°); the results themselves use the exact
+        circular mean (:func:`_circ_mean_spread`), computed once per window."""
+        return _wrap360(self.anchor + self.sd / self.n)
 
     def spread(self) -> float:
-        m = self._mean_dev()
+        m = self.sd / self.n
         return max(self.hi - m, m - self.lo)
 
     def rms(self) -> float:
@@ -1485,14 +1475,13 @@ class Engine:
         if n < 8:
             return False
         mid = (cq[0][0] + cq[-1][0]) / 2.0
-        first, second = _Arc(), _Arc()
-        for tt, h in cq:
-            (first if tt < mid else second).add(h)
-        if first.n < 4 or second.n < 4:
+        first = [h for tt, h in cq if tt < mid]
+        second = [h for tt, h in cq if tt >= mid]
+        if len(first) < 4 or len(second) < 4:
             return False
-        diff = abs(_wrap180(first.mean() - second.mean()))
+        diff = abs(_wrap180(_circ_mean_spread(first)[0] - _circ_mean_spread(second)[0]))
         rms = self._carc.rms()
-        se = rms * math.sqrt(1.0 / first.n + 1.0 / second.n)
+        se = rms * math.sqrt(1.0 / len(first) + 1.0 / len(second))
         return diff > max(self.config.compass_step_deg, 4.0 * se)
 
     def _compass_spread_ok(self, t: float, events: list[Event]) -> bool:
@@ -1510,7 +1499,10 @@ class Engine:
         if spread > cfg.window_tolerance_deg:
             self._count("pointing_spread")
             return  # slides on with the next sample
-        pointing = parc.mean()
+        pointing, spread = _circ_mean_spread([w[1] for w in win])  # exact, once per window
+        if spread > cfg.window_tolerance_deg:
+            self._count("pointing_spread")
+            return
         t0, t1 = win[0][0], win[-1][0]
         carc = self._carc  # the compass samples since t0 (the span is trimmed to it)
         if carc.n == 0:
@@ -1518,7 +1510,7 @@ class Engine:
             self._restart_window()
             self._gate = "no_compass"
             return
-        compass, cspread = carc.mean(), carc.spread()
+        compass, cspread = _circ_mean_spread([h for _, h in self._cq])
         if cspread > cfg.max_compass_spread_deg:
             self._motion(t, "moving_compass", events)
             return
