@@ -799,9 +799,12 @@ class Runtime:
         st = self.engine.snapshot()
         if (st.heading_deg, st.mode, st.correction_id) == (h.heading_deg, h.mode, h.correction_id):
             return
+        # a new heading now (not a second one at the last compass sample's time: listeners
+        # such as the bearing service's history keep one heading per time)
+        now = max(self._clock(), h.t + 1e-3)
         self._handle_one(
             HeadingOutput(
-                h.t, st.heading_raw_deg, st.heading_deg, st.correction_deg, st.mode,
+                now, st.heading_raw_deg, st.heading_deg, st.correction_deg, st.mode,
                 st.uncertainty_deg, st.correction_id,
             )
         )  # fmt: skip
