@@ -437,6 +437,7 @@ class Runtime:
             talker=oc.talker,
             rate_hz=oc.rate_hz,
             passthrough=oc.pass_through,
+            decimals=oc.decimals,
         )
 
     def _writer_to(self, src: Source) -> Callable[[bytes], None]:

@@ -228,3 +228,17 @@ def test_serial_consumer_on_a_pty_gets_valid_sentences() -> None:
         os.close(slave)
 
     asyncio.run(scenario())
+
+
+def test_one_decimal_for_consumers_that_want_it() -> None:
+    async def scenario() -> None:
+        rx = udp_listener()
+        out = Output("old-radar", UdpTransport("127.0.0.1", rx.getsockname()[1]), decimals=1)
+        await out.transport.start()
+        out.offer_heading(201.34, "A")
+        hdt, ths = parse_all(rx.recv(2048))
+        assert hdt.data[0] == "201.3" and ths.data == ["201.3", "A"]
+        await out.transport.stop()
+        rx.close()
+
+    asyncio.run(scenario())

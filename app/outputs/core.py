@@ -38,6 +38,7 @@ class Output:
         passthrough: Iterable[str] = (),
         clock: Callable[[], float] = time.monotonic,
         max_age_s: float = 2.0,
+        decimals: int = 2,
     ) -> None:
         sent = {s.upper() for s in sentences}
         bad = sent - HEADING_SENTENCES
@@ -73,6 +74,9 @@ class Output:
         self._tokens_t: float | None = None
         self._fresh_t = -1e18  # when the latest heading was offered
         self.max_age_s = max_age_s
+        if decimals not in (1, 2):
+            raise ValueError(f"outputs.{name}.decimals: {decimals!r} not 1 or 2")
+        self.decimals = decimals
         self.health = OutputHealth()
 
     # ---------------------------------------------------------------------------- heading
@@ -125,11 +129,14 @@ class Output:
             if s == "HDT":
                 if valid:
                     assert heading is not None
-                    lines.append(build.hdt(heading, talker=self.talker))
+                    lines.append(build.hdt(heading, talker=self.talker, decimals=self.decimals))
             else:
                 lines.append(
                     build.ths(
-                        heading if valid else None, mode if valid else "V", talker=self.talker
+                        heading if valid else None,
+                        mode if valid else "V",
+                        talker=self.talker,
+                        decimals=self.decimals,
                     )
                 )
         self._pending = False
