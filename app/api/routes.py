@@ -111,7 +111,7 @@ async def get_heading(request: Request, _: Read) -> JSONResponse:
 
 
 @router.get("/status", summary="Procedure state, gates, device and output health")
-def get_status(request: Request, _: Read) -> dict[str, Any]:
+async def get_status(request: Request, _: Read) -> dict[str, Any]:
     result: dict[str, Any] = _rt(request).status()
     return result
 
@@ -216,7 +216,7 @@ async def ack_alarm(
 
 
 @router.get("/settings", summary="Satellite, method, approval mode, thresholds")
-def get_settings(request: Request, _: Admin) -> dict[str, Any]:
+async def get_settings(request: Request, _: Admin) -> dict[str, Any]:
     result: dict[str, Any] = _rt(request).settings()
     return result
 
@@ -241,7 +241,7 @@ def _simulator(request: Request) -> Any:
 
 
 @router.get("/sim", summary="Simulator truth (simulate mode only)")
-def sim_status(request: Request, _: Read) -> dict[str, Any]:
+async def sim_status(request: Request, _: Read) -> dict[str, Any]:
     result: dict[str, Any] = _simulator(request).status()
     return result
 
@@ -357,13 +357,13 @@ def healthz() -> dict[str, str]:
 
 
 @router.get("/readyz", summary="Readiness: the engine runs and the store answers")
-def readyz(request: Request) -> JSONResponse:
+async def readyz(request: Request) -> JSONResponse:
     ready, detail = _rt(request).ready()
     return JSONResponse({"ready": ready, **detail}, status_code=200 if ready else 503)
 
 
 @router.get("/metrics", summary="Prometheus text exposition", response_class=PlainTextResponse)
-def metrics(request: Request) -> PlainTextResponse:
+async def metrics(request: Request) -> PlainTextResponse:
     return PlainTextResponse(
         _rt(request).metrics_text(), media_type="text/plain; version=0.0.4; charset=utf-8"
     )
