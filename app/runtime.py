@@ -213,7 +213,6 @@ class Runtime:
         # Every time the engine and the ages use is steady: the wall clock read once at start,
         # advanced by the monotonic clock. A wall-clock step (NTP, an operator setting the
         # time) cannot freeze a heading as "fresh" or make an age negative.
-        self._wall_clock = clock
         wall0, mono0 = clock(), time.monotonic()
         self._clock: Callable[[], float] = lambda: wall0 + (time.monotonic() - mono0)
         self._sim_speed = sim_speed
@@ -236,7 +235,6 @@ class Runtime:
         self._heading: HeadingOutput | None = None
         self._latency_ns: deque[int] = deque(maxlen=4096)
         self._monitor_hubs: dict[str, Hub] = {}
-        self._start_t = clock()
         self._admin_password: str | None = None
         self._settings_overrides: dict[str, Any] = {}
         self._pos_cache: tuple[float, dict[str, Any] | None, str] | None = None
@@ -1302,13 +1300,3 @@ class Runtime:
 
 def _esc(v: str) -> str:
     return v.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n")
-
-
-async def wait_for(predicate: Callable[[], bool], timeout_s: float, step_s: float = 0.02) -> bool:
-    """Poll ``predicate`` until true or ``timeout_s`` passes (for tests and startup checks)."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        await asyncio.sleep(step_s)
-    return predicate()
