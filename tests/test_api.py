@@ -8,6 +8,7 @@ import json
 import re
 import time
 from collections.abc import Iterator
+from datetime import UTC, datetime
 from pathlib import Path
 
 import httpx
@@ -258,9 +259,17 @@ def test_override_sets_manual_mode_and_clear_returns(
 
 def test_corrections_paging_and_filters(server: Server, tokens: dict[str, str]) -> None:
     read = bearer(tokens["read"])
-    all_ = httpx.get(server.base + "/api/v1/corrections?limit=1000", headers=read).json()
+    # the live simulator keeps proposing: compare both queries over the same closed time range
+    until = datetime.now(UTC).isoformat().replace("+00:00", "Z")
+    all_ = httpx.get(
+        server.base + "/api/v1/corrections", params={"limit": 1000, "until": until}, headers=read
+    ).json()
     assert all_["total"] >= 1 and len(all_["items"]) == all_["total"]
-    page = httpx.get(server.base + "/api/v1/corrections?limit=1&offset=0", headers=read).json()
+    page = httpx.get(
+        server.base + "/api/v1/corrections",
+        params={"limit": 1, "offset": 0, "until": until},
+        headers=read,
+    ).json()
     assert len(page["items"]) == 1 and page["total"] == all_["total"]
     applied = httpx.get(server.base + "/api/v1/corrections?status=applied", headers=read).json()
     assert all(i["status"] == "applied" for i in applied["items"])
