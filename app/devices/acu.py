@@ -103,13 +103,20 @@ class PollSource(Source):
         pump = asyncio.ensure_future(link.pump(self._on_bytes, self.no_data_timeout_s))
         poll = asyncio.ensure_future(self._poll(link))
         try:
-            done, _ = await asyncio.wait({pump, poll}, return_when=asyncio.FIRST_COMPLETED)
+            await asyncio.wait({pump, poll}, return_when=asyncio.FIRST_COMPLETED)
+            if not pump.done():
+                # a poll that failed to write on a link that just ended (no data, closed by the
+                # peer) is the echo of the end, not its cause: let the link say why it ended
+                await asyncio.wait({pump}, timeout=0.1)
         finally:
             for t in (pump, poll):
-                t.cancel()
+                if not t.done():
+                    t.cancel()
             await asyncio.gather(pump, poll, return_exceptions=True)
-        for t in done:
-            t.result()  # re-raise what ended the session
+        # re-raise what ended the session, the link's own reason first
+        for t in (pump, poll):
+            if t.done() and not t.cancelled() and t.exception() is not None:
+                t.result()
 
     async def _poll(self, link: Link) -> None:
         loop = asyncio.get_running_loop()
