@@ -85,6 +85,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import math
+from bisect import bisect_left
 from collections import deque
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, fields, replace
@@ -484,20 +485,43 @@ class EngineState:
 
 def _circ_mean_spread(values: list[float]) -> tuple[float, float]:
     """(circular mean in [0, 360), largest deviation from it); values must not cancel out."""
-    s = c = 0.0
-    for v in values:
-        r = math.radians(v)
-        s += math.sin(r)
-        c += math.cos(r)
+    rs = list(map(math.radians, values))
+    return _mean_spread_of(values, sum(map(math.sin, rs)), sum(map(math.cos, rs)))
+
+
+def _mean_spread_of(values: list[float], s: float, c: float) -> tuple[float, float]:
+    """(circular mean, largest deviation from it) of ``values`` given their sums of sines and
+    cosines."""
     if math.hypot(s, c) < 1e-9 * len(values):
         return 0.0, 180.0
     m = _wrap360(math.degrees(math.atan2(s, c)))
-    spread = 0.0
-    for v in values:
-        d = abs((v - m + 180.0) % 360.0 - 180.0)
-        if d > spread:
-            spread = d
+    spread = max(abs((v - m + 180.0) % 360.0 - 180.0) for v in values)
     return m, spread
+
+
+def _circ_halves(
+    times: list[float], values: list[float]
+) -> tuple[float, float, tuple[float, int, int] | None]:
+    """Circular mean and spread of ``values`` (at ascending ``times``), and, when each half of
+    the time span holds at least 4 samples, (|difference of the two halves' circular means|,
+    samples in the first half, in the second). One pass of sines and cosines serves both."""
+    rs = list(map(math.radians, values))
+    sins = list(map(math.sin, rs))
+    coss = list(map(math.cos, rs))
+    s, c = sum(sins), sum(coss)
+    mean, spread = _mean_spread_of(values, s, c)
+    n = len(values)
+    if n < 8:
+        return mean, spread, None
+    k = bisect_left(times, (times[0] + times[-1]) / 2.0)  # first sample of the second half
+    if k < 4 or n - k < 4:
+        return mean, spread, None
+    s1, c1 = sum(sins[:k]), sum(coss[:k])
+    s2, c2 = s - s1, c - c1
+    if math.hypot(s1, c1) < 1e-9 * k or math.hypot(s2, c2) < 1e-9 * (n - k):
+        return mean, spread, (180.0, k, n - k)
+    diff = abs(_wrap180(math.degrees(math.atan2(s1, c1) - math.atan2(s2, c2))))
+    return mean, spread, (diff, k, n - k)
 
 
 class _Arc:
@@ -1466,22 +1490,14 @@ class Engine:
         self._carc.n = 0
         self._fixq.clear()
 
-    def _compass_stepped(self) -> bool:
+    def _compass_stepped(self, halves: tuple[float, int, int] | None) -> bool:
         """True when the compass means of the window's first and second halves (in time)
         differ by more than chance allows: max(compass_step_deg, 4 standard errors of the
-        difference, from the samples' own scatter). Once per window, O(samples)."""
-        cq = self._cq
-        n = len(cq)
-        if n < 8:
+        difference, from the samples' own scatter). ``halves`` is from :func:`_circ_halves`."""
+        if halves is None:
             return False
-        mid = (cq[0][0] + cq[-1][0]) / 2.0
-        first = [h for tt, h in cq if tt < mid]
-        second = [h for tt, h in cq if tt >= mid]
-        if len(first) < 4 or len(second) < 4:
-            return False
-        diff = abs(_wrap180(_circ_mean_spread(first)[0] - _circ_mean_spread(second)[0]))
-        rms = self._carc.rms()
-        se = rms * math.sqrt(1.0 / len(first) + 1.0 / len(second))
+        diff, n1, n2 = halves
+        se = self._carc.rms() * math.sqrt(1.0 / n1 + 1.0 / n2)
         return diff > max(self.config.compass_step_deg, 4.0 * se)
 
     def _compass_spread_ok(self, t: float, events: list[Event]) -> bool:
@@ -1510,11 +1526,12 @@ class Engine:
             self._restart_window()
             self._gate = "no_compass"
             return
-        compass, cspread = _circ_mean_spread([h for _, h in self._cq])
+        cq = self._cq
+        compass, cspread, halves = _circ_halves([tt for tt, _ in cq], [h for _, h in cq])
         if cspread > cfg.max_compass_spread_deg:
             self._motion(t, "moving_compass", events)
             return
-        if self._compass_stepped():
+        if self._compass_stepped(halves):
             # the compass shifted inside the window (the radar powering up): a result from
             # it would mix two compass errors; start a clean window after the step
             self._count("compass_step")
