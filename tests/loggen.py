@@ -119,6 +119,9 @@ class Deployment:
     lock_drops: list[tuple[float, float]] = field(default_factory=list)  # (from, to) after stop
     compass_steps: list[tuple[float, float]] = field(default_factory=list)  # (at, delta deg)
     gps_silent: list[tuple[float, float]] = field(default_factory=list)
+    # ACU samples at these seconds after the stop (within half a sample) carry a pointing spike
+    # of +spike_deg (the scenario's), whatever spike_prob says
+    pointing_spikes: list[float] = field(default_factory=list)
 
 
 @dataclass
@@ -375,6 +378,8 @@ def generate(sc: Scenario) -> Log:
             rel = _w360(az - h + rng.gauss(0.0, sc.pointing_noise_deg))
             if sc.spike_prob and rng.random() < sc.spike_prob:
                 rel = _w360(rel + rng.choice((-1.0, 1.0)) * sc.spike_deg)
+            if any(abs(since - at) < 0.5 / sc.acu_hz for at in d.pointing_spikes):
+                rel = _w360(rel + sc.spike_deg)
         else:
             rel = _w360(rng.uniform(0.0, 360.0))
         rel = rnd(rel, 1) % 360.0

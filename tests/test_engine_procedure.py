@@ -431,3 +431,55 @@ def test_a_window_straddling_a_compass_step_gives_no_result(step_deg: float, see
     for a in after:
         assert abs(a.value_deg - tr.correction_at(a.t)) <= 0.1, (a.t - t_step, a.value_deg)
     assert run.engine.snapshot().gate_counts.get("compass_step", 0) >= 1
+
+
+def _lock_to_first_applied(log: Log, run: Run, lock_at: float = 20.0) -> float:
+    tr = log.truth[0]
+    return run.applied[0].t - (tr.t_stop + lock_at)
+
+
+def test_an_isolated_pointing_spike_costs_one_sample_not_a_window() -> None:
+    """One ACU sample 1.5° off in the middle of the first window: the published procedure
+    slides the window until the spike has left it (up to a window's time lost); the engine
+    drops the isolated sample instead, so the first correction still comes within three
+    windows + 2 s of lock, and is as accurate."""
+    deps = [Deployment(*_site(0), heading_deg=70.0, duration_s=120.0, pointing_spikes=[25.0])]
+    log = generate(Scenario(deps, spike_deg=1.5, deviation=_dev(2.0), seed=71))
+    run = run_engine(log)
+    published = run_engine(log, config=EngineConfig(max_pointing_spikes=0))
+    _assert_each_deployment_corrected(log, run)
+    _assert_each_deployment_corrected(log, published)
+    assert run.engine.snapshot().gate_counts.get("pointing_spike", 0) == 1
+    assert _lock_to_first_applied(log, run) <= 32.0
+    assert published.engine.snapshot().gate_counts.get("pointing_spike", 0) == 0
+    assert _lock_to_first_applied(log, published) >= _lock_to_first_applied(log, run) + 4.0
+    for ev in run.applied:  # the spike is in no window: every window's spread is the noise's
+        for r in ev.inputs.results:  # type: ignore[union-attr]
+            assert r.pointing_spread_deg < 0.2
+
+
+def test_a_second_spike_in_the_same_window_slides_it_as_published() -> None:
+    deps = [Deployment(*_site(0), heading_deg=70.0, duration_s=120.0, pointing_spikes=[23.0, 27.0])]
+    log = generate(Scenario(deps, spike_deg=1.5, deviation=_dev(2.0), seed=72))
+    run = run_engine(log)
+    _assert_each_deployment_corrected(log, run)
+    counts = run.engine.snapshot().gate_counts
+    assert counts.get("pointing_spike", 0) == 1 and counts.get("pointing_spread", 0) >= 1
+
+
+def test_results_either_side_of_a_compass_step_between_windows_are_not_averaged() -> None:
+    """The compass shifts by 0.4° in the second between two windows: no window straddles the
+    step, and the three results (two before, one after) still agree within the published
+    ±0.3°, so the published procedure would apply their mean, 0.27° off the compass's new
+    error. The engine sees the result step and drops the results from before it."""
+    deps = [Deployment(*_site(3), heading_deg=200.0, duration_s=150.0, compass_steps=[(39.6, 0.4)])]
+    log = generate(Scenario(deps, deviation=_dev(-1.0), seed=73))
+    tr = log.truth[0]
+    run = run_engine(log)
+    assert run.applied
+    for a in run.applied:
+        assert abs(wrap180(a.value_deg - tr.correction_at(a.t))) <= 0.1, a.t - tr.t_stop
+    assert run.engine.snapshot().gate_counts.get("result_step", 0) >= 1
+    published = run_engine(log, config=EngineConfig(result_step_deg=90.0))
+    first = published.applied[0]
+    assert abs(wrap180(first.value_deg - tr.correction_at(first.t))) > 0.2

@@ -24,6 +24,12 @@ applied / confirmed / rejected, an alarm). No I/O, no clock: time is whatever th
                        (±0.3°) of their mean: the correction is that mean (else the oldest
                        result drops out). Results are then cleared: each correction comes from
                        its own results.
+   Beyond it (each can be set back to the published behaviour, docs/engine.md): a full window
+   whose spread fails only by one isolated sample drops it and refills instead of sliding
+   (``max_pointing_spikes``); a window straddling a compass step gives no result
+   (``compass_step_deg``, split-half test); a result that differs from the ones held by more
+   than their standard errors allow drops them (``result_step_deg``): no correction averages
+   across a change of the compass error.
 
 3. Safety gates. Each is a named key (:data:`GATES`), counted, and shown as the blocking gate.
    Sample gates (checked in this order on each ACU status): moving_* / settling,
@@ -154,6 +160,7 @@ from app.satellites import DEFAULT_SATELLITE, Satellite, is_other_satellite
 _INT_FIELDS: Final[dict[str, tuple[int, int]]] = {
     "window_samples": (2, 2**31),
     "results_required": (1, 2**31),
+    "max_pointing_spikes": (0, 2**31),
     "deviation_min_samples": (5, 2**31),
     "deviation_min_quadrants": (1, 4),
 }
@@ -184,6 +191,13 @@ class EngineConfig:
     # a window whose compass means of the first and second half differ by more than this (or
     # than 4 standard errors, if larger) straddles a compass step: discarded, not a result
     compass_step_deg: float = 0.15
+    # a full window whose spread fails only because of this many isolated samples (each beyond
+    # the tolerance from the mean of the others, which are within it) drops them and waits for
+    # the next samples instead of sliding on; 0: the published behaviour (the window slides)
+    max_pointing_spikes: int = 1
+    # a result that differs from one held before it by more than this (or 4 standard errors of
+    # the difference, if larger) shows the error changed between them: the older ones drop out
+    result_step_deg: float = 0.15
     max_correction_age_s: float = 3600.0
     compass_timeout_s: float = 2.0
     acu_gap_s: float = 5.0
@@ -303,6 +317,10 @@ GATES: Final[dict[str, str]] = {
     "reference_failed": "the reference azimuth could not be computed at this position",
     "pointing_spread": "the pointing samples spread beyond ±{window_tolerance_deg:g}°: the "
     "window slides on",
+    "pointing_spike": "an isolated pointing sample lay beyond ±{window_tolerance_deg:g}° of "
+    "the others' mean: dropped from the window, which waits for the next sample",
+    "result_step": "a result differed from an earlier one by more than {result_step_deg:g}° "
+    "(or 4 standard errors): the error changed between them, the earlier results are dropped",
     "result_spread": "the results spread beyond ±{result_tolerance_deg:g}°: the oldest result "
     "is dropped",
     "correction_too_large": "the correction exceeds ±{max_correction_deg:g}°: only proposed",
@@ -672,6 +690,7 @@ class Engine:
             tuple[float, float, float | None, tuple[float, float, float, float] | None]
         ] = deque()
         self._parc = _Arc()  # statistics of the pointing samples in _win
+        self._win_spikes = 0  # isolated pointing spikes dropped from the open window
         self._elev_cache: tuple[float, float, float, float] | None = None
         self._identity_cache: dict[tuple[str | None, float | None], str | None] = {}
 
@@ -1485,6 +1504,7 @@ class Engine:
 
     def _restart_window(self) -> None:
         self._win.clear()
+        self._win_spikes = 0
         self._parc.n = 0
         self._cq.clear()
         self._carc.n = 0
@@ -1507,18 +1527,58 @@ class Engine:
             return False
         return True
 
+    def _drop_spike(self) -> bool:
+        """Drop the full window's one sample farthest from the mean of the others when those
+        others are within the tolerance of their own mean and it is beyond it (an isolated
+        pointing spike), at most ``max_pointing_spikes`` per window and always fewer than half
+        of its samples. True if one was dropped."""
+        cfg = self.config
+        win = self._win
+        if self._win_spikes >= min(cfg.max_pointing_spikes, (cfg.window_samples - 1) // 2):
+            return False
+        values = [w[1] for w in win]
+        m, _ = _circ_mean_spread(values)
+        i = max(range(len(values)), key=lambda k: abs(_wrap180(values[k] - m)))
+        others = values[:i] + values[i + 1 :]
+        m_others, spread_others = _circ_mean_spread(others)
+        if spread_others > cfg.window_tolerance_deg:
+            return False
+        if abs(_wrap180(values[i] - m_others)) <= cfg.window_tolerance_deg:
+            return False  # not isolated: the spread is the samples', not one spike's
+        del win[i]
+        self._win_spikes += 1
+        self._parc.rebuild(others)
+        if i == 0:
+            self._trim_span(win[0][0])
+        return True
+
+    def _drop_results_before_a_step(self, new: Result) -> None:
+        """Drop the held results up to the newest one that differs from ``new`` by more than
+        max(result_step_deg, 4 standard errors of the difference): the compass (or pointing)
+        error changed between them, and a mean across the change would be neither."""
+        results = self._results
+        floor = self.config.result_step_deg
+        for i in range(len(results) - 1, -1, -1):
+            r = results[i]
+            limit = max(floor, 4.0 * math.hypot(r.standard_error_deg, new.standard_error_deg))
+            if abs(_wrap180(new.value_deg - r.value_deg)) > limit:
+                self._count("result_step")
+                del results[: i + 1]
+                return
+
     def _window_full(self, t: float, events: list[Event]) -> None:
         cfg = self.config
         win = self._win
         parc = self._parc
         spread = parc.spread()
+        if spread <= cfg.window_tolerance_deg:
+            pointing, spread = _circ_mean_spread([w[1] for w in win])  # exact, once per window
         if spread > cfg.window_tolerance_deg:
-            self._count("pointing_spread")
-            return  # slides on with the next sample
-        pointing, spread = _circ_mean_spread([w[1] for w in win])  # exact, once per window
-        if spread > cfg.window_tolerance_deg:
-            self._count("pointing_spread")
-            return
+            if self._drop_spike():
+                self._count("pointing_spike")
+            else:
+                self._count("pointing_spread")
+            return  # slides on (or refills) with the next sample
         t0, t1 = win[0][0], win[-1][0]
         carc = self._carc  # the compass samples since t0 (the span is trimmed to it)
         if carc.n == 0:
@@ -1559,6 +1619,7 @@ class Engine:
         roll_m = sum(lv[2] for lv in levels) / nl if nl else None
         shift_m = sum(lv[3] for lv in levels) / nl if nl else None
         self._compass_noise_deg = carc.rms()
+        se = math.sqrt(self._compass_noise_deg**2 / carc.n + parc.rms() ** 2 / len(win))
         value = _wrap180(ref.azimuth_deg - pointing - compass)
         if not -_INF < value < _INF:  # cannot happen with finite inputs; never apply garbage
             self._count("reference_failed")
@@ -1583,6 +1644,7 @@ class Engine:
             pitch_deg=pitch_m,
             roll_deg=roll_m,
             attitude_shift_deg=shift_m,
+            standard_error_deg=se,
         )
         self._counts["windows"] += 1
         self._last_result = result
@@ -1598,6 +1660,7 @@ class Engine:
         ):
             a.stale = "disagrees"  # not verified any more: E until the next correction
         results = self._results
+        self._drop_results_before_a_step(result)
         results.append(result)
         need = cfg.results_required
         if len(results) < need:

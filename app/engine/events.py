@@ -54,6 +54,9 @@ class Result:
     pitch_deg: float | None = None  # bow up positive
     roll_deg: float | None = None  # starboard down positive
     attitude_shift_deg: float | None = None  # level pointing − pointing relative to the bow
+    # standard error of value_deg from the window's own scatter:
+    # sqrt(compass rms² / compass samples + pointing rms² / pointing samples)
+    standard_error_deg: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)
