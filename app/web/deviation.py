@@ -169,7 +169,7 @@ def _page_for(
 
 
 @router.get("/deviation")
-def deviation_page(request: Request) -> Response:
+async def deviation_page(request: Request) -> Response:
     me = _me(request)
     if me is None:
         return _to_login(request)

@@ -459,13 +459,19 @@ def _recent(rt: Any) -> list[dict[str, Any]]:
     return [i for i in (items or []) if isinstance(i, dict)]
 
 
+# The console's pages read the runtime's in-memory state (engine, devices, settings), which the
+# event loop mutates: their handlers are async, so they run on the loop too, never beside it in a
+# worker thread; only store reads go to the thread pool.
+
+
 @router.get("/")
-def live(request: Request) -> Response:
+async def live(request: Request) -> Response:
     me = _me(request)
     if me is None:
         return _to_login(request)
     rt = _rt(request)
     _, units = _prefs(request)
+    recent = await run_in_threadpool(_recent, rt)  # a store read
     status = rt.status()
     heading = rt.heading()
     return _page(
@@ -476,7 +482,7 @@ def live(request: Request) -> Response:
         h=heading,
         s=status,
         frag=_live_fragments(rt, status, me, units),
-        recent=render_fragment("fragments/recent.html", actions=_recent(rt)),
+        recent=render_fragment("fragments/recent.html", actions=recent),
         override=render_fragment(
             "fragments/override.html", me=me, h=heading, error=None, value="", reason=""
         ),
@@ -1128,7 +1134,7 @@ def _outputs(status: dict[str, Any]) -> dict[str, dict[str, Any]]:
 
 
 @router.get("/devices")
-def devices(request: Request) -> Response:
+async def devices(request: Request) -> Response:
     me = _me(request)
     if me is None:
         return _to_login(request)
@@ -1241,7 +1247,7 @@ def _settings_page(
 
 
 @router.get("/settings")
-def settings_page(request: Request) -> Response:
+async def settings_page(request: Request) -> Response:
     me = _me(request)
     if me is None:
         return _to_login(request)
