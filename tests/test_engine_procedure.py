@@ -18,12 +18,14 @@ from loggen import (
     Run,
     Scenario,
     generate,
+    look,
     run_engine,
     truth_for,
 )
 
 from app.engine import CorrectionConfirmed, Engine, EngineConfig, HeadingOutput
 from app.geodesy import wrap180
+from app.nmea.sentences import GGA, HDT, PSATS, RMC
 from app.satellites import resolve
 
 SOKCHO = (38.2, 128.6)
@@ -483,3 +485,37 @@ def test_results_either_side_of_a_compass_step_between_windows_are_not_averaged(
     published = run_engine(log, config=EngineConfig(result_step_deg=90.0))
     first = published.applied[0]
     assert abs(wrap180(first.value_deg - tr.correction_at(first.t))) > 0.2
+
+
+def test_a_vehicle_that_stops_just_short_of_a_drift_anchor_is_not_seen_moving_again() -> None:
+    """The truck drives in at 3 kn, stops, settles, and stands: GPS noise of ±2 m around where
+    it stopped is not a 30 m drift, whatever point of the drive the drift check last measured
+    from. (The engine used to go on measuring from a point up to 30 m behind the stop, so noise
+    pushed it over: a phantom move, a new deployment, results dropped, 10 s more settling.)"""
+    lat0, lon0 = _site(0)
+    m_per_deg_lat = 111_000.0
+    heading = 0.0  # driving north, parked facing north
+    speed_mps = 1.5
+    stop_m = 118.5  # 28.5 m beyond the last point the drive was measured from (90 m)
+    az, el = look(lat0 + stop_m / m_per_deg_lat, lon0, 45.0, 113.0)
+    eng = Engine()
+    drift = []
+    t = 1_796_083_200.0
+    for k in range(200):
+        driving = k * speed_mps < stop_m
+        # GPS noise: none for the first 15 s after the stop (the vehicle settles), then ±2 m
+        quiet = k * speed_mps < stop_m + 15 * speed_mps
+        north = min(k * speed_mps, stop_m) + (0.0 if quiet else (2.0, -2.0, 1.0, -1.0)[k % 4])
+        lat = lat0 + north / m_per_deg_lat
+        sog = speed_mps * 1.943844 if driving else 0.02
+        for i in range(10):
+            eng.feed(t + k + i / 10.0, "compass", HDT("HC", heading + 2.0))
+        eng.feed(t + k, "gps", GGA("GP", None, lat, lon0, 1, 9, 0.9, 20.0, 25.0))
+        eng.feed(t + k, "gps", RMC("GP", None, True, lat, lon0, sog, 0.0, None, None, "A"))
+        status = PSATS(None, "T", True, "KS5", 113.0, (az - heading) % 360.0, None, None, el, 50)
+        eng.feed(t + k + 0.5, "acu", status)
+        if not driving:
+            drift.append(eng.snapshot().gate_counts.get("moving_drift", 0))
+    assert drift[-1] == drift[0], "GPS noise at a stop was taken for a drift"
+    snap = eng.snapshot()
+    assert snap.applied is not None and abs(snap.applied["value_deg"] + 2.0) <= 0.1

@@ -1302,6 +1302,14 @@ class Engine:
             self._update(t, events)
         return events
 
+    def _settled(self) -> None:
+        """The vehicle has stood ``settle_s`` since the last motion evidence. Drift is measured
+        from here on: the drift check's last point may be up to ``max_drift_m`` behind the
+        stop (it moves on only after each drift), and GPS noise there would look like one."""
+        self._moving = False
+        self._relocating = False
+        self._anchor = None  # the next fix, where the vehicle stands
+
     def _motion(self, t: float, gate: str, events: list[Event]) -> None:
         """Evidence that the vehicle moves (or, for moving_compass, that the heading changed)."""
         self._count(gate)
@@ -1403,8 +1411,7 @@ class Engine:
                 if t - lm <= _MOVING_HOLD_S and self._last_motion_gate is not None:
                     return self._last_motion_gate
                 return "settling"
-            self._moving = False
-            self._relocating = False
+            self._settled()
         if s.mode != "T":
             self._alarms_off(t, events)
             return "acu_not_tracking"
@@ -2023,8 +2030,7 @@ class Engine:
         """Recompute the derived output and step; emit StateChanged when one changed."""
         lm = self._last_motion_t
         if self._moving and lm is not None and t - lm >= self.config.settle_s:
-            self._moving = False
-            self._relocating = False
+            self._settled()
             if self._gate == "settling" or self._gate in MOVING_GATES:
                 self._gate = None
         if self._estimate_due and self._deviation is not None:
