@@ -1095,6 +1095,12 @@ class Engine:
                     return self._compass(t, mag + cur.value_deg)
             elif self._win:
                 return self._compass(t, mag + cur.value_deg)
+            elif cur.source == "sentence":
+                # no field this time: the sentence's last one stays in use within its hold
+                # (what the selector would answer, without the call)
+                last = sel.sentence
+                if last is not None and t - last[0] <= sel.hold_s and cur.value_deg == last[1]:
+                    return self._compass(t, mag + cur.value_deg)
         return self._magnetic_heading(t, mag, var)
 
     def _on_hdm(self, t: float, s: HDM) -> list[Event]:
