@@ -13,6 +13,12 @@ Theory of operation
    reason given is the first failing field's). A line whose fields are shifted or doubled but
    whose checksum was recomputed still fails here.
 
+GGA, RMC and PSATS (the 1 Hz GPS and ACU sentences) first try a fast path: one pattern per type
+that matches the whole line in its common shapes and converts the groups directly. It gives a
+value only where the steps above would give that same value; anything else (no match, a bad
+checksum, a value at an edge the pattern leaves alone) takes the steps above, so every rejection
+and its reason are theirs (see the "fast paths" section below).
+
 A well-formed sentence of a type we do not decode is :class:`Unknown`. Any failure is
 :class:`Rejected` with a short stable ``reason`` key (the table is in ``docs/nmea.md`` and in
 :data:`REASONS`) and a human ``detail``.
@@ -28,6 +34,7 @@ by :mod:`app.nmea.build` reads back bit-for-bit.
 from __future__ import annotations
 
 import dataclasses
+import re
 from collections.abc import Callable
 from functools import reduce
 from operator import xor
@@ -100,17 +107,19 @@ _T = TypeVar("_T")
 
 def _maker(cls: type[_T]) -> Callable[..., _T]:
     """A constructor for one of the frozen, slotted sentence dataclasses that gives exactly
-    ``cls(*args)`` but sets the slots through their descriptors: the generated ``__init__`` of a
-    frozen dataclass goes through ``object.__setattr__`` per field, which is about half of the
-    cost of decoding a short sentence. (Built with ``exec`` the way ``dataclasses`` builds
-    ``__init__``; tests check it against ``cls(*args)`` for every type.)"""
+    ``cls(*args)``, faster: the generated ``__init__`` of a frozen dataclass goes through
+    ``object.__setattr__`` per field, which is about half of the cost of decoding a short
+    sentence. Instead the value is filled in as an instance of a plain slotted twin class (same
+    slots, same layout, so each store is the interpreter's own slot store) and then given its
+    class, the one thing Python allows a twin of the same layout to do. (Built with ``exec`` the
+    way ``dataclasses`` builds ``__init__``; tests check it against ``cls(*args)`` for every
+    type: type, equality, hash, repr, frozenness.)"""
     names = [f.name for f in dataclasses.fields(cls)]  # type: ignore[arg-type]
-    ns: dict[str, Any] = {"_new": object.__new__, "_cls": cls}
-    body = [f"def make({', '.join(names)}):", "    o = _new(_cls)"]
-    for i, name in enumerate(names):
-        ns[f"_s{i}"] = getattr(cls, name).__set__
-        body.append(f"    _s{i}(o, {name})")
-    body.append("    return o")
+    twin = type(f"_{cls.__name__}Draft", (), {"__slots__": tuple(cls.__slots__)})  # type: ignore[attr-defined]
+    ns: dict[str, Any] = {"_new": object.__new__, "_cls": cls, "_twin": twin}
+    body = [f"def make({', '.join(names)}):", "    o = _new(_twin)"]
+    body += [f"    o.{name} = {name}" for name in names]
+    body += ["    o.__class__ = _cls", "    return o"]
     exec("\n".join(body), ns)
     make: Callable[..., _T] = ns["make"]
     return make
@@ -582,6 +591,229 @@ def _txt(t: str, f: list[str]) -> TXT:
     return _new_txt(t, total, number, ident, _unescape(text) if "^" in text else text)
 
 
+# ----------------------------------------------------------------------------------------------
+# fast paths: GGA, RMC and PSATS (the GPS's and the ACU's sentences) in their common shapes
+#
+# One precompiled pattern per type fullmatches the whole line in the shapes devices send, and
+# its groups are converted directly: one match in C instead of the framing checks, a split and
+# a reader call per field. The contract is one-way. A fast path returns a value only for a line
+# that parse() would accept through the decoder above, and then the very value the decoder
+# gives (the same integers, the same divisions, float() of the same text). For anything else
+# it returns None and the line goes the whole way, which gives the rejection and its reason:
+# no match (an empty time or position, a hemisphere letter out of place, a field too many or
+# too few, lower case, no checksum...), a checksum that does not add up, or a value the pattern
+# leaves to the decoder (a latitude of 90 or more, a longitude of 180 or more, a leap second,
+# a course of 360, 29 February, a number float() refuses...). A match implies the framing
+# parse() checks: '$', printable ASCII, '*' and two hex digits at the end. The patterns hold no
+# comma inside a field, so the field count is the pattern's. Ranges a pattern can state it
+# states (hh 00-23, mm and ss 00-59, minutes of arc 00-59, degrees below 90 / 180); the rest
+# is checked in code. A number field is matched as at most 20 digits and dots: float() of such
+# a text succeeds exactly when the readers above accept it (one dot at most, a digit at least),
+# and is finite. Shapes taken: a time hhmmss(.s to .sss), a position ddmm.m... / dddmm.m...
+# (1 to 11 decimals) with its letter, every other field as the decoder allows it, lines of up
+# to 128 characters. Left to the decoder: an empty time (PSATS may send one) or position (no
+# fix), whole minutes of arc, 4+ decimals of a second, station ids 1000-1023. The checksum is
+# the XOR of the whole line folded as in parse(), against a table that takes '$', '*' and hh
+# out. tests/test_nmea_parse_fast.py holds the fast paths to the decoders.
+
+_TALKER = "([A-OQ-Z0-9][A-Z0-9])"  # a ttSSS talker (a leading P would make it proprietary)
+_TIME = r"((?:[01]\d|2[0-3])[0-5]\d)([0-5]\d)(?:\.(\d{1,3}))?"  # hhmm, ss, fraction
+_LAT = r"([0-8]\d)([0-5]\d)\.(\d{1,11}),([NS])"  # dd, mm, fraction, hemisphere
+_LON = r"(0\d\d|1[0-7]\d)([0-5]\d)\.(\d{1,11}),([EW])"  # ddd, mm, fraction, hemisphere
+_U = r"[\d.]{0,20}"  # an unsigned number or empty (float() decides)
+_S = r"-?[\d.]{0,20}"  # a signed number or empty
+_END = r"\*([0-9A-Fa-f]{2})"  # the checksum field (its value is checked in code)
+
+_GGA_MATCH = re.compile(
+    # time, lat, lon, quality, satellites, HDOP, altitude + M, separation + M (a unit only
+    # with its number, or alone), age of differential data, station (0-999 or 0ddd)
+    rf"\${_TALKER}GGA,{_TIME},{_LAT},{_LON},(\d),(\d{{0,3}}),({_U}),"
+    rf"(?:(-?[\d.]{{1,20}}),M|,M?),(?:(-?[\d.]{{1,20}}),M|,M?),({_U}),(?:0\d{{3}}|\d{{0,3}}){_END}",
+    re.ASCII,
+).fullmatch
+_RMC_MATCH = re.compile(
+    # time, status, lat, lon, speed, course, date, variation + E/W (both or neither), then
+    # the optional mode (NMEA 2.3) and navigational status (4.1)
+    rf"\${_TALKER}RMC,{_TIME},([AV]),{_LAT},{_LON},({_U}),({_U}),(\d{{6}}|),"
+    rf"(?:([\d.]{{1,20}}),([EW])|,)(?:,([ADEFMNPRS]?)(?:,[SCUV]?)?)?{_END}",
+    re.ASCII,
+).fullmatch
+_PSATS_MATCH = re.compile(
+    # time, mode, lock, satellite id (any text), satellite longitude, relative azimuth, true
+    # azimuth, heading used, elevation, signal
+    rf"\$PSATS,{_TIME},([ISTBW]),([01]),([ -+\--~]*),({_S}),({_U}),({_U}),({_U}),({_S}),({_S})"
+    + _END,
+    re.ASCII,
+).fullmatch
+
+# conversions by table, for the short digit groups the patterns have already checked
+_SMALL: dict[str, int] = {f"{i:0{w}d}": i for w in (1, 2, 3) for i in range(10**w)}
+_HHMM: dict[str, int] = {f"{h:02d}{m:02d}": h * 3600 + m * 60 for h in range(24) for m in range(60)}
+# ddmmyy -> (year, month, day): a bounded memo of the dates already read (a day's RMCs share one)
+_DATES: dict[str, tuple[int, int, int]] = {}
+_DATES_MAX = 4096
+
+
+# hh -> what the XOR of a whole line ``$...*hh`` is when the checksum hh is right: hh's value
+# with '$', '*' and hh's two characters XORed in (they are in the line, not in the sum)
+_LINE_XOR: dict[str, int] = {
+    hh: v ^ ord("$") ^ ord("*") ^ ord(hh[0]) ^ ord(hh[1]) for hh, v in _HEX.items()
+}
+
+
+def _xor_ok(line: str, given: str) -> bool:
+    """The checksum ``given`` of a line the patterns matched (``*hh`` at its end) is right."""
+    if len(line) > 128:  # (the folds below cover 128 bytes)
+        return False
+    x = int.from_bytes(line.encode())  # the XOR of the bytes, folded as in parse()
+    x ^= x >> 512
+    x ^= x >> 256
+    x ^= x >> 128
+    x ^= x >> 64
+    x ^= x >> 32
+    x ^= x >> 16
+    x ^= x >> 8
+    return x & 0xFF == _LINE_XOR[given]
+
+
+def _fast_gga(line: str) -> GGA | None:
+    m = _GGA_MATCH(line)
+    if m is None:
+        return None
+    t, hm, ss, tf, la, lam, laf, ns, lo, lom, lof, ew, q, sats, hdop, alt, sep, age, cs = m.groups()
+    if not _xor_ok(line, cs):
+        return None
+    try:
+        if age:
+            float(age)
+        hdop_v = float(hdop) if hdop else None
+        alt_v = None if alt is None else float(alt)
+        sep_v = None if sep is None else float(sep)
+    except ValueError:
+        return None
+    # time, latitude, longitude: the integers and the one division of _time() and _coord()
+    whole = _HHMM[hm] + _SMALL[ss]
+    if tf is None:
+        time_s = float(whole)
+    else:
+        p = _P10[len(tf)]
+        time_s = (whole * p + _SMALL[tf]) / p
+    p = _P10[len(laf)]
+    lat = ((_SMALL[la] * 60 + _SMALL[lam]) * p + int(laf)) / (60 * p)
+    p = _P10[len(lof)]
+    lon = ((_SMALL[lo] * 60 + _SMALL[lom]) * p + int(lof)) / (60 * p)
+    return _new_gga(
+        t,
+        time_s,
+        -lat if ns == "S" else lat,
+        -lon if ew == "W" else lon,
+        _SMALL[q],
+        _SMALL.get(sats),  # None if empty
+        hdop_v,
+        alt_v,
+        sep_v,
+    )
+
+
+def _fast_rmc(line: str) -> RMC | None:
+    m = _RMC_MATCH(line)
+    if m is None:
+        return None
+    t, hm, ss, tf, st, la, lam, laf, ns, lo, lom, lof, ew, sog, cog, dmy, var, vh, mode, cs = (
+        m.groups()
+    )
+    if not _xor_ok(line, cs):
+        return None
+    try:
+        sog_v = float(sog) if sog else None
+        cog_v = float(cog) if cog else None
+        var_v = None if var is None else float(var)
+    except ValueError:
+        return None
+    if cog_v is not None and cog_v >= 360.0:
+        return None
+    if var_v is not None:
+        if var_v > 180.0:
+            return None
+        if vh == "W":
+            var_v = -var_v
+    date = _DATES.get(dmy) if dmy else None
+    if dmy and date is None:  # as _date()
+        d = _SMALL[dmy[:2]]
+        mo = _SMALL[dmy[2:4]]
+        y = _SMALL[dmy[4:]]
+        if not (1 <= mo <= 12 and 1 <= d <= _MONTH_DAYS[mo]):
+            return None  # 29 February included: the decoder knows leap years
+        date = (1900 + y if y >= 80 else 2000 + y, mo, d)
+        if len(_DATES) < _DATES_MAX:
+            _DATES[dmy] = date
+    whole = _HHMM[hm] + _SMALL[ss]
+    if tf is None:
+        time_s = float(whole)
+    else:
+        p = _P10[len(tf)]
+        time_s = (whole * p + _SMALL[tf]) / p
+    p = _P10[len(laf)]
+    lat = ((_SMALL[la] * 60 + _SMALL[lam]) * p + int(laf)) / (60 * p)
+    p = _P10[len(lof)]
+    lon = ((_SMALL[lo] * 60 + _SMALL[lom]) * p + int(lof)) / (60 * p)
+    return _new_rmc(
+        t,
+        time_s,
+        st == "A",
+        -lat if ns == "S" else lat,
+        -lon if ew == "W" else lon,
+        sog_v,
+        cog_v,
+        date,
+        var_v,
+        mode or None,
+    )
+
+
+def _fast_psats(line: str) -> PSATS | None:
+    m = _PSATS_MATCH(line)
+    if m is None:
+        return None
+    hm, ss, tf, mode, lock, sat_id, sat_lon, az_rel, az_true, hdg_used, el, signal, cs = m.groups()
+    if not _xor_ok(line, cs):
+        return None
+    try:
+        lon = float(sat_lon) if sat_lon else None
+        rel = float(az_rel) if az_rel else None
+        true = float(az_true) if az_true else None
+        used = float(hdg_used) if hdg_used else None
+        elevation = float(el) if el else None
+        signal_v = float(signal) if signal else None
+    except ValueError:
+        return None
+    if (
+        (lon is not None and not -180.0 <= lon <= 180.0)
+        or (rel is not None and rel >= 360.0)
+        or (true is not None and true >= 360.0)
+        or (used is not None and used >= 360.0)
+        or (elevation is not None and not -90.0 <= elevation <= 90.0)
+    ):
+        return None
+    whole = _HHMM[hm] + _SMALL[ss]
+    if tf is None:
+        time_s = float(whole)
+    else:
+        p = _P10[len(tf)]
+        time_s = (whole * p + _SMALL[tf]) / p
+    return _new_psats(
+        time_s, mode, lock == "1", sat_id or None, lon, rel, true, used, elevation, signal_v
+    )
+
+
+# line[3:7] -> fast path ("$PSATS,..." gives "ATS,")
+_FAST: dict[str, Callable[[str], ParseResult | None]] = {
+    "GGA,": _fast_gga,
+    "RMC,": _fast_rmc,
+    "ATS,": _fast_psats,
+}
+
+
 _Decoder = Callable[[str, list[str]], ParseResult]
 
 _STANDARD: dict[str, _Decoder] = {
@@ -650,6 +882,11 @@ def parse(line: str, *, allow_no_checksum: bool = False) -> ParseResult:
     try:
         if not line:
             return Rejected("empty", "empty line", line)
+        fast = _FAST.get(line[3:7])
+        if fast is not None:
+            value = fast(line)
+            if value is not None:
+                return value
         c = line[0]
         if c != "$" and c != "!":
             return Rejected("no_start", f"begins with {c!r}, not $ or !", line)
