@@ -1435,7 +1435,8 @@ class Engine:
         if other is not None:
             self._raise(t, "wrong_satellite", events, detail=other)
             return "wrong_satellite"
-        self._alarm_off(t, "wrong_satellite", events)
+        if self._alarms:
+            self._alarm_off(t, "wrong_satellite", events)
         pointing = s.pointing_rel_deg
         if pointing is None or not math.isfinite(pointing):
             return "no_pointing"
@@ -1446,7 +1447,8 @@ class Engine:
         if t - fix[0] > cfg.fix_max_age_s:
             self._raise(t, "no_fix", events)
             return "fix_stale"
-        self._alarm_off(t, "no_fix", events)
+        if self._alarms:
+            self._alarm_off(t, "no_fix", events)
         att = self._attitude_at(t)
         self._level = None
         deck_el: float | None = None
@@ -1470,7 +1472,8 @@ class Engine:
                     detail=f"ACU reports {s.el_deg:.1f}°, expected {expected:.1f}°",
                 )
                 return "elevation_mismatch"
-        self._alarm_off(t, "elevation_mismatch", events)
+        if self._alarms:
+            self._alarm_off(t, "elevation_mismatch", events)
         if self._compass_lost or self._heading_raw is None:
             return self._compass_invalid or "no_compass"
         ct = self._compass_t

@@ -11,6 +11,7 @@ The codec never raises: ``parse`` returns one of these, or :class:`Rejected` wit
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Literal
 
@@ -139,8 +140,6 @@ class PSATS:
     @property
     def pointing_rel_deg(self) -> float | None:
         """Antenna azimuth relative to the bow: az_rel, else wrap360(az_true - hdg_used)."""
-        import math
-
         if self.az_rel_deg is not None:
             return self.az_rel_deg if math.isfinite(self.az_rel_deg) else None
         if self.az_true_deg is not None and self.hdg_used_deg is not None:
