@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from loggen import Deployment, Scenario, generate, run_engine
@@ -102,6 +103,23 @@ def test_window_mean_and_spread_match_the_circular_definitions(
     expected = circular_mean(gated)
     assert abs(wrap180(arc.mean() - expected)) < 1e-3
     assert abs(arc.spread() - circular_spread(gated, expected)) < 1e-3
+    # the window's compass statistics: the same mean and spread, the spread from the arc
+    from collections import deque
+
+    from app.engine.core import _circ_halves
+
+    samples = deque((k * 0.1, a) for k, a in enumerate(angles))
+    arc.rebuild(angles)
+    mean_w, spread_w, halves = _circ_halves(samples, arc)
+    assert abs(wrap180(mean_w - circular_mean(angles))) < 1e-9
+    assert abs(spread_w - circular_spread(angles, circular_mean(angles))) < 1e-9
+    if len(angles) >= 8:
+        assert halves is not None
+        k = halves[1]
+        assert abs(wrap180(circular_mean(angles[:k]) - circular_mean(angles[k:]))) == (
+            pytest.approx(halves[0], abs=1e-9)
+        )
+        assert samples[k - 1][0] < (samples[0][0] + samples[-1][0]) / 2.0 <= samples[k][0]
 
 
 @settings(max_examples=10, deadline=None, derandomize=True)

@@ -95,6 +95,7 @@ from bisect import bisect_left
 from collections import deque
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, fields, replace
+from operator import itemgetter
 from typing import Any, Final, Literal, get_args
 
 from app import geodesy
@@ -501,6 +502,10 @@ class EngineState:
         return out
 
 
+_first = itemgetter(0)
+_second = itemgetter(1)
+
+
 def _circ_mean_spread(values: list[float]) -> tuple[float, float]:
     """(circular mean in [0, 360), largest deviation from it); values must not cancel out."""
     rs = list(map(math.radians, values))
@@ -518,20 +523,29 @@ def _mean_spread_of(values: list[float], s: float, c: float) -> tuple[float, flo
 
 
 def _circ_halves(
-    times: list[float], values: list[float]
+    samples: deque[tuple[float, float]], arc: _Arc
 ) -> tuple[float, float, tuple[float, int, int] | None]:
-    """Circular mean and spread of ``values`` (at ascending ``times``), and, when each half of
-    the time span holds at least 4 samples, (|difference of the two halves' circular means|,
-    samples in the first half, in the second). One pass of sines and cosines serves both."""
+    """Circular mean and spread of the headings of ``samples`` ((t, heading), t ascending), and,
+    when each half of the time span holds at least 4 samples, (|difference of the two halves'
+    circular means|, samples in the first half, in the second). One pass of sines and cosines
+    serves both. ``arc`` holds the same headings: its lowest and highest deviation give the
+    spread without another pass (exact for the small arcs a window admits)."""
+    values = list(map(_second, samples))
     rs = list(map(math.radians, values))
     sins = list(map(math.sin, rs))
     coss = list(map(math.cos, rs))
     s, c = sum(sins), sum(coss)
-    mean, spread = _mean_spread_of(values, s, c)
     n = len(values)
+    if arc.n == n and n and math.hypot(s, c) >= 1e-9 * n and arc.hi - arc.lo < 90.0:
+        mean = _wrap360(math.degrees(math.atan2(s, c)))
+        off = _wrap180(mean - arc.anchor)
+        spread = max(arc.hi - off, off - arc.lo)
+    else:
+        mean, spread = _mean_spread_of(values, s, c)
     if n < 8:
         return mean, spread, None
-    k = bisect_left(times, (times[0] + times[-1]) / 2.0)  # first sample of the second half
+    # first sample of the second half
+    k = bisect_left(samples, (samples[0][0] + samples[-1][0]) / 2.0, key=_first)
     if k < 4 or n - k < 4:
         return mean, spread, None
     s1, c1 = sum(sins[:k]), sum(coss[:k])
@@ -1602,8 +1616,7 @@ class Engine:
             self._restart_window()
             self._gate = "no_compass"
             return
-        cq = self._cq
-        compass, cspread, halves = _circ_halves([tt for tt, _ in cq], [h for _, h in cq])
+        compass, cspread, halves = _circ_halves(self._cq, carc)
         if cspread > cfg.max_compass_spread_deg:
             self._motion(t, "moving_compass", events)
             return
@@ -1622,7 +1635,11 @@ class Engine:
         alt = sum(f[3] for f in fixes) / len(fixes)
         try:
             ref = geodesy.reference_azimuth(lat, lon, self.satellite.lon_deg, alt, self.method)
-            expected_el = geodesy.expected_elevation(lat, lon, self.satellite.lon_deg, alt)
+            expected_el = (
+                ref.elevation_deg  # the look angle gives both
+                if ref.elevation_deg is not None
+                else geodesy.expected_elevation(lat, lon, self.satellite.lon_deg, alt)
+            )
         except ValueError:
             self._count("reference_failed")
             self._restart_window()
