@@ -281,7 +281,10 @@ lons = st.floats(min_value=-180.0, max_value=180.0)
 def test_vincenty_agrees_with_karney_wherever_it_converges(
     lat: float, lon: float, sat_lon: float
 ) -> None:
-    assume(angdiff(lon, sat_lon) > 1e-6 or abs(lat) > 1e-6)
+    # within about a metre of the sub-satellite point the azimuth is ill-conditioned (the two
+    # methods' sub-millimetre differences turn into 1e-6° there): not a place a vehicle can be
+    # told to point anywhere, since the satellite is at the zenith
+    assume(angdiff(lon, sat_lon) > 1e-5 or abs(lat) > 1e-5)
     try:
         v = geodesy.vincenty_azimuth(lat, lon, 0.0, sat_lon)
     except ConvergenceError:
