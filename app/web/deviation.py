@@ -16,6 +16,7 @@ from typing import Any, Final
 from fastapi import APIRouter, Request
 from fastapi.responses import Response
 from markupsafe import Markup
+from starlette.concurrency import run_in_threadpool
 
 from app.api.security import remote_of
 from app.web import plots, views
@@ -170,7 +171,7 @@ def _page_for(
 
 @router.get("/deviation")
 async def deviation_page(request: Request) -> Response:
-    me = _me(request)
+    me = await run_in_threadpool(_me, request)  # a store read
     if me is None:
         return _to_login(request)
     return _page_for(request, me)

@@ -461,12 +461,12 @@ def _recent(rt: Any) -> list[dict[str, Any]]:
 
 # The console's pages read the runtime's in-memory state (engine, devices, settings), which the
 # event loop mutates: their handlers are async, so they run on the loop too, never beside it in a
-# worker thread; only store reads go to the thread pool.
+# worker thread; store reads (the signed-in user, recent actions) go to the thread pool.
 
 
 @router.get("/")
 async def live(request: Request) -> Response:
-    me = _me(request)
+    me = await run_in_threadpool(_me, request)  # a store read
     if me is None:
         return _to_login(request)
     rt = _rt(request)
@@ -1135,7 +1135,7 @@ def _outputs(status: dict[str, Any]) -> dict[str, dict[str, Any]]:
 
 @router.get("/devices")
 async def devices(request: Request) -> Response:
-    me = _me(request)
+    me = await run_in_threadpool(_me, request)  # a store read
     if me is None:
         return _to_login(request)
     status = _rt(request).status()
@@ -1248,7 +1248,7 @@ def _settings_page(
 
 @router.get("/settings")
 async def settings_page(request: Request) -> Response:
-    me = _me(request)
+    me = await run_in_threadpool(_me, request)  # a store read
     if me is None:
         return _to_login(request)
     return _settings_page(request, me)
