@@ -663,17 +663,8 @@ _LINE_XOR: dict[str, int] = {
 
 def _xor_ok(line: str, given: str) -> bool:
     """The checksum ``given`` of a line the patterns matched (``*hh`` at its end) is right."""
-    if len(line) > 128:  # (the folds below cover 128 bytes)
-        return False
-    x = int.from_bytes(line.encode())  # the XOR of the bytes, folded as in parse()
-    x ^= x >> 512
-    x ^= x >> 256
-    x ^= x >> 128
-    x ^= x >> 64
-    x ^= x >> 32
-    x ^= x >> 16
-    x ^= x >> 8
-    return x & 0xFF == _LINE_XOR[given]
+    # the whole line's XOR: the body's, with "$", "*" and the two hex digits folded in
+    return len(line) <= 128 and checksum_of(line) == _LINE_XOR[given]
 
 
 def _fast_gga(line: str) -> GGA | None:
@@ -691,7 +682,26 @@ def _fast_gga(line: str) -> GGA | None:
         sep_v = None if sep is None else float(sep)
     except ValueError:
         return None
-    # time, latitude, longitude: the integers and the one division of _time() and _coord()
+    time_s, lat, lon = _fast_time_position(hm, ss, tf, la, lam, laf, ns, lo, lom, lof, ew)
+    return _new_gga(
+        t,
+        time_s,
+        lat,
+        lon,
+        _SMALL[q],
+        _SMALL.get(sats),  # None if empty
+        hdop_v,
+        alt_v,
+        sep_v,
+    )
+
+
+def _fast_time_position(
+    hm: str, ss: str, tf: str | None, la: str, lam: str, laf: str, ns: str,
+    lo: str, lom: str, lof: str, ew: str,
+) -> tuple[float, float, float]:  # fmt: skip
+    """A fast path's time of day, latitude and longitude from the pattern's groups: the
+    integers and the one division of _time() and _coord(), so the values are bit-identical."""
     whole = _HHMM[hm] + _SMALL[ss]
     if tf is None:
         time_s = float(whole)
@@ -702,17 +712,7 @@ def _fast_gga(line: str) -> GGA | None:
     lat = ((_SMALL[la] * 60 + _SMALL[lam]) * p + int(laf)) / (60 * p)
     p = _P10[len(lof)]
     lon = ((_SMALL[lo] * 60 + _SMALL[lom]) * p + int(lof)) / (60 * p)
-    return _new_gga(
-        t,
-        time_s,
-        -lat if ns == "S" else lat,
-        -lon if ew == "W" else lon,
-        _SMALL[q],
-        _SMALL.get(sats),  # None if empty
-        hdop_v,
-        alt_v,
-        sep_v,
-    )
+    return time_s, -lat if ns == "S" else lat, -lon if ew == "W" else lon
 
 
 def _fast_rmc(line: str) -> RMC | None:
@@ -747,22 +747,13 @@ def _fast_rmc(line: str) -> RMC | None:
         date = (1900 + y if y >= 80 else 2000 + y, mo, d)
         if len(_DATES) < _DATES_MAX:
             _DATES[dmy] = date
-    whole = _HHMM[hm] + _SMALL[ss]
-    if tf is None:
-        time_s = float(whole)
-    else:
-        p = _P10[len(tf)]
-        time_s = (whole * p + _SMALL[tf]) / p
-    p = _P10[len(laf)]
-    lat = ((_SMALL[la] * 60 + _SMALL[lam]) * p + int(laf)) / (60 * p)
-    p = _P10[len(lof)]
-    lon = ((_SMALL[lo] * 60 + _SMALL[lom]) * p + int(lof)) / (60 * p)
+    time_s, lat, lon = _fast_time_position(hm, ss, tf, la, lam, laf, ns, lo, lom, lof, ew)
     return _new_rmc(
         t,
         time_s,
         st == "A",
-        -lat if ns == "S" else lat,
-        -lon if ew == "W" else lon,
+        lat,
+        lon,
         sog_v,
         cog_v,
         date,
