@@ -136,6 +136,9 @@ class Scenario:
     rmc_variation: bool = False
     deviation: Callable[[float], float] = lambda h: 3.0
     compass_noise_deg: float = 0.08
+    # a slow sinusoidal compass wander on top of the noise (a sensor beside a rotating antenna):
+    # amplitude (degrees) and period (seconds); it averages out, it is no step
+    compass_wave: tuple[float, float] = (0.0, 20.0)
     compass_decimals: int = 1
     pointing_noise_deg: float = 0.03
     spike_prob: float = 0.0
@@ -298,7 +301,9 @@ def generate(sc: Scenario) -> Log:
     for k in range(n):
         tt = sc.t0 + k / sc.compass_hz
         kind, i, lat, lon, h, _, since = state(tt)
-        reading = _w360(h + compass_error(i, since, h) + rng.gauss(0.0, sc.compass_noise_deg))
+        wave = sc.compass_wave[0] * math.sin(2.0 * math.pi * tt / sc.compass_wave[1])
+        error = compass_error(i, since, h) + wave
+        reading = _w360(h + error + rng.gauss(0.0, sc.compass_noise_deg))
         dec = sc.compass_decimals
         if sc.compass_kind == "HDT":
             v = rnd(reading, dec) % 360.0

@@ -487,6 +487,32 @@ def test_results_either_side_of_a_compass_step_between_windows_are_not_averaged(
     assert abs(wrap180(first.value_deg - tr.correction_at(first.t))) > 0.2
 
 
+@pytest.mark.parametrize("wave", [(0.15, 20.0), (0.2, 20.0), (0.2, 21.0), (0.25, 22.0)])
+def test_a_slow_compass_wander_is_not_taken_for_steps(wave: tuple[float, float]) -> None:
+    """A compass beside a slowly rotating antenna wanders ±0.15–0.25° with a period of about
+    two windows: consecutive results alternate by more than the 0.15° step floor, and the
+    halves of a window differ as much, yet the error does not change. The step tests measure
+    against the site's own window-to-window scatter, and a suspected result step waits for
+    the next result: corrections keep coming as often as with the published procedure and
+    stay within 0.1° of the truth (the wander averages out over three windows)."""
+    deps = [Deployment(*_site(4), heading_deg=250.0, duration_s=600.0)]
+    log = generate(Scenario(deps, compass_wave=wave, deviation=_dev(1.2), seed=77))
+    tr = log.truth[0]
+    run = run_engine(log)
+    published = run_engine(
+        log,
+        config=EngineConfig(compass_step_deg=180.0, result_step_deg=90.0, max_pointing_spikes=0),
+    )
+    measured = run.applied + run.of(CorrectionConfirmed)
+    # as many as the published procedure gets, less one while the step tests learn the
+    # site's window-to-window scatter
+    assert len(measured) >= len(published.applied + published.of(CorrectionConfirmed)) - 1
+    assert len(measured) >= 15
+    for a in run.applied:
+        assert abs(wrap180(a.value_deg - tr.correction_deg)) <= 0.1
+    assert run.engine.snapshot().mode == "A"
+
+
 def test_a_vehicle_that_stops_just_short_of_a_drift_anchor_is_not_seen_moving_again() -> None:
     """The truck drives in at 3 kn, stops, settles, and stands: GPS noise of ±2 m around where
     it stopped is not a 30 m drift, whatever point of the drive the drift check last measured

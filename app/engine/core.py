@@ -27,9 +27,10 @@ applied / confirmed / rejected, an alarm). No I/O, no clock: time is whatever th
    Beyond it (each can be set back to the published behaviour, docs/engine.md): a full window
    whose spread fails only by one isolated sample drops it and refills instead of sliding
    (``max_pointing_spikes``); a window straddling a compass step gives no result
-   (``compass_step_deg``, split-half test); a result that differs from the ones held by more
-   than their standard errors allow drops them (``result_step_deg``): no correction averages
-   across a change of the compass error.
+   (``compass_step_deg``, split-half test); a result apart from the ones held (beyond their
+   standard errors) waits for the next one, and if that confirms a step the results from
+   before it drop out (``result_step_deg``): no correction averages across a change of the
+   compass error.
 
 3. Safety gates. Each is a named key (:data:`GATES`), counted, and shown as the blocking gate.
    Sample gates (checked in this order on each ACU status): moving_* / settling,
@@ -91,6 +92,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import math
+import statistics
 from bisect import bisect_left
 from collections import deque
 from collections.abc import Callable, Iterable, Mapping
@@ -158,6 +160,8 @@ from app.satellites import DEFAULT_SATELLITE, Satellite, is_other_satellite
 # Thresholds
 
 # integer settings: (lowest, highest) allowed
+_SCATTER_RESULTS: Final = 9  # windows (results) the step tests' scatter is taken over
+
 _INT_FIELDS: Final[dict[str, tuple[int, int]]] = {
     "window_samples": (2, 2**31),
     "results_required": (1, 2**31),
@@ -196,8 +200,9 @@ class EngineConfig:
     # the tolerance from the mean of the others, which are within it) drops them and waits for
     # the next samples instead of sliding on; 0: the published behaviour (the window slides)
     max_pointing_spikes: int = 1
-    # a result that differs from one held before it by more than this (or 4 standard errors of
-    # the difference, if larger) shows the error changed between them: the older ones drop out
+    # a result further than this (or 4 standard errors of the difference, if larger) from one
+    # held before it is a suspect step; when the next result agrees with it and not with those
+    # before, the error changed between them: the older ones drop out
     result_step_deg: float = 0.15
     max_correction_age_s: float = 3600.0
     compass_timeout_s: float = 2.0
@@ -320,8 +325,8 @@ GATES: Final[dict[str, str]] = {
     "window slides on",
     "pointing_spike": "an isolated pointing sample lay beyond ±{window_tolerance_deg:g}° of "
     "the others' mean: dropped from the window, which waits for the next sample",
-    "result_step": "a result differed from an earlier one by more than {result_step_deg:g}° "
-    "(or 4 standard errors): the error changed between them, the earlier results are dropped",
+    "result_step": "the results stepped by more than {result_step_deg:g}° (or 4 standard "
+    "errors), confirmed by the next result: the results from before the step are dropped",
     "result_spread": "the results spread beyond ±{result_tolerance_deg:g}°: the oldest result "
     "is dropped",
     "correction_too_large": "the correction exceeds ±{max_correction_deg:g}°: only proposed",
@@ -710,6 +715,12 @@ class Engine:
 
         # procedure
         self._results: list[Result] = []
+        self._step_suspect: Result | None = None  # a held result apart from those before it
+        # |difference| of consecutive results since the vehicle last moved (the last few)
+        self._result_diffs: deque[float] = deque(maxlen=_SCATTER_RESULTS)
+        self._scatter_prev: Result | None = None  # the last result since the vehicle moved
+        # |difference| of the compass means of each window's halves since the vehicle moved
+        self._half_diffs: deque[float] = deque(maxlen=_SCATTER_RESULTS)
         self._last_result: Result | None = None
         self._gate: str | None = "acu_silent"  # no ACU status yet
         self._last_gate: str | None = self._gate
@@ -1339,6 +1350,9 @@ class Engine:
         self._estimate_due = True  # a new heading (or site): a new estimate once it stands
         self._restart_window()
         self._results.clear()
+        self._result_diffs.clear()
+        self._half_diffs.clear()
+        self._scatter_prev = None
         if first or self._gate not in MOVING_GATES:
             self._gate = gate
             self._last_motion_gate = gate
@@ -1542,13 +1556,21 @@ class Engine:
 
     def _compass_stepped(self, halves: tuple[float, int, int] | None) -> bool:
         """True when the compass means of the window's first and second halves (in time)
-        differ by more than chance allows: max(compass_step_deg, 4 standard errors of the
-        difference, from the samples' own scatter). ``halves`` is from :func:`_circ_halves`."""
+        differ by more than chance allows: max(compass_step_deg, 4 standard deviations of the
+        difference). The standard deviation is the larger of the samples' own (their rms, as
+        if independent) and the scatter of the last windows' half differences at this site
+        (median / 0.6745, once there are 3): a compass whose noise is correlated over seconds,
+        or that wanders slowly, differs between halves more than its rms shows, and that is
+        no step. ``halves`` is from :func:`_circ_halves`."""
         if halves is None:
             return False
         diff, n1, n2 = halves
-        se = self._carc.rms() * math.sqrt(1.0 / n1 + 1.0 / n2)
-        return diff > max(self.config.compass_step_deg, 4.0 * se)
+        sd = self._carc.rms() * math.sqrt(1.0 / n1 + 1.0 / n2)
+        history = self._half_diffs
+        if len(history) >= 3:
+            sd = max(sd, statistics.median(history) / 0.6745)
+        history.append(diff)
+        return diff > max(self.config.compass_step_deg, 4.0 * sd)
 
     def _compass_spread_ok(self, t: float, events: list[Event]) -> bool:
         """Motion check on the compass samples of the window so far (exact, O(1))."""
@@ -1582,19 +1604,43 @@ class Engine:
             self._trim_span(win[0][0])
         return True
 
-    def _drop_results_before_a_step(self, new: Result) -> None:
-        """Drop the held results up to the newest one that differs from ``new`` by more than
-        max(result_step_deg, 4 standard errors of the difference): the compass (or pointing)
-        error changed between them, and a mean across the change would be neither."""
+    def _apart(self, a: Result, b: Result) -> bool:
+        """The two results differ by more than max(result_step_deg, 4 standard deviations of
+        the difference): not the same error measured twice. The standard deviation is the
+        larger of the two windows' standard errors (independent samples) and the scatter of
+        the last consecutive results at this site (median |difference| / 0.6745, once there
+        are 3): a compass whose noise is correlated over seconds wanders from window to window
+        more than its samples' rms shows, and that wander is no step."""
+        sd = math.hypot(a.standard_error_deg, b.standard_error_deg)
+        diffs = self._result_diffs
+        if len(diffs) >= 3:
+            sd = max(sd, statistics.median(diffs) / 0.6745)
+        limit = max(self.config.result_step_deg, 4.0 * sd)
+        return abs(_wrap180(a.value_deg - b.value_deg)) > limit
+
+    def _weigh_step(self, new: Result) -> bool:
+        """Whether the error changed between the held results and ``new``. A new result apart
+        from a held one is a *suspect*: no correction is decided on it, and the next result
+        tells. If that one agrees with the suspect and not with the results before it, the
+        error stepped: those are dropped (counter ``result_step``), so no correction averages
+        across the change. If it agrees with the results before the suspect, the suspect was
+        a wander and the published ±tolerance test decides as usual. True: hold the decision
+        (``new`` is the suspect now)."""
         results = self._results
-        floor = self.config.result_step_deg
-        for i in range(len(results) - 1, -1, -1):
-            r = results[i]
-            limit = max(floor, 4.0 * math.hypot(r.standard_error_deg, new.standard_error_deg))
-            if abs(_wrap180(new.value_deg - r.value_deg)) > limit:
+        suspect, self._step_suspect = self._step_suspect, None
+        k = next((i for i, r in enumerate(results) if r is suspect), None)
+        if k is not None:
+            before = results[:k]
+            if not any(self._apart(new, r) for r in before):
+                return False  # the suspect was a wander
+            if not self._apart(new, results[k]):
                 self._count("result_step")
-                del results[: i + 1]
-                return
+                del results[:k]
+                return False
+        if any(self._apart(new, r) for r in results):
+            self._step_suspect = new
+            return True
+        return False
 
     def _window_full(self, t: float, events: list[Event]) -> None:
         cfg = self.config
@@ -1652,7 +1698,12 @@ class Engine:
         roll_m = sum(lv[2] for lv in levels) / nl if nl else None
         shift_m = sum(lv[3] for lv in levels) / nl if nl else None
         self._compass_noise_deg = carc.rms()
-        se = math.sqrt(self._compass_noise_deg**2 / carc.n + parc.rms() ** 2 / len(win))
+        # the compass mean's standard error: the samples' rms / sqrt(n), or half the difference
+        # of the two halves' means if larger (noise correlated over seconds shows there)
+        se_compass = self._compass_noise_deg / math.sqrt(carc.n)
+        if halves is not None:
+            se_compass = max(se_compass, halves[0] / 2.0)
+        se = math.hypot(se_compass, parc.rms() / math.sqrt(len(win)))
         value = _wrap180(ref.azimuth_deg - pointing - compass)
         if not -_INF < value < _INF:  # cannot happen with finite inputs; never apply garbage
             self._count("reference_failed")
@@ -1680,6 +1731,7 @@ class Engine:
             standard_error_deg=se,
         )
         self._counts["windows"] += 1
+        prev, self._scatter_prev = self._scatter_prev, result
         self._last_result = result
         self._restart_window()  # windows never overlap
         a = self._applied
@@ -1693,10 +1745,12 @@ class Engine:
         ):
             a.stale = "disagrees"  # not verified any more: E until the next correction
         results = self._results
-        self._drop_results_before_a_step(result)
+        hold = self._weigh_step(result)
+        if prev is not None:  # the results' own window-to-window scatter, for _apart
+            self._result_diffs.append(abs(_wrap180(value - prev.value_deg)))
         results.append(result)
         need = cfg.results_required
-        if len(results) < need:
+        if hold or len(results) < need:
             return
         del results[:-need]
         mean, rspread = _circ_mean_spread([r.value_deg for r in results])
