@@ -709,7 +709,10 @@ class Engine:
             tuple[float, float, float | None, tuple[float, float, float, float] | None]
         ] = deque()
         self._parc = _Arc()  # statistics of the pointing samples in _win
-        self._win_spikes = 0  # isolated pointing spikes dropped from the open window
+        # times of the isolated pointing spikes dropped from the open window (those after its
+        # first sample count against max_pointing_spikes: a window that slid past one may
+        # drop another)
+        self._win_spikes: list[float] = []
         self._elev_cache: tuple[float, float, float, float] | None = None
         self._identity_cache: dict[tuple[str | None, float | None], str | None] = {}
 
@@ -1548,7 +1551,7 @@ class Engine:
 
     def _restart_window(self) -> None:
         self._win.clear()
-        self._win_spikes = 0
+        self._win_spikes.clear()
         self._parc.n = 0
         self._cq.clear()
         self._carc.n = 0
@@ -1586,7 +1589,11 @@ class Engine:
         of its samples. True if one was dropped."""
         cfg = self.config
         win = self._win
-        if self._win_spikes >= min(cfg.max_pointing_spikes, (cfg.window_samples - 1) // 2):
+        t0 = win[0][0]
+        spikes = self._win_spikes
+        if spikes and spikes[0] < t0:
+            spikes[:] = [ts for ts in spikes if ts >= t0]
+        if len(spikes) >= min(cfg.max_pointing_spikes, (cfg.window_samples - 1) // 2):
             return False
         values = [w[1] for w in win]
         m, _ = _circ_mean_spread(values)
@@ -1597,8 +1604,8 @@ class Engine:
             return False
         if abs(_wrap180(values[i] - m_others)) <= cfg.window_tolerance_deg:
             return False  # not isolated: the spread is the samples', not one spike's
+        spikes.append(win[i][0])
         del win[i]
-        self._win_spikes += 1
         self._parc.rebuild(others)
         if i == 0:
             self._trim_span(win[0][0])
