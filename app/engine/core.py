@@ -160,7 +160,7 @@ from app.satellites import DEFAULT_SATELLITE, Satellite, is_other_satellite
 # Thresholds
 
 # integer settings: (lowest, highest) allowed
-_SCATTER_RESULTS: Final = 9  # windows (results) the step tests' scatter is taken over
+_SCATTER_RESULTS: Final = 21  # windows (results) the step tests' scatter is taken over
 
 _INT_FIELDS: Final[dict[str, tuple[int, int]]] = {
     "window_samples": (2, 2**31),
