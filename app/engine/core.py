@@ -1705,12 +1705,11 @@ class Engine:
         roll_m = sum(lv[2] for lv in levels) / nl if nl else None
         shift_m = sum(lv[3] for lv in levels) / nl if nl else None
         self._compass_noise_deg = carc.rms()
-        # the compass mean's standard error: the samples' rms / sqrt(n), or half the difference
-        # of the two halves' means if larger (noise correlated over seconds shows there)
-        se_compass = self._compass_noise_deg / math.sqrt(carc.n)
-        if halves is not None:
-            se_compass = max(se_compass, halves[0] / 2.0)
-        se = math.hypot(se_compass, parc.rms() / math.sqrt(len(win)))
+        # as if the samples were independent: a window straddling a step must not look
+        # uncertain for it (correlated noise is the step tests' site scatter's business)
+        se = math.hypot(
+            self._compass_noise_deg / math.sqrt(carc.n), parc.rms() / math.sqrt(len(win))
+        )
         value = _wrap180(ref.azimuth_deg - pointing - compass)
         if not -_INF < value < _INF:  # cannot happen with finite inputs; never apply garbage
             self._count("reference_failed")

@@ -54,9 +54,8 @@ class Result:
     pitch_deg: float | None = None  # bow up positive
     roll_deg: float | None = None  # starboard down positive
     attitude_shift_deg: float | None = None  # level pointing − pointing relative to the bow
-    # standard error of value_deg from the window's own scatter: the compass mean's (its rms /
-    # sqrt(samples), or half the difference of its two halves' means if larger) and the
-    # pointing mean's (rms / sqrt(samples)), combined in quadrature
+    # standard error of value_deg from the window's own scatter, as if its samples were
+    # independent: sqrt(compass rms² / compass samples + pointing rms² / pointing samples)
     standard_error_deg: float = 0.0
 
 
