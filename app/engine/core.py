@@ -1628,22 +1628,30 @@ class Engine:
     def _weigh_step(self, new: Result) -> bool:
         """Whether the error changed between the held results and ``new``. A new result apart
         from a held one is a *suspect*: no correction is decided on it, and the next result
-        tells. If that one agrees with the suspect and not with the results before it, the
-        error stepped: those are dropped (counter ``result_step``), so no correction averages
-        across the change. If it agrees with the results before the suspect, the suspect was
-        a wander and the published ±tolerance test decides as usual. True: hold the decision
-        (``new`` is the suspect now)."""
+        tells. If that one agrees with the suspect and not with the results before it (or
+        with both, but is nearer the suspect), the error stepped: those are dropped (counter
+        ``result_step``), so no correction averages across the change. If it agrees with the
+        results before the suspect (and is nearer them), the suspect was a wander and the
+        published ±tolerance test decides as usual. True: hold the decision (``new`` is the
+        suspect now)."""
         results = self._results
         suspect, self._step_suspect = self._step_suspect, None
         k = next((i for i, r in enumerate(results) if r is suspect), None)
         if k is not None:
             before = results[:k]
-            if not any(self._apart(new, r) for r in before):
-                return False  # the suspect was a wander
-            if not self._apart(new, results[k]):
+            apart_before = any(self._apart(new, r) for r in before)
+            if not self._apart(new, results[k]) and (
+                apart_before
+                # agreeing with both (a window that straddled the step lies between the
+                # levels): the nearer side tells
+                or abs(_wrap180(new.value_deg - results[k].value_deg))
+                < min(abs(_wrap180(new.value_deg - r.value_deg)) for r in before)
+            ):
                 self._count("result_step")
                 del results[:k]
                 return False
+            if not apart_before:
+                return False  # the suspect was a wander
         if any(self._apart(new, r) for r in results):
             self._step_suspect = new
             return True
