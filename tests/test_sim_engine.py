@@ -5,6 +5,8 @@ from __future__ import annotations
 import io
 import json
 
+import pytest
+
 from app.engine import Engine
 from app.engine.events import CorrectionApplied
 from app.nmea.logfile import LogRecord, iter_log
@@ -51,3 +53,29 @@ def test_the_engine_does_not_apply_a_correction_from_the_wrong_satellite() -> No
     write_log(sim, 400.0, log, None)
     applied = _replay(log.getvalue(), Engine(satellite=sim.scenario.satellite))
     assert applied and all(ev.t > 180.0 for ev in applied)  # only once back on KS5
+
+
+@pytest.mark.parametrize(("seed", "until_s"), [(1, 400.0), (12, 4200.0)])
+def test_the_day_scenarios_radar_power_ups_give_no_mixed_correction(
+    seed: int, until_s: float
+) -> None:
+    """The `day` scenario's radar comes up in three stages 20 s apart at each site (a sensor
+    beside the radar shifts −0.2°, −0.3°, −0.5°): consecutive windows straddle the stages,
+    and three results across them agree within the published ±0.3°. With these seeds that
+    once gave corrections 0.15–0.4° off (docs/accuracy.md); every correction applied must be
+    within 0.1° of the compass's error at its time."""
+    sim = Simulator("day", seed=seed)
+    engine = Engine(satellite=sim.scenario.satellite)
+    applied = []
+    for t, channel, line in sim.iter_lines(until_s):
+        for ev in engine.feed(t, channel, parse(line)):  # type: ignore[arg-type]
+            if isinstance(ev, CorrectionApplied):
+                applied.append(ev)
+    truth = {round(s.t): s for s in sim.take_truth()}
+    after_power_up = 0
+    for ev in applied:
+        s = truth[int(ev.t)]
+        assert s.stationary, ev
+        assert abs(ev.value_deg - s.correction_deg) <= 0.1, (ev.t, ev.value_deg, s.correction_deg)
+        after_power_up += s.disturbance_deg != 0.0
+    assert after_power_up >= 1  # the power-up was followed
