@@ -696,18 +696,23 @@ def _fast_gga(line: str) -> GGA | None:
     )
 
 
+def _fast_time(hm: str, ss: str, tf: str | None) -> float:
+    """A fast path's time of day from the pattern's hhmm, ss and fraction groups (the integers
+    and the one division of _time())."""
+    whole = _HHMM[hm] + _SMALL[ss]
+    if tf is None:
+        return float(whole)
+    p = _P10[len(tf)]
+    return (whole * p + _SMALL[tf]) / p
+
+
 def _fast_time_position(
     hm: str, ss: str, tf: str | None, la: str, lam: str, laf: str, ns: str,
     lo: str, lom: str, lof: str, ew: str,
 ) -> tuple[float, float, float]:  # fmt: skip
     """A fast path's time of day, latitude and longitude from the pattern's groups: the
     integers and the one division of _time() and _coord(), so the values are bit-identical."""
-    whole = _HHMM[hm] + _SMALL[ss]
-    if tf is None:
-        time_s = float(whole)
-    else:
-        p = _P10[len(tf)]
-        time_s = (whole * p + _SMALL[tf]) / p
+    time_s = _fast_time(hm, ss, tf)
     p = _P10[len(laf)]
     lat = ((_SMALL[la] * 60 + _SMALL[lam]) * p + int(laf)) / (60 * p)
     p = _P10[len(lof)]
@@ -786,14 +791,17 @@ def _fast_psats(line: str) -> PSATS | None:
         or (elevation is not None and not -90.0 <= elevation <= 90.0)
     ):
         return None
-    whole = _HHMM[hm] + _SMALL[ss]
-    if tf is None:
-        time_s = float(whole)
-    else:
-        p = _P10[len(tf)]
-        time_s = (whole * p + _SMALL[tf]) / p
     return _new_psats(
-        time_s, mode, lock == "1", sat_id or None, lon, rel, true, used, elevation, signal_v
+        _fast_time(hm, ss, tf),
+        mode,
+        lock == "1",
+        sat_id or None,
+        lon,
+        rel,
+        true,
+        used,
+        elevation,
+        signal_v,
     )
 
 
