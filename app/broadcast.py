@@ -6,11 +6,17 @@ the engine.
   gets the newest value, never a backlog;
 - a bounded queue for discrete events (proposals, corrections, alarms, actions): a reader that
   lets it overflow is dropped (its iterator ends), so a dead client costs nothing for long.
+
+Every subscriber gets the very same data object of an event; :func:`encoded` serialises it once
+per event and format, however many stream clients send it. A publisher with nothing cheap to
+publish asks :meth:`Hub.wants` first (the heading is built per compass sample only while some
+client takes headings).
 """
 
 from __future__ import annotations
 
 import asyncio
+import json
 from collections import deque
 from collections.abc import AsyncIterator, Iterable
 from types import TracebackType
@@ -19,6 +25,43 @@ from typing import Any
 Event = tuple[str, dict[str, Any]]
 
 DEFAULT_COALESCED = frozenset({"heading", "status", "sentence"})
+
+_COMPACT = (",", ":")
+_SPACED = (", ", ": ")
+
+
+class Published(dict[str, Any]):
+    """The data of one published event, as every subscriber gets it: a plain dict (compares and
+    serialises as one) that remembers its JSON text once made (see :func:`encoded`)."""
+
+    __slots__ = ("_compact", "_spaced")
+
+    def __init__(self, data: dict[str, Any]) -> None:
+        super().__init__(data)
+        self._compact: str | None = None
+        self._spaced: str | None = None
+
+
+def encoded(data: dict[str, Any], *, compact: bool = True) -> str:
+    """``json.dumps(data)`` with compact (``,`` ``:``) or default (``, `` ``: ``) separators;
+    for a :class:`Published` event made once, whatever the number of clients asking."""
+    if type(data) is not Published:
+        return json.dumps(data, separators=_COMPACT if compact else _SPACED)
+    if compact:
+        text = data._compact
+        if text is None:
+            text = data._compact = json.dumps(data, separators=_COMPACT)
+    else:
+        text = data._spaced
+        if text is None:
+            text = data._spaced = json.dumps(data, separators=_SPACED)
+    return text
+
+
+def ws_text(event: str, data: dict[str, Any]) -> str:
+    """``json.dumps({"event": event, "data": data})`` (a WebSocket text frame of the stream),
+    the data's part made once per event (:func:`encoded`)."""
+    return f'{{"event": {json.dumps(event)}, "data": {encoded(data, compact=False)}}}'
 
 
 class Subscription:
@@ -101,11 +144,22 @@ class Hub:
         self._subs.append(sub)
         return sub
 
+    def wants(self, event: str) -> bool:
+        """Whether any subscriber takes ``event`` (False at once when nobody is subscribed)."""
+        for sub in self._subs:
+            kinds = sub._kinds
+            if kinds is None or event in kinds:
+                return True
+        return False
+
     def publish(self, event: str, data: dict[str, Any]) -> None:
         self.published += 1
+        if not self._subs:
+            return
         coalesce = event in self._coalesced
+        shared = Published(data)  # one object, serialised at most once per format
         for sub in tuple(self._subs):
-            sub._offer(event, data, coalesce)
+            sub._offer(event, shared, coalesce)
 
     def _remove(self, sub: Subscription) -> None:
         try:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -106,6 +107,10 @@ def _add_serve(sub: Any) -> None:
 
 
 def _cmd_serve(args: argparse.Namespace) -> int:
+    # The deviation fit (numpy, a few thousand rows by five columns, on the store's writer
+    # thread) gains nothing from BLAS threads, and OpenBLAS's idle workers spin after every
+    # call: one thread. Set before numpy is first imported; a value from the environment wins.
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     import uvicorn
 
     from app.config import ConfigError, load_config
@@ -129,7 +134,9 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     application = create_app(
         simulate=args.simulate, config_path=args.config, db_path=args.db, config=config
     )
-    uvicorn.run(application, host=host, port=port, log_level="info")
+    # no access log: a line per request (the console's streams, every API poll) costs the
+    # server as much as a cheap request; errors and the server's own messages are still logged
+    uvicorn.run(application, host=host, port=port, log_level="info", access_log=False)
     return 0
 
 

@@ -15,8 +15,12 @@ Everything runs on one asyncio event loop, and nothing on the heading path ever 
   until the action is durably committed (that is what "acknowledged" means). A failing store
   (locked, full, read-only) is counted, reported in /status and /readyz, and never stops the
   heading output.
-* **Tick.** Every 20 ms the outputs get a chance to send what is due; every second the engine
-  gets a clock tick (staleness, silent devices) and the status is published when it changed.
+* **Tick.** Each output is ticked when it has something due (a held heading's turn under the
+  rate cap, the next keep-alive repeat: ``Output.next_tick_in``), by one loop timer per output,
+  not polled; every second the engine gets a clock tick (staleness, silent devices). The status
+  is published to stream clients when it changed (at most every ``STATUS_MIN_INTERVAL_S``).
+  Nothing is built for the hub that no client takes: with no stream client a compass sample
+  costs the engine, the outputs and the listeners only.
 * **Deviation.** Every satellite-verified correction (applied, or a confirmation of the one in
   use) is stored as a deviation sample (compass heading, correction) by the writer thread,
   which then refits the curve (app/engine/deviation.py: a few milliseconds for hundreds of
@@ -35,6 +39,7 @@ from __future__ import annotations
 import asyncio
 import concurrent.futures
 import contextlib
+import importlib
 import logging
 import math
 import os
@@ -89,7 +94,12 @@ log = logging.getLogger("satcompass.runtime")
 
 T = TypeVar("T")
 
-OUTPUT_TICK_S = 0.02
+_perf_counter_ns = time.perf_counter_ns
+
+# an output's timer is armed this much after its tick is due: uvloop's timers count whole
+# milliseconds of a clock read at the start of a loop iteration, so they may fire up to ~1.5 ms
+# early, and a tick a hair early finds nothing to do (one more wake-up, 1 ms later)
+OUTPUT_TIMER_SLACK_S = 0.002
 ENGINE_TICK_S = 1.0
 STATUS_MIN_INTERVAL_S = 0.5
 POSITION_CACHE_S = 0.2
@@ -229,10 +239,14 @@ class Runtime:
         self._tasks: list[asyncio.Task[None]] = []
         self._started = False
         self._status_dirty = True
-        self._status_published = 0.0
+        self._status_published = -math.inf  # loop time of the last status published
+        self._status_timer: asyncio.Handle | None = None
+        # per output: its timer and the loop time it is due at
+        self._output_timers: dict[Output, tuple[asyncio.TimerHandle, float]] = {}
         self._engine_errors = 0
         self._engine_last_error: str | None = None
         self._heading: HeadingOutput | None = None
+        self._passing_through: list[Output] = []  # the outputs that pass GPS sentences through
         self._latency_ns: deque[int] = deque(maxlen=4096)
         self._monitor_hubs: dict[str, Hub] = {}
         self._admin_password: str | None = None
@@ -274,6 +288,9 @@ class Runtime:
             and last.method != "deviation"  # an estimate is made afresh from the curve
         ):
             self._handle(self.engine.restore(last.value_deg, last.t, last.id))
+        # the deviation fit's numpy, imported now: at the first fit it would cost the writer
+        # thread some 60 ms (every write queued behind it, an operator's action too)
+        importlib.import_module("numpy")
         try:
             self._deviation_loaded(*self._deviation_fit())
         except StoreError as e:
@@ -287,6 +304,7 @@ class Runtime:
         by_name = {s.name: s for s in self.sources}
         for oc in output_cfgs:
             self.outputs.append(self._build_output(oc, by_name))
+        self._passing_through = [o for o in self.outputs if o.passthrough]
         for o in self.outputs:
             try:
                 await o.transport.start()
@@ -298,6 +316,8 @@ class Runtime:
         from app.fieldwork import FieldWork  # imported here: app.fieldwork imports this module
 
         self.fieldwork = FieldWork(self)
+        for o in self.outputs:
+            self._arm_output(o)
         self._tasks.append(asyncio.create_task(self._ticker(), name="runtime-ticker"))
         log.info(
             "runtime started: %d sources, %d outputs, db %s%s",
@@ -311,6 +331,12 @@ class Runtime:
         if not self._started:
             return
         self._started = False
+        for handle, _ in self._output_timers.values():
+            handle.cancel()
+        self._output_timers.clear()
+        if self._status_timer is not None:
+            self._status_timer.cancel()
+            self._status_timer = None
         self.hub.close_all()
         for h in self._monitor_hubs.values():
             h.close_all()
@@ -458,23 +484,35 @@ class Runtime:
     # ------------------------------------------------------------------------ the hot path
 
     def _on_received(self, rec: Received) -> None:
-        t0 = time.perf_counter_ns()
+        t0 = _perf_counter_ns()
+        result = rec.result
         try:
             # the steady time of now (the line was completed a moment ago), not the source's
             # wall-clock stamp
-            events = self.engine.feed(self._clock(), rec.role, rec.result)
+            events = self.engine.feed(self._clock(), rec.role, result)
         except Exception as e:  # the engine must not raise; if it does, count and go on
             self._engine_errors += 1
             self._engine_last_error = f"{type(e).__name__}: {e}"
             log.exception("engine failed on %r", rec.raw_line)
             events = []
-        if events:
-            self._handle(events)
-        kind = _PASSTHROUGH_TYPES.get(type(rec.result))
-        if kind is not None:
-            for o in self.outputs:
-                o.offer_sentence(kind, rec.raw_line)
-        self._latency_ns.append(time.perf_counter_ns() - t0)
+        for ev in events:
+            try:
+                if type(ev) is HeadingOutput:  # nearly every event: one per compass sample
+                    self._on_heading(ev)
+                else:
+                    self._handle_one(ev)
+            except Exception as e:
+                self._engine_errors += 1
+                self._engine_last_error = f"{type(e).__name__}: {e}"
+                log.exception("handling %r", ev)
+        if self._passing_through:
+            kind = _PASSTHROUGH_TYPES.get(type(result))
+            if kind is not None:
+                for o in self._passing_through:
+                    o.offer_sentence(kind, rec.raw_line)
+        self._latency_ns.append(_perf_counter_ns() - t0)
+        if not self._monitor_hubs:
+            return
         hub = self._monitor_hubs.get(rec.source_name)
         if hub is not None and hub.clients:
             rejected = getattr(rec.result, "reason", None)
@@ -498,16 +536,22 @@ class Runtime:
                 self._engine_last_error = f"{type(e).__name__}: {e}"
                 log.exception("handling %r", ev)
 
+    def _on_heading(self, ev: HeadingOutput) -> None:
+        self._heading = ev
+        for o in self.outputs:
+            if o.offer_heading(ev.heading_deg, ev.mode):
+                self._arm_output(o)  # held: its tick is due sooner than the armed one
+        hub = self.hub
+        if hub.wants("heading"):  # built only for a client that takes it
+            hub.publish("heading", self._heading_dict(ev))
+        for listener in self.heading_listeners:
+            listener(ev)
+
     def _handle_one(self, ev: Event) -> None:
         if isinstance(ev, HeadingOutput):
-            self._heading = ev
-            for o in self.outputs:
-                o.offer_heading(ev.heading_deg, ev.mode)
-            self.hub.publish("heading", self._heading_dict(ev))
-            for listener in self.heading_listeners:
-                listener(ev)
+            self._on_heading(ev)
             return
-        self._status_dirty = True
+        self._status_changed()
         if isinstance(ev, StateChanged):
             return
         if isinstance(ev, CorrectionProposed):
@@ -690,7 +734,7 @@ class Runtime:
 
     def _deviation_loaded(self, rows: list[DeviationSample], curve: DeviationCurve) -> None:
         self._deviation = (rows, curve)
-        self._status_dirty = True
+        self._status_changed()
         try:
             events = self.engine.set_deviation(curve)
         except Exception as e:
@@ -812,30 +856,61 @@ class Runtime:
 
     async def _ticker(self) -> None:
         loop = asyncio.get_running_loop()
-        next_engine = loop.time() + ENGINE_TICK_S
         while True:
-            await asyncio.sleep(OUTPUT_TICK_S)
-            for o in self.outputs:
-                o.tick()
+            await asyncio.sleep(ENGINE_TICK_S)
             now = loop.time()
-            if now >= next_engine:
-                next_engine = now + ENGINE_TICK_S
-                try:
-                    self._handle(self.engine.tick(self._clock()))
-                    # e.g. the compass fell silent: consumers get V now, not a repeated heading
-                    self._refresh_heading()
-                except Exception as e:
-                    self._engine_errors += 1
-                    self._engine_last_error = f"{type(e).__name__}: {e}"
-                    log.exception("engine tick")
+            try:
+                self._handle(self.engine.tick(self._clock()))
+                # e.g. the compass fell silent: consumers get V now, not a repeated heading
+                self._refresh_heading()
+            except Exception as e:
+                self._engine_errors += 1
+                self._engine_last_error = f"{type(e).__name__}: {e}"
+                log.exception("engine tick")
             if now >= self._deviation_refit_at:
                 self._deviation_refit_at = now + DEVIATION_REFIT_S
                 self._refit_deviation()
-            if self._status_dirty and now - self._status_published >= STATUS_MIN_INTERVAL_S:
-                self._status_dirty = False
-                self._status_published = now
-                if self.hub.clients:
-                    self.hub.publish("status", self.status())
+
+    def _arm_output(self, o: Output) -> None:
+        """Have ``o.tick()`` called when the output has something due (re-armed after each)."""
+        loop = self._loop
+        if loop is None or not self._started:
+            return
+        delay = o.next_tick_in() + OUTPUT_TIMER_SLACK_S
+        due = loop.time() + delay
+        armed = self._output_timers.get(o)
+        if armed is not None:
+            if armed[1] <= due:
+                return  # the armed timer comes first: it looks again then
+            armed[0].cancel()
+        self._output_timers[o] = (loop.call_later(delay, self._output_due, o), due)
+
+    def _output_due(self, o: Output) -> None:
+        self._output_timers.pop(o, None)
+        try:
+            o.tick()  # a consumer's failure is the output's (counted in its health), never ours
+        finally:
+            self._arm_output(o)
+
+    def _status_changed(self) -> None:
+        """The status changed: publish it to stream clients soon, at most every
+        STATUS_MIN_INTERVAL_S (several changes in between go out as one)."""
+        self._status_dirty = True
+        loop = self._loop
+        if self._status_timer is not None or loop is None or not self.hub.clients:
+            return
+        delay = self._status_published + STATUS_MIN_INTERVAL_S - loop.time()
+        self._status_timer = loop.call_later(max(0.0, delay), self._publish_status)
+
+    def _publish_status(self) -> None:
+        self._status_timer = None
+        if not self._status_dirty or not self._started:
+            return
+        self._status_dirty = False
+        assert self._loop is not None
+        self._status_published = self._loop.time()
+        if self.hub.clients:
+            self.hub.publish("status", self.status())
 
     # ------------------------------------------------------------------------ reads
 
@@ -1212,7 +1287,7 @@ class Runtime:
             await asyncio.wrap_future(self._writer.submit(persist))
         except StoreError as e:
             raise Unavailable(f"settings applied but not saved: {e}") from None
-        self._status_dirty = True
+        self._status_changed()
         return self.settings()
 
     async def sim_action(

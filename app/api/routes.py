@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import json
 import math
 from collections.abc import AsyncIterator
 from datetime import datetime
@@ -27,6 +26,7 @@ from app.api.security import (
     Principal,
     remote_of,
 )
+from app.broadcast import encoded, ws_text
 
 router = APIRouter(prefix="/api/v1")
 
@@ -286,7 +286,7 @@ async def stream(request: Request, _: Read) -> EventSourceResponse:
             async for event, data in sub:
                 if await request.is_disconnected():
                     break
-                yield {"event": event, "data": json.dumps(data, separators=(",", ":"))}
+                yield {"event": event, "data": encoded(data)}  # made once for every client
 
     return EventSourceResponse(
         events(), ping=int(STREAM_KEEPALIVE_S), send_timeout=STREAM_SEND_TIMEOUT_S
@@ -328,10 +328,7 @@ async def websocket(ws: WebSocket) -> None:
                         break
                     continue
                 event, data = item
-                await asyncio.wait_for(
-                    ws.send_text(json.dumps({"event": event, "data": data})),
-                    STREAM_SEND_TIMEOUT_S,
-                )
+                await asyncio.wait_for(ws.send_text(ws_text(event, data)), STREAM_SEND_TIMEOUT_S)
         except (WebSocketDisconnect, TimeoutError, RuntimeError):
             pass
         finally:

@@ -71,6 +71,38 @@ class Received:
 Sink = Callable[[Received], object]
 
 
+class _ReceivedDraft:
+    """Received's slots (Python lays slots out by name): the same layout, so a draft can be
+    given Received's class once filled in (see :func:`_received`)."""
+
+    __slots__ = ("raw_line", "result", "role", "source_name", "t_received")
+    t_received: float
+    role: Role
+    source_name: str
+    raw_line: str
+    result: ParseResult
+
+
+_new_object = object.__new__
+
+
+def _received(
+    t_received: float, role: Role, source_name: str, raw_line: str, result: ParseResult
+) -> Received:
+    """Exactly ``Received(t_received, role, source_name, raw_line, result)``, about four times
+    faster (once per line): the frozen dataclass's ``__init__`` stores each field through
+    ``object.__setattr__``; here the interpreter's own slot stores fill a draft of the same
+    layout, which then becomes a Received (still frozen, equal, hashable)."""
+    o = _new_object(_ReceivedDraft)
+    o.t_received = t_received
+    o.role = role
+    o.source_name = source_name
+    o.raw_line = raw_line
+    o.result = result
+    o.__class__ = Received  # type: ignore[assignment]
+    return o  # type: ignore[return-value]
+
+
 class NoData(Exception):
     """A link stayed open but silent for longer than the no-data timeout."""
 
@@ -110,6 +142,7 @@ class Backoff:
 
 
 _RNG = random.Random()
+_floor = math.floor
 
 
 # ------------------------------------------------------------------------------------------------
@@ -186,7 +219,16 @@ class HealthTracker:
         else:
             self.accepted += 1
             self.last_sentence_t = t
-            self._rate.add(t)
+            # self._rate.add(t) without the call (once per sentence): the common case is a
+            # sentence in a second that already has a bucket
+            rate = self._rate
+            k = _floor(t)
+            b = rate._buckets
+            n = b.get(k)
+            if n is not None:
+                b[k] = n + 1
+            else:
+                rate.add(t)
 
     def drop(self, reason: str, n: int) -> None:
         key = f"framing.{reason}"
@@ -545,7 +587,7 @@ class Source(ABC):
         if r is None:  # pragma: no cover - guarded by config validation
             return
         try:
-            self.sink(Received(t, r, self.name, raw_line, result))
+            self.sink(_received(t, r, self.name, raw_line, result))
         except Exception:
             self._health.sink_errors += 1
             log.exception("source %s: sink failed", self.name)
@@ -598,9 +640,27 @@ class LineSource(Source):
             self._seen_drops[key] = dict(framer.dropped)
 
     def _deliver_lines(self, lines: list[str]) -> None:
+        """Parse, count and hand each line to the sink: :meth:`_deliver` for every line, with
+        its lookups made once per chunk (this runs for every line a device sends)."""
         anc = self.allow_no_checksum
+        clock, count, sink, name, role = (
+            self.clock,
+            self._health.count,
+            self.sink,
+            self.name,
+            self.role,
+        )
         for line in lines:
-            self._deliver(line, parse(line, allow_no_checksum=anc))
+            result = parse(line, allow_no_checksum=anc)
+            t = clock()
+            count(t, result)
+            if role is None:  # pragma: no cover - guarded by config validation
+                continue
+            try:
+                sink(_received(t, role, name, line, result))
+            except Exception:
+                self._health.sink_errors += 1
+                log.exception("source %s: sink failed", name)
 
 
 def _describe(e: BaseException) -> str:

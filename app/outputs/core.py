@@ -81,35 +81,62 @@ class Output:
 
     # ---------------------------------------------------------------------------- heading
 
-    def offer_heading(self, heading_deg: float | None, mode: str) -> None:
+    def offer_heading(self, heading_deg: float | None, mode: str) -> bool:
         """A new corrected heading: sent now unless the rate cap's bucket is empty (then at the
         next tick that finds a token). Repeats do not count against the cap: a keep-alive sent
-        a moment before a fresh heading must not hold the fresh one back."""
+        a moment before a fresh heading must not hold the fresh one back.
+
+        Returns True when this heading is held and none was held before: the next tick is then
+        due sooner (see :meth:`next_tick_in`)."""
         now = self._clock()
         self._latest = (heading_deg, mode)
         self._fresh_t = now
         if self._take_token(now):
             self._send(now, fresh=True)
-        else:
-            self._pending = True
+            return False
+        held = self._pending
+        self._pending = True
+        return not held
 
     BURST = 2.0
 
     def _take_token(self, now: float) -> bool:
+        tokens = self._tokens
         if self._tokens_t is not None:
+            # min(BURST, tokens + max(0.0, refill)), without the calls (once per compass sample)
             refill = (now - self._tokens_t) / (0.9 * self.period_s)
-            self._tokens = min(self.BURST, self._tokens + max(0.0, refill))
+            if refill > 0.0:
+                tokens += refill
+                if tokens > self.BURST:
+                    tokens = self.BURST
         self._tokens_t = now
-        if self._tokens >= 1.0:
-            self._tokens -= 1.0
+        if tokens >= 1.0:
+            self._tokens = tokens - 1.0
             return True
+        self._tokens = tokens
         return False
 
+    def next_tick_in(self) -> float:
+        """Seconds from now until :meth:`tick` has something to do (0.0: now): the held
+        heading's token, else the next keep-alive repeat. A runtime calls ``tick`` then instead
+        of polling it; a ``tick`` at any other time sends nothing and changes nothing that
+        matters (the bucket refills linearly, whenever it is looked at)."""
+        p = self.period_s
+        if self._pending:
+            if self._tokens_t is None:  # pragma: no cover - a held heading found the bucket
+                return 0.0
+            due = self._tokens_t + (1.0 - self._tokens) * 0.9 * p
+        else:
+            due = max(self._last_sent + p, self._last_fresh + 1.5 * p)
+        # a nanosecond past: float rounding must not leave the tick at that moment short
+        return max(0.0, due + 1e-9 - self._clock())
+
     def tick(self) -> None:
-        """Called often (e.g. every 20 ms): sends a held heading once the cap allows, and
-        repeats the latest when no new one came for 1.5 periods (a steady stream for consumers
-        that expect one; never in between a compass keeping the rate). A heading older than
-        ``max_age_s`` is repeated as not valid (THS mode V), whatever the engine last said."""
+        """Called when :meth:`next_tick_in` says (or often, e.g. every 20 ms): sends a held
+        heading once the cap allows, and repeats the latest when no new one came for 1.5
+        periods (a steady stream for consumers that expect one; never in between a compass
+        keeping the rate). A heading older than ``max_age_s`` is repeated as not valid (THS
+        mode V), whatever the engine last said."""
         now = self._clock()
         if self._pending:
             if self._take_token(now):
