@@ -138,10 +138,12 @@ class Hub:
         self._max_queue = max_queue
         self.published = 0
         self.dropped_clients = 0
+        self.clients = 0  # subscriptions open now
 
     def subscribe(self, kinds: Iterable[str] | None = None) -> Subscription:
         sub = Subscription(self, frozenset(kinds) if kinds is not None else None, self._max_queue)
         self._subs.append(sub)
+        self.clients = len(self._subs)
         return sub
 
     def wants(self, event: str) -> bool:
@@ -166,12 +168,9 @@ class Hub:
             self._subs.remove(sub)
         except ValueError:
             return
+        self.clients = len(self._subs)
         if sub.dropped:
             self.dropped_clients += 1
-
-    @property
-    def clients(self) -> int:
-        return len(self._subs)
 
     def close_all(self) -> None:
         """End every subscription (on shutdown, so open streams finish and uvicorn can stop)."""

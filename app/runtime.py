@@ -95,6 +95,7 @@ log = logging.getLogger("satcompass.runtime")
 T = TypeVar("T")
 
 _perf_counter_ns = time.perf_counter_ns
+_monotonic = time.monotonic
 
 # an output's timer is armed this much after its tick is due: uvloop's timers count whole
 # milliseconds of a clock read at the start of a loop iteration, so they may fire up to ~1.5 ms
@@ -225,6 +226,7 @@ class Runtime:
         # time) cannot freeze a heading as "fresh" or make an age negative.
         wall0, mono0 = clock(), time.monotonic()
         self._clock: Callable[[], float] = lambda: wall0 + (time.monotonic() - mono0)
+        self._wall0, self._mono0 = wall0, mono0  # _on_received computes _clock() inline
         self._sim_speed = sim_speed
         self._sim_seed = sim_seed
         self.hub = Hub()
@@ -489,7 +491,8 @@ class Runtime:
         try:
             # the steady time of now (the line was completed a moment ago), not the source's
             # wall-clock stamp
-            events = self.engine.feed(self._clock(), rec.role, result)
+            now = self._wall0 + (_monotonic() - self._mono0)  # self._clock(), without the call
+            events = self.engine.feed(now, rec.role, result)
         except Exception as e:  # the engine must not raise; if it does, count and go on
             self._engine_errors += 1
             self._engine_last_error = f"{type(e).__name__}: {e}"
@@ -542,7 +545,7 @@ class Runtime:
             if o.offer_heading(ev.heading_deg, ev.mode):
                 self._arm_output(o)  # held: its tick is due sooner than the armed one
         hub = self.hub
-        if hub.wants("heading"):  # built only for a client that takes it
+        if hub.clients and hub.wants("heading"):  # built only for a client that takes it
             hub.publish("heading", self._heading_dict(ev))
         for listener in self.heading_listeners:
             listener(ev)
