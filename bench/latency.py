@@ -18,7 +18,7 @@ Cells, one after the other, each ``--count`` sentences:
 
 Pacing: the output's rate limit (``rate_hz`` <= 50) is part of the path. An output sends a new
 heading at once when at least 0.9 of its period has passed since the last new one (else it is
-held for the 20 ms ticker, and a newer one replaces it), and repeats the latest only after 1.5
+held until the output's timer finds its turn, and a newer one replaces it), and repeats the latest only after 1.5
 periods without a new one. The main cells use an output at 50 Hz (18 ms) and inputs every 22 ms,
 so every heading is sent as it comes unless the machine delays one by more than 4 ms relative
 to the one before: what is measured is the path, not the rate limiter and not queueing. The

@@ -11,9 +11,12 @@ re-send) and waits for a later tick; from then on the sends stay locked to the t
 period is not exactly 20 ms, so the hold slowly sweeps 0-100 ms, and where it exceeds a period
 the held heading is replaced before it is sent (dropped).
 
-The output is driven exactly as the runtime drives it (``offer_heading`` per compass sample,
-``tick`` from a ~20 ms ticker) on an injected clock, in integer microseconds; the bytes go
-through a real ``CallbackTransport``. Jitter is seeded: the same run every time.
+The output is driven as the runtime drove it when these were found (``offer_heading`` per
+compass sample, ``tick`` from a ~20 ms ticker) on an injected clock, in integer microseconds;
+the bytes go through a real ``CallbackTransport``. Jitter is seeded: the same run every time.
+The runtime now ticks each output by a timer when ``Output.next_tick_in`` says something is due
+(tests/test_runtime_cpu.py); ``tick`` at any other moment changes nothing that matters, so a
+periodic ticker, the harsher drive, must still meet every rule here.
 """
 
 from __future__ import annotations
