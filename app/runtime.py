@@ -498,16 +498,8 @@ class Runtime:
             self._engine_last_error = f"{type(e).__name__}: {e}"
             log.exception("engine failed on %r", rec.raw_line)
             events = []
-        for ev in events:
-            try:
-                if type(ev) is HeadingOutput:  # nearly every event: one per compass sample
-                    self._on_heading(ev)
-                else:
-                    self._handle_one(ev)
-            except Exception as e:
-                self._engine_errors += 1
-                self._engine_last_error = f"{type(e).__name__}: {e}"
-                log.exception("handling %r", ev)
+        if events:
+            self._handle(events)
         if self._passing_through:
             kind = _PASSTHROUGH_TYPES.get(type(result))
             if kind is not None:
@@ -551,7 +543,7 @@ class Runtime:
             listener(ev)
 
     def _handle_one(self, ev: Event) -> None:
-        if isinstance(ev, HeadingOutput):
+        if type(ev) is HeadingOutput:  # nearly every event: one per compass sample
             self._on_heading(ev)
             return
         self._status_changed()
