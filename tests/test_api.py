@@ -259,6 +259,11 @@ def test_override_sets_manual_mode_and_clear_returns(
 
 def test_corrections_paging_and_filters(server: Server, tokens: dict[str, str]) -> None:
     read = bearer(tokens["read"])
+    # run alone, this test may come before the simulator's first proposal
+    wait_until(
+        lambda: httpx.get(server.base + "/api/v1/corrections", headers=read).json()["total"] >= 1,
+        60.0,
+    )
     # the live simulator keeps proposing: compare both queries over the same closed time range
     until = datetime.now(UTC).isoformat().replace("+00:00", "Z")
     all_ = httpx.get(
