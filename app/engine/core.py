@@ -507,6 +507,12 @@ class EngineState:
         return out
 
 
+def _scatter(diffs: deque[float]) -> float:
+    """The standard deviation of a difference, from the last |differences| at this site (their
+    median / 0.6745, robust to a few real steps among them); 0.0 before there are 3."""
+    return statistics.median(diffs) / 0.6745 if len(diffs) >= 3 else 0.0
+
+
 _first = itemgetter(0)
 _second = itemgetter(1)
 
@@ -1568,11 +1574,8 @@ class Engine:
         if halves is None:
             return False
         diff, n1, n2 = halves
-        sd = self._carc.rms() * math.sqrt(1.0 / n1 + 1.0 / n2)
-        history = self._half_diffs
-        if len(history) >= 3:
-            sd = max(sd, statistics.median(history) / 0.6745)
-        history.append(diff)
+        sd = max(self._carc.rms() * math.sqrt(1.0 / n1 + 1.0 / n2), _scatter(self._half_diffs))
+        self._half_diffs.append(diff)
         return diff > max(self.config.compass_step_deg, 4.0 * sd)
 
     def _compass_spread_ok(self, t: float, events: list[Event]) -> bool:
@@ -1618,10 +1621,9 @@ class Engine:
         the last consecutive results at this site (median |difference| / 0.6745, once there
         are 3): a compass whose noise is correlated over seconds wanders from window to window
         more than its samples' rms shows, and that wander is no step."""
-        sd = math.hypot(a.standard_error_deg, b.standard_error_deg)
-        diffs = self._result_diffs
-        if len(diffs) >= 3:
-            sd = max(sd, statistics.median(diffs) / 0.6745)
+        sd = max(
+            math.hypot(a.standard_error_deg, b.standard_error_deg), _scatter(self._result_diffs)
+        )
         limit = max(self.config.result_step_deg, 4.0 * sd)
         return abs(_wrap180(a.value_deg - b.value_deg)) > limit
 
