@@ -38,7 +38,7 @@ Port = Annotated[int, Field(ge=0, le=65535)]
 STANDARD_BAUDRATES = (
     300, 600, 1200, 2400, 4800, 9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600,
 )  # fmt: skip
-WRITABLE_KINDS = ("serial", "tcp", "tcp-server", "udp", "seatel")
+WRITABLE_KINDS = ("serial", "tcp", "tcp-server", "udp", "seatel", "snmp")
 
 
 class ConfigError(Exception):
@@ -240,6 +240,42 @@ class SeaTelSourceConfig(_SourceBase, _SerialParams):
         return self
 
 
+class SnmpSourceConfig(_SourceBase):
+    """An ACU behind an SNMP agent (app/devices/snmp.py, docs/devices.md "SNMP ACUs")."""
+
+    kind: Literal["snmp"]
+    role: Role = "acu"
+    host: str = Field(min_length=1)
+    port: Port = 161
+    version: Literal["1", "2c"] = "2c"
+    community: str = Field("public", min_length=1, max_length=64)
+    write_community: str | None = Field(None, min_length=1, max_length=64)
+    model: str = Field("playpen", min_length=1)  # a built-in model name, or a .toml path
+    oids: dict[str, str] = Field(default_factory=dict)  # field -> OID, over the model's
+    poll_hz: float = Field(1.0, gt=0, le=10)
+    timeout_s: float = Field(1.0, gt=0, le=10)
+    lock_threshold: float | None = None  # only for a model without a lock OID
+
+    @field_validator("role")
+    @classmethod
+    def _role(cls, v: Role) -> Role:
+        if v != "acu":
+            raise ValueError("an snmp source is an acu")
+        return v
+
+    @model_validator(mode="after")
+    def _model(self) -> SnmpSourceConfig:
+        from app.devices.acu_snmp import ModelError, load_model
+
+        try:
+            m = load_model(self.model).with_oids(self.oids)
+        except ModelError as e:
+            raise ValueError(str(e)) from None
+        if "lock" not in m.fields and self.lock_threshold is None:
+            raise ValueError(f"model {m.name!r} has no lock OID: give lock_threshold")
+        return self
+
+
 SourceConfig = Annotated[
     SerialSourceConfig
     | TcpSourceConfig
@@ -247,10 +283,11 @@ SourceConfig = Annotated[
     | UdpSourceConfig
     | GpsdSourceConfig
     | LogSourceConfig
-    | SeaTelSourceConfig,
+    | SeaTelSourceConfig
+    | SnmpSourceConfig,
     Field(discriminator="kind"),
 ]
-SOURCE_KINDS = ("serial", "tcp", "tcp-server", "udp", "gpsd", "log", "seatel")
+SOURCE_KINDS = ("serial", "tcp", "tcp-server", "udp", "gpsd", "log", "seatel", "snmp")
 
 
 # -------------------------------------------------------------------------------------------------

@@ -2,12 +2,14 @@
 # Makes sure the Debian packages the tests drive for real are present:
 #   chromium   - the browser for the end-to-end console tests (Playwright drives /usr/bin/chromium)
 #   gpsd       - a real gpsd (and gpsfake) as a peer for the gpsd source and latency benchmarks
+#   snmpd      - a real net-snmp agent as a peer for the SNMP ACU source (tests/snmp_agent.py)
 # Installs them with apt when running as root; otherwise says what is missing and fails.
 set -eu
 missing=""
 [ -x /usr/bin/chromium ] || missing="$missing chromium"
 command -v gpsd >/dev/null 2>&1 || [ -x /usr/sbin/gpsd ] || missing="$missing gpsd"
 command -v gpsfake >/dev/null 2>&1 || missing="$missing gpsd-clients"
+[ -x /usr/sbin/snmpd ] || missing="$missing snmpd"
 [ -z "$missing" ] && exit 0
 if [ "$(id -u)" = "0" ] && command -v apt-get >/dev/null 2>&1; then
     echo "system-deps: installing$missing"
@@ -15,8 +17,8 @@ if [ "$(id -u)" = "0" ] && command -v apt-get >/dev/null 2>&1; then
     apt-get update -qq
     # shellcheck disable=SC2086
     apt-get install -y -qq --no-install-recommends $missing fonts-dejavu-core >/dev/null
-    # gpsd is started by the tests themselves, never as a system service.
-    systemctl disable --now gpsd.socket gpsd.service >/dev/null 2>&1 || true
+    # gpsd and snmpd are started by the tests themselves, never as system services.
+    systemctl disable --now gpsd.socket gpsd.service snmpd.service >/dev/null 2>&1 || true
     exit 0
 fi
 echo "system-deps: missing Debian packages:$missing (run as root: apt-get install$missing)" >&2

@@ -11,6 +11,7 @@ from app.config import (
     LogSourceConfig,
     SeaTelSourceConfig,
     SerialSourceConfig,
+    SnmpSourceConfig,
     SourceConfig,
     TcpServerSourceConfig,
     TcpSourceConfig,
@@ -110,6 +111,25 @@ def build_source(cfg: SourceConfig, sink: Sink, **overrides: Any) -> Source:
             stopbits=cfg.stopbits,
             poll_hz=cfg.poll_hz,
             reply_timeout_s=cfg.reply_timeout_s,
+            **({"no_data_timeout_s": cfg.no_data_timeout_s} | overrides),
+        )
+    if isinstance(cfg, SnmpSourceConfig):
+        from app.devices.acu_snmp import load_model
+        from app.devices.snmp import SnmpSource  # pysnmp is imported only when one is used
+
+        return SnmpSource(
+            cfg.name,
+            cfg.role,
+            sink,
+            model=load_model(cfg.model).with_oids(cfg.oids),
+            host=cfg.host,
+            port=cfg.port,
+            community=cfg.community,
+            write_community=cfg.write_community,
+            version=cfg.version,
+            poll_hz=cfg.poll_hz,
+            timeout_s=cfg.timeout_s,
+            lock_threshold=cfg.lock_threshold,
             **({"no_data_timeout_s": cfg.no_data_timeout_s} | overrides),
         )
     raise ValueError(f"source kind {cfg.kind!r} has no transport")  # pragma: no cover
