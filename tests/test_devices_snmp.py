@@ -8,6 +8,7 @@ import time
 from collections.abc import Awaitable, Callable, Iterator
 from pathlib import Path
 
+import httpx
 import pytest
 
 from app.config import ConfigError, SnmpSourceConfig, load_config
@@ -16,6 +17,8 @@ from app.devices.acu_snmp import ModelError, Rejected, builtin_models, load_mode
 from app.devices.base import Received, Source
 from app.nmea.build import encode_line, hdt
 from app.nmea.sentences import PSATS
+from tests import loggen
+from tests.serving import serve, wait_until
 from tests.snmp_agent import FIELD_OIDS, SNMPD, AcuAgent, tracking
 
 PLAYPEN = load_model("playpen")
@@ -311,3 +314,53 @@ def test_a_wrong_community_gets_no_data_and_says_so(agent: AcuAgent) -> None:
             await src.stop()
 
     run(main)
+
+
+# ------------------------------------------------------------------------------------------------
+# end to end: a real server whose ACU is the real snmpd
+
+
+@pytestmark_snmpd
+def test_a_server_with_an_snmp_acu_corrects_the_compass_and_sets_the_heading(
+    agent: AcuAgent, tmp_path: Path
+) -> None:
+    """Compass and GPS from a recorded log (a truck parked at 37.5° N 129.1° E heading 90°,
+    its compass reading 2° high), the ACU from snmpd pointing at Koreasat 5 from there: the
+    server applies a −2° correction, satellite-verified, and SETs the corrected heading."""
+    site = loggen.Deployment(lat=37.5, lon=129.1, heading_deg=90.0, duration_s=900.0, alt_m=0.0)
+    log = loggen.generate(
+        loggen.Scenario(deployments=[site], deviation=lambda h: 2.0, compass_noise_deg=0.03)
+    )
+    nav = tmp_path / "nav.log"
+    nav.write_text(
+        "# compass and GPS of tests/loggen.py's parked truck (the ACU comes from snmpd)\n"
+        + "\n".join(line for line in log.lines if line.split(" ", 2)[1] != "acu")
+        + "\n",
+        encoding="utf-8",
+    )
+    az, el = loggen.look(37.5, 129.1, 0.0, 113.0)
+    rel = (az - 90.0) % 360.0
+    agent.set(**tracking(az_rel=round(rel * 10), az_true=None, hdg_used=None, el=round(el * 10)))
+    cfg = tmp_path / "satcompass.toml"
+    cfg.write_text(
+        f'[[sources]]\nname = "nav"\nkind = "log"\npath = "{nav}"\n\n'
+        f'[[sources]]\nname = "acu"\nkind = "snmp"\nhost = "127.0.0.1"\nport = {agent.port}\n'
+        'write_community = "private"\npoll_hz = 5\ntimeout_s = 0.5\n\n'
+        '[[outputs]]\nname = "to-acu"\nto_acu = "acu"\nsentences = ["HDT"]\nrate_hz = 2\n',
+        encoding="utf-8",
+    )
+    with serve(tmp_path, scenario=None, args=("--config", str(cfg))) as srv:
+        hdr = {"Authorization": f"Bearer {srv.token('read')}"}
+
+        def heading() -> dict[str, object] | None:
+            h = httpx.get(srv.base + "/api/v1/heading", headers=hdr, timeout=5).json()
+            return h if h.get("mode") == "A" else None
+
+        h = wait_until(heading, timeout_s=120)
+        assert h is not None
+        assert abs(float(h["correction_deg"]) + 2.0) < 0.1  # type: ignore[arg-type]
+        st = httpx.get(srv.base + "/api/v1/status", headers=hdr, timeout=5).json()
+        assert st["sources"]["acu"]["kind"] == "snmp" and st["sources"]["acu"]["state"] == "up"
+        assert st["acu"]["mode"] == "T" and st["acu"]["sat_id"] == "KS5"
+        # the corrected heading (≈ the true 90°) is what the ACU is given, in tenths
+        wait_until(lambda: any(abs(int(v) - 900) <= 2 for _, v in agent.sets()), timeout_s=30)
