@@ -357,6 +357,65 @@ class OutputConfig(_Model):
 
 
 # -------------------------------------------------------------------------------------------------
+# the broker (docs/fleet.md)
+
+
+class MqttConfig(_Model):
+    """The MQTT broker this vehicle publishes to (and a fleet view subscribes to)."""
+
+    url: str = Field(pattern=r"^mqtts?://[^\s/:]+(:\d{1,5})?/?$")  # mqtt://host[:1883], mqtts://
+    vehicle: str = Field("vehicle", pattern=_NAME)
+    prefix: str = Field("satcompass", pattern=r"^[A-Za-z0-9_\-]+(/[A-Za-z0-9_\-]+)*$")
+    username: str | None = Field(None, min_length=1, max_length=128)
+    password: str | None = Field(None, min_length=1, max_length=256)
+    ca_file: str | None = None  # TLS: the CA that signed the broker's certificate
+    cert_file: str | None = None  # TLS client certificate (with key_file) instead of a password
+    key_file: str | None = None
+    client_id: str | None = Field(None, min_length=1, max_length=64)
+    keepalive_s: int = Field(30, ge=5, le=600)
+    heading_hz: float = Field(1.0, gt=0, le=10)
+    max_backlog: int = Field(10_000, ge=10, le=1_000_000)  # events kept for a broker that is away
+    offline_after_s: float = Field(10.0, gt=0, le=3600)  # fleet view: silent this long = offline
+
+    @model_validator(mode="after")
+    def _tls(self) -> MqttConfig:
+        if (self.cert_file is None) != (self.key_file is None):
+            raise ValueError("cert_file and key_file go together")
+        if self.username is None and self.password is not None:
+            raise ValueError("a password needs a username")
+        return self
+
+    @property
+    def tls(self) -> bool:
+        return self.url.startswith("mqtts://")
+
+    @property
+    def host(self) -> str:
+        return self.url.split("://", 1)[1].rstrip("/").rsplit(":", 1)[0]
+
+    @property
+    def port(self) -> int:
+        rest = self.url.split("://", 1)[1].rstrip("/")
+        if ":" in rest:
+            return int(rest.rsplit(":", 1)[1])
+        return 8883 if self.tls else 1883
+
+    @field_validator("url")
+    @classmethod
+    def _port(cls, v: str) -> str:
+        rest = v.split("://", 1)[1].rstrip("/")
+        if ":" in rest and not 0 < int(rest.rsplit(":", 1)[1]) <= 65535:
+            raise ValueError(f"{v!r}: the port must be 1..65535")
+        return v
+
+
+class FleetConfig(_Model):
+    """`satcompass fleet`: where its own database lives."""
+
+    db: str = "var/fleet.db"
+
+
+# -------------------------------------------------------------------------------------------------
 # the whole configuration
 
 EngineValue = bool | int | float | str
@@ -378,6 +437,8 @@ class Config(BaseSettings):
     engine: dict[str, EngineValue] = Field(default_factory=dict)
     sources: list[SourceConfig] = Field(default_factory=list)
     outputs: list[OutputConfig] = Field(default_factory=list)
+    mqtt: MqttConfig | None = None  # publish to a broker (docs/fleet.md); None: do not
+    fleet: FleetConfig = Field(default_factory=FleetConfig)
 
     @classmethod
     def settings_customise_sources(

@@ -49,11 +49,12 @@ from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import asdict
 from datetime import UTC, datetime
+from pathlib import Path
 from typing import Any, TypeVar
 
 from app import auth, geodesy, satellites
 from app.broadcast import Hub, Subscription
-from app.config import Config, OutputConfig
+from app.config import Config, MqttConfig, OutputConfig
 from app.devices import Received, Source, build_sources
 from app.engine import (
     Accept,
@@ -261,6 +262,7 @@ class Runtime:
         self.fieldwork: Any = None  # app.fieldwork.FieldWork (surveys, verifications, bearings)
         # called with every HeadingOutput after the outputs and the hub (each must be O(1))
         self.heading_listeners: list[Callable[[HeadingOutput], None]] = []
+        self.mqtt: Any = None  # app.outputs.mqtt.MqttPublisher when [mqtt] is configured
 
     # ------------------------------------------------------------------------ life cycle
 
@@ -321,6 +323,8 @@ class Runtime:
         for o in self.outputs:
             self._arm_output(o)
         self._tasks.append(asyncio.create_task(self._ticker(), name="runtime-ticker"))
+        if self.config.mqtt is not None:
+            self._start_mqtt(self.config.mqtt)
         log.info(
             "runtime started: %d sources, %d outputs, db %s%s",
             len(self.sources),
@@ -348,6 +352,9 @@ class Runtime:
             with contextlib.suppress(asyncio.CancelledError, Exception):
                 await t
         self._tasks.clear()
+        if self.mqtt is not None:
+            with contextlib.suppress(Exception):
+                await asyncio.wait_for(self.mqtt.stop(), 3.0)
         for s in self.sources:
             with contextlib.suppress(Exception):
                 await asyncio.wait_for(s.stop(), 3.0)
@@ -362,6 +369,21 @@ class Runtime:
             self.store.close()
 
     # ------------------------------------------------------------------------ building
+
+    def _start_mqtt(self, cfg: MqttConfig) -> None:
+        """The broker publisher (app/outputs/mqtt.py): its own task, reading what the runtime
+        already made; it never runs on the heading path."""
+        from app.outputs.mqtt import MqttPublisher  # aiomqtt only when a broker is configured
+
+        self.mqtt = MqttPublisher(
+            cfg,
+            store=self.store,
+            cursor_path=Path(f"{self.db_path}.mqtt-cursor.json"),
+            heading=self.heading,
+            status=self.status,
+            row=self._row,
+        )
+        self.mqtt.start()
 
     def _load_settings(self) -> dict[str, Any]:
         """Settings changed through the API (admin) override the configuration file."""
@@ -1034,6 +1056,7 @@ class Runtime:
             "outputs": {o.name: o.health_dict() for o in self.outputs},
             "store": self._store_health(),
             "engine_errors": self._engine_errors,
+            "mqtt": self.mqtt.health() if self.mqtt is not None else None,
             "simulate": (
                 {"scenario": self.simulate, "truth": self.simulator.status()}
                 if self.simulator is not None

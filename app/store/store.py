@@ -1153,6 +1153,11 @@ class Store:
                 r = c.execute("SELECT * FROM alarms WHERE id = ?", (alarm_id,)).fetchone()
         return to_alarm(r)
 
+    def get_alarm(self, alarm_id: int) -> Alarm | None:
+        with self._read("get alarm") as c:
+            r = c.execute("SELECT * FROM alarms WHERE id = ?", (alarm_id,)).fetchone()
+        return None if r is None else to_alarm(r)
+
     def list_alarms(
         self,
         *,
@@ -1204,6 +1209,30 @@ class Store:
                 (*w.args, limit, offset),
             ).fetchall()
         return [to_audit(r) for r in rows]
+
+    def audit_after(
+        self, after_id: int, prefixes: tuple[str, ...], *, limit: int = 100
+    ) -> list[AuditEntry]:
+        """Oldest first: audit entries with id > ``after_id`` whose ``what`` starts with one of
+        ``prefixes`` (e.g. ``("proposal.", "alarm.")``). The audit id is the store's event
+        sequence: the MQTT publisher's outbox cursor (app/outputs/mqtt.py)."""
+        limit, _ = _page(limit, 0)
+        w = _Where()
+        w.add("id > ?", int(after_id))
+        if prefixes:
+            w.add(
+                "(" + " OR ".join("substr(what, 1, ?) = ?" for _ in prefixes) + ")",
+                *(x for p in prefixes for x in (len(p), p)),
+            )
+        with self._read("list audit") as c:
+            rows = c.execute(
+                f"SELECT * FROM audit{w.sql()} ORDER BY id LIMIT ?", (*w.args, limit)
+            ).fetchall()
+        return [to_audit(r) for r in rows]
+
+    def max_audit_id(self) -> int:
+        with self._read("max audit id") as c:
+            return int(c.execute("SELECT COALESCE(MAX(id), 0) FROM audit").fetchone()[0])
 
     def count_audit(
         self,
