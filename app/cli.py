@@ -141,6 +141,40 @@ def _cmd_serve(args: argparse.Namespace) -> int:
 
 
 # --------------------------------------------------------------------------------------------
+# fleet (the command post's view over the broker, docs/fleet.md)
+
+
+def _add_fleet(sub: Any) -> None:
+    p = sub.add_parser("fleet", help="the command post's view of every vehicle, over MQTT")
+    p.add_argument("--config", required=True, help="TOML configuration file with [mqtt]")
+    p.add_argument("--host", default=None, help="listen address (default from config)")
+    p.add_argument("--port", type=int, default=None, help="port (default from config: 8000)")
+    p.add_argument("--db", default=None, help="the fleet's SQLite file (default [fleet] db)")
+    p.set_defaults(func=_cmd_fleet)
+
+
+def _cmd_fleet(args: argparse.Namespace) -> int:
+    import uvicorn
+
+    from app.config import ConfigError, load_config
+    from app.fleet.service import create_fleet_app
+
+    try:
+        config = load_config(args.config)
+    except ConfigError as e:
+        raise UsageError(f"satcompass fleet: {e}") from None
+    if config.mqtt is None:
+        raise UsageError(f"satcompass fleet: {args.config}: needs an [mqtt] section (the broker)")
+    host = args.host or config.server.host
+    port = args.port if args.port is not None else config.server.port
+    if not 0 < port < 65536:
+        raise UsageError(f"satcompass fleet: --port {port}: not a TCP port")
+    application = create_fleet_app(config, db_path=args.db)
+    uvicorn.run(application, host=host, port=port, log_level="info", access_log=False)
+    return 0
+
+
+# --------------------------------------------------------------------------------------------
 # user and token (the store's people and API tokens)
 
 _DEFAULT_DB = "var/satcompass.db"
@@ -531,6 +565,7 @@ def _cmd_replay(args: argparse.Namespace) -> int:
 _COMMANDS: tuple[Callable[[Any], None], ...] = (
     _add_azimuth,
     _add_serve,
+    _add_fleet,
     _add_user,
     _add_token,
     _add_simulate,

@@ -58,6 +58,7 @@ def serve(
     args: tuple[str, ...] = (),
     db: Path | None = None,
     start_s: float = 30.0,
+    command: str = "serve",
 ) -> Iterator[Server]:
     port = free_port()
     db = db or tmp / "satcompass.db"
@@ -69,7 +70,7 @@ def serve(
         "PYTHONUNBUFFERED": "1",
         **(env or {}),
     }
-    cmd = [sys.executable, "-m", "app.cli", "serve", "--host", "127.0.0.1", "--port", str(port),
+    cmd = [sys.executable, "-m", "app.cli", command, "--host", "127.0.0.1", "--port", str(port),
            "--db", str(db), *args]  # fmt: skip
     if scenario is not None:
         cmd.append(f"--simulate={scenario}")
