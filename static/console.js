@@ -76,6 +76,7 @@
   }
 
   var latest = null;
+  var latestAt = 0; // performance.now() when `latest` arrived
   var pending = false;
   var lastHeadingAt = 0;
   var stamps = [];
@@ -100,7 +101,7 @@
     setText(byId('ro-raw'), bearing(raw));
     setText(byId('ro-correction'), signed(h.correction_deg));
     setText(byId('ro-unc'), finite(h.uncertainty_deg) ? '±' + h.uncertainty_deg.toFixed(2) + '°' : '—');
-    setText(byId('ro-age'), age(h.age_s));
+    setText(byId('ro-age'), age(ageNow()));
     setText(byId('ov-now-correction'), signed(h.correction_deg));
     var mode = MODE_WORDS[h.mode] ? h.mode : 'V';
     var badge = byId('ro-mode');
@@ -118,10 +119,18 @@
       track.ref !== null && track.rel !== null && base !== null ? base + track.rel : NaN);
   }
 
+  // The heading's age counts up here, not only when the server says so: a page whose server
+  // went away must not go on showing "0.0 s".
+  function ageNow() {
+    if (!latest || !finite(latest.age_s)) return NaN;
+    return latest.age_s + (performance.now() - latestAt) / 1000;
+  }
+
   function onHeading(data) {
     try { latest = JSON.parse(data); } catch (e) { return; }
     var now = performance.now();
     lastHeadingAt = now;
+    latestAt = now;
     stamps.push(now);
     while (stamps.length && stamps[0] < now - 5000) stamps.shift();
     if (!pending) { pending = true; window.requestAnimationFrame(paint); }
@@ -147,8 +156,90 @@
       while (e.target.children.length > max) e.target.removeChild(e.target.lastElementChild);
     }
   });
-  document.addEventListener('htmx:sseOpen', function () { setLink('live', 'live'); });
-  document.addEventListener('htmx:sseError', function () { setLink('down', 'reconnecting…'); });
+  document.addEventListener('htmx:sseOpen', function () { setLink('live', 'live'); linkUp(); });
+  document.addEventListener('htmx:sseError', function () {
+    setLink('down', 'reconnecting…');
+    linkDown('the stream was cut');
+  });
+  document.addEventListener('htmx:sseMessage', function () { lastMessageAt = performance.now(); });
+
+  // ------------------------------------------------------------------ link watch
+  // The page must say within 3 s that its data is stale when the server is gone: the stream's
+  // own error (a closed connection) says it at once; a server that hangs (no error, no data)
+  // is caught by a health probe after 3 s of silence, which tells it from a quiet compass.
+  var LOST_AFTER_MS = 3000;
+  var lastMessageAt = 0;
+  var lostSince = 0;
+  var probing = false;
+
+  function streamPage() { return !!document.querySelector('[sse-connect]'); }
+
+  function clock(ms) {
+    var d = new Date(Date.now() - (performance.now() - ms));
+    return d.toISOString().slice(11, 19) + ' UTC';
+  }
+
+  function setControls(disabled) {
+    document.querySelectorAll('main form button, main form input, main form select, main form textarea')
+      .forEach(function (el) {
+        if (disabled && !el.disabled) { el.disabled = true; el.setAttribute('data-link-disabled', '1'); }
+        if (!disabled && el.getAttribute('data-link-disabled')) {
+          el.disabled = false; el.removeAttribute('data-link-disabled');
+        }
+      });
+  }
+
+  function showLost() {
+    var b = byId('link-lost');
+    if (!b || !lostSince) return;
+    var a = ageNow();
+    var text = 'Link to the server lost at ' + clock(lostSince) + '. ' +
+      (finite(a) ? 'The heading shown is ' + age(a) + ' old and is not being updated. ' : '') +
+      'Actions are disabled until the link is back. Reconnecting…';
+    setText(b, text);
+    b.hidden = false;
+  }
+
+  function linkDown(why) {
+    if (!streamPage()) return;
+    if (!lostSince) lostSince = performance.now();
+    document.body.classList.add('link-lost');
+    document.body.setAttribute('data-link', 'lost');
+    setControls(true);
+    showLost();
+  }
+
+  function linkUp() {
+    lastMessageAt = performance.now();
+    if (!lostSince) return;
+    lostSince = 0;
+    document.body.classList.remove('link-lost');
+    document.body.setAttribute('data-link', 'live');
+    setControls(false);
+    var b = byId('link-lost');
+    if (b) b.hidden = true;
+  }
+
+  function probe() {
+    if (probing) return;
+    probing = true;
+    var ctl = new AbortController();
+    var t = window.setTimeout(function () { ctl.abort(); }, 1500);
+    fetch('/api/v1/healthz', { cache: 'no-store', signal: ctl.signal })
+      .then(function (r) { if (!r.ok) throw new Error(String(r.status)); })
+      .then(function () { if (lostSince && lastMessageAt > lostSince) linkUp(); })
+      .catch(function () { linkDown('no answer'); })
+      .finally(function () { window.clearTimeout(t); probing = false; });
+  }
+
+  function linkWatch() {
+    if (!streamPage()) return;
+    var now = performance.now();
+    if (lastMessageAt && now - lastMessageAt > LOST_AFTER_MS) probe();
+    if (lostSince) showLost();
+    var a = byId('ro-age');
+    if (a && latest) setText(a, age(ageNow()));
+  }
 
   // A flash message fades after a while (the audit keeps the record).
   var flashTimer = 0;
@@ -190,6 +281,8 @@
   document.addEventListener('DOMContentLoaded', function () {
     readTrack();
     window.setInterval(watchdog, 1000);
+    lastMessageAt = performance.now();
+    window.setInterval(linkWatch, 250);
     var pause = byId('monitor-pause');
     if (pause) {
       pause.addEventListener('click', function () {

@@ -363,10 +363,27 @@ def test_live_page_reconnects_by_itself(
     login(page)
     link = page.locator("#link-state")
     expect(link).to_have_text(re.compile("^live"), timeout=10_000)
+    buttons = page.locator("main form button")
+    assert buttons.count() > 0 and buttons.first.is_enabled()
+    age_live = page.locator("#ro-age").text_content()
     server_process.stop()
-    expect(link).to_have_text("reconnecting…", timeout=10_000)
+    # within 3 s the page says its data is stale: a banner, the link, no action possible
+    banner = page.locator("#link-lost")
+    expect(banner).to_be_visible(timeout=3_000)
+    expect(banner).to_contain_text("Link to the server lost")
+    expect(link).to_have_text("reconnecting…", timeout=3_000)
+    expect(page.locator("body")).to_have_class(re.compile("link-lost"))
+    for i in range(buttons.count()):
+        expect(buttons.nth(i)).to_be_disabled()
+    # ... and the heading's age counts up in the browser, not frozen at "0.0 s"
+    first = page.locator("#ro-age").text_content()
+    page.wait_for_timeout(1_500)
+    later = page.locator("#ro-age").text_content()
+    assert later != first and later != age_live, (age_live, first, later)
     server_process.start()
     expect(link).to_have_text(re.compile("^live"), timeout=20_000)
+    expect(banner).to_be_hidden(timeout=5_000)
+    expect(buttons.first).to_be_enabled()
     raw = page.locator("#ro-raw")
     seen = set()
     for _ in range(30):
