@@ -128,6 +128,9 @@ ENV.filters.update(
     mode_key=views.mode_key,
     alarm_title=views.alarm_title,
     status_word=views.status_word,
+    gate_short=views.gate_short,
+    reason_words=views.reason_words,
+    action_words=views.action_words,
     num=views.num,
 )
 

@@ -45,6 +45,58 @@ ALARM_WORDS: Final[dict[str, str]] = {
     "implausible_correction": "Implausible correction",
 }
 
+# Short words for the gates (app/engine/core.py GATES has the full sentences), where a list of
+# them is shown, e.g. how often each held the procedure at this site.
+GATE_SHORT: Final[dict[str, str]] = {
+    "acu_silent": "no antenna status",
+    "acu_not_tracking": "antenna not tracking",
+    "acu_not_locked": "antenna not locked",
+    "wrong_satellite": "wrong satellite",
+    "no_pointing": "no antenna azimuth",
+    "no_fix": "no GPS fix",
+    "fix_stale": "GPS fix old",
+    "moving_sog": "vehicle moving",
+    "moving_drift": "vehicle drifting",
+    "moving_compass": "heading changing",
+    "settling": "settling after a move",
+    "elevation_mismatch": "antenna elevation off",
+    "no_compass": "no compass heading",
+    "no_variation": "no magnetic variation",
+    "acu_gap": "antenna status paused",
+    "reference_failed": "reference azimuth failed",
+    "pointing_spread": "antenna pointing unsteady",
+    "pointing_spike": "antenna pointing spike",
+    "result_step": "results stepped",
+    "result_spread": "results disagree",
+    "correction_too_large": "correction too large",
+    "compass_step": "compass shifted",
+    "attitude_changed": "attitude changed",
+    "attitude_invalid": "attitude implausible",
+}
+
+# Why a correction waits or went (the engine's reason keys), in words.
+REASON_WORDS: Final[dict[str, str]] = {
+    "compass_disturbed": "the compass error changed while the vehicle stood (compass disturbed)",
+    "correction_too_large": "the correction is larger than the automatic limit",
+    "manual": "approval is manual",
+    "manual approval": "approval is manual",
+    "override": "a manual correction is in force",
+}
+
+# What an operator did, in words (the action log, the recent actions).
+ACTION_WORDS: Final[dict[str, str]] = {
+    "accept": "accepted correction",
+    "reject": "rejected correction",
+    "override": "set a manual correction",
+    "clear": "cleared the correction",
+    "ack_alarm": "acknowledged the alarm",
+    "settings": "changed the settings",
+    "deviation_reset": "reset the deviation curve",
+    "sim.drive": "drove to a new site (simulator)",
+    "sim.radar": "switched the radar (simulator)",
+    "sim.satellite": "changed the satellite (simulator)",
+}
+
 STATUS_WORDS: Final[dict[str, str]] = {
     "proposed": "waiting for approval",
     "applied": "applied",
@@ -198,3 +250,28 @@ def parse_heading_value(text: str) -> tuple[float | None, str | None]:
     if not -180.0 < value <= 180.0:
         return None, "The correction must be greater than −180° and at most 180°."
     return value, None
+
+
+def gate_short(key: Any) -> str:
+    k = str(key)
+    return GATE_SHORT.get(k) or GATE_WORDS.get(k) or k.replace("_", " ")
+
+
+def reason_words(reason: Any) -> str:
+    """An engine reason key in words; a reason that already is words stays as it is."""
+    if reason is None:
+        return "—"
+    r = str(reason)
+    return REASON_WORDS.get(r) or (ALARM_WORDS.get(r, "").lower() or r.replace("_", " "))
+
+
+def action_words(action: Any, target: Any = None) -> str:
+    """``ack_alarm`` + ``compass_disturbed`` -> "acknowledged the alarm Compass disturbed"."""
+    a = str(action)
+    text = ACTION_WORDS.get(a) or a.replace("_", " ").replace(".", " ")
+    if target in (None, ""):
+        return text
+    t = str(target)
+    if a == "ack_alarm":
+        return f"{text} “{alarm_title(t)}”"
+    return f"{text} #{t}" if t.isdigit() else f"{text} {t}"
