@@ -45,6 +45,9 @@ class Proposal:
     decided_at: float | None
     decision_reason: str | None
     created_at: float
+    # the engine's full inputs (spread and uncertainty too); None for an override, an estimate
+    # or a row written before schema version 3
+    inputs: dict[str, Any] | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -119,6 +122,14 @@ class Alarm:
     message: str
     acknowledged_by: str | None
     acknowledged_at: float | None
+    cleared_at: float | None = None  # its condition ended, acknowledged, or replaced
+    cleared_by: str | None = None
+    cleared_reason: str | None = None
+
+    @property
+    def open(self) -> bool:
+        """Neither acknowledged nor cleared: what comes back after a restart."""
+        return self.acknowledged_at is None and self.cleared_at is None
 
 
 @dataclass(frozen=True, slots=True)
@@ -129,6 +140,29 @@ class AuditEntry:
     what: str
     target: str | None
     detail: dict[str, Any]
+
+
+@dataclass(frozen=True, slots=True)
+class CorrectionInForce:
+    """The correction the audit trail says is in force, and its provenance: who applied it,
+    when, and the audit row that did (`Store.correction_in_force`)."""
+
+    proposal: Proposal
+    origin: Literal["satellite", "override", "estimated"]
+    applied_by: str
+    applied_at: float
+    audit_id: int
+
+    def provenance(self) -> dict[str, Any]:
+        return {
+            "correction_id": self.proposal.id,
+            "value_deg": self.proposal.value_deg,
+            "origin": self.origin,
+            "applied_by": self.applied_by,
+            "applied_at": self.applied_at,
+            "audit_id": self.audit_id,
+            "reason": self.proposal.decision_reason or self.proposal.reason,
+        }
 
 
 # --------------------------------------------------------------------------------------------
@@ -158,6 +192,7 @@ def to_proposal(r: sqlite3.Row) -> Proposal:
         decided_at=r["decided_at"],
         decision_reason=r["decision_reason"],
         created_at=r["created_at"],
+        inputs=_json_dict(r, "inputs_json"),
     )
 
 
@@ -214,9 +249,27 @@ def to_sample(r: sqlite3.Row) -> DeviationSample:
 
 
 def to_alarm(r: sqlite3.Row) -> Alarm:
+    keys = r.keys()
     return Alarm(
-        r["id"], r["t"], r["kind"], r["message"], r["acknowledged_by"], r["acknowledged_at"]
+        r["id"],
+        r["t"],
+        r["kind"],
+        r["message"],
+        r["acknowledged_by"],
+        r["acknowledged_at"],
+        r["cleared_at"] if "cleared_at" in keys else None,
+        r["cleared_by"] if "cleared_by" in keys else None,
+        r["cleared_reason"] if "cleared_reason" in keys else None,
     )
+
+
+def _json_dict(r: sqlite3.Row, col: str) -> dict[str, Any] | None:
+    """A JSON object column, None when absent (an older schema), NULL or not an object."""
+    keys = r.keys()
+    if col not in keys:
+        return None
+    value = loads_json(r[col])
+    return value if isinstance(value, dict) else None
 
 
 def to_audit(r: sqlite3.Row) -> AuditEntry:

@@ -8,6 +8,8 @@ Theory of operation
   disk that honours flushes). `busy_timeout` bounds every wait for a lock; a write that cannot
   get the lock in time fails with `StoreError(kind="locked")`.
 - Every mutating method writes its row(s) and one `audit` row in the same transaction.
+  `transaction()` joins several of them into one: an operator's action and the state change it
+  makes commit together or not at all (what the runtime restores on restart depends on it).
 - Schema: versioned SQL files in `app/migrations/NNNN_name.sql`, applied in order at open, each
   in its own transaction together with its `schema_version` row. A database newer than this
   program is refused (never downgraded).
@@ -47,6 +49,7 @@ from app.store.rows import (
     Action,
     Alarm,
     AuditEntry,
+    CorrectionInForce,
     DeviationSample,
     Proposal,
     Setting,
@@ -199,6 +202,7 @@ class Store:
         self._closed = False
         self._synchronous = "unknown"
         self._token_touched: dict[int, float] = {}
+        self._tx_depth = 0  # > 0 inside transaction(): writes join it (under self._lock)
         self._migrations = load_migrations(migrations_dir)
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -275,13 +279,27 @@ class Store:
 
     @contextmanager
     def _tx(self, op: str) -> Iterator[sqlite3.Connection]:
-        """One write transaction on the writer connection; all-or-nothing, then fsync."""
+        """One write transaction on the writer connection; all-or-nothing, then fsync. Inside
+        `transaction()` (same thread) it joins the open transaction instead."""
         with self._lock:
             self._check_open()
             c = self._writer
+            if self._tx_depth:
+                self._tx_depth += 1
+                try:
+                    yield c
+                except sqlite3.Error as e:
+                    raise self._error(op, e) from None
+                finally:
+                    self._tx_depth -= 1
+                return
             try:
                 c.execute("BEGIN IMMEDIATE")
-                yield c
+                self._tx_depth = 1
+                try:
+                    yield c
+                finally:
+                    self._tx_depth = 0
                 c.execute("COMMIT")
             except sqlite3.Error as e:
                 if c.in_transaction:
@@ -291,12 +309,22 @@ class Store:
                 if err.kind != "conflict":
                     self.last_error = err
                 raise err from None
-            except BaseException:
+            except BaseException as e:
                 if c.in_transaction:
                     with suppress(sqlite3.Error):
                         c.execute("ROLLBACK")
+                if isinstance(e, StoreError) and e.kind not in ("conflict", "invalid", "not_found"):
+                    self.last_error = e
                 raise
             self.last_error = None
+
+    @contextmanager
+    def transaction(self, op: str = "transaction") -> Iterator[None]:
+        """Every write method called inside (on this thread) joins one transaction: all of
+        them commit together, with one fsync, or none does (the first StoreError, or any
+        exception, rolls back the lot). Other threads' writes wait until it ends."""
+        with self._tx(op):
+            yield
 
     @contextmanager
     def _read(self, op: str) -> Iterator[sqlite3.Connection]:
@@ -442,6 +470,7 @@ class Store:
         satellite_lon_deg: float | None = None,
         method: str | None = None,
         results: Sequence[Any] = (),
+        inputs: dict[str, Any] | None = None,
         deployment_id: str | None = None,
         decided_by: str | None = None,
         decided_at: float | None = None,
@@ -454,7 +483,8 @@ class Store:
         made at once (auto approval, a gate's rejection): `decided_by` defaults to `by`,
         `decided_at` to now. `supersede_pending` marks every older `proposed` row superseded in
         the same transaction (one pending proposal at a time). `proposal_id` stores the row
-        under the id the engine gave it (`conflict` if taken); by default the next free id."""
+        under the id the engine gave it (`conflict` if taken); by default the next free id.
+        `inputs`: the engine's full inputs as JSON (what a pending proposal is restored from)."""
         if status not in PROPOSAL_STATUSES:
             raise StoreError(f"status={status!r}: not one of {PROPOSAL_STATUSES}", "invalid")
         if proposal_id is not None and (
@@ -477,6 +507,7 @@ class Store:
             "satellite_lon_deg": _finite("satellite_lon_deg", satellite_lon_deg),
             "method": method,
             "results_json": _dumps(list(results), "results"),
+            "inputs_json": None if inputs is None else _dumps(inputs, "inputs"),
             "deployment_id": deployment_id,
             "decided_by": None,
             "decided_at": None,
@@ -633,6 +664,61 @@ class Store:
                 " ORDER BY decided_at DESC, id DESC LIMIT 1"
             ).fetchone()
         return None if r is None else to_proposal(r)
+
+    def correction_in_force(self) -> CorrectionInForce | None:
+        """The correction in force by the audit trail, with its provenance: the newest audit
+        row that applied a correction (`proposal.add` applied at once, `proposal.update` to
+        applied) or cleared it (`correction.clear`) wins; a withdrawal (applied -> superseded)
+        cancels the apply it names. None: the last word was a clear, or nothing was ever
+        applied. Every row here was committed together with its operator action (see
+        `transaction()`), so an action that was never acknowledged is never in force."""
+        withdrawn: set[str] = set()
+        with self._read("correction in force") as c:
+            cur = c.execute(
+                "SELECT id, t, who, what, target, detail_json FROM audit"
+                " WHERE what = 'correction.clear'"
+                " OR (what = 'proposal.add' AND json_extract(detail_json, '$.status') = 'applied')"
+                " OR (what = 'proposal.update' AND (json_extract(detail_json, '$.to') = 'applied'"
+                "     OR json_extract(detail_json, '$.from') = 'applied'))"
+                " ORDER BY id DESC"
+            )
+            while rows := cur.fetchmany(64):
+                for r in rows:
+                    if r["what"] == "correction.clear":
+                        return None
+                    detail = loads_json(r["detail_json"]) or {}
+                    target = r["target"]
+                    if r["what"] == "proposal.update" and detail.get("to") != "applied":
+                        withdrawn.add(str(target))
+                        continue
+                    if target is None or str(target) in withdrawn:
+                        continue
+                    p = c.execute("SELECT * FROM proposals WHERE id = ?", (int(target),)).fetchone()
+                    if p is None or p["status"] != "applied":
+                        continue
+                    prop = to_proposal(p)
+                    origin: Any = "satellite"
+                    if prop.method == "deviation":
+                        origin = "estimated"
+                    elif prop.method in (None, "manual") and not prop.results:
+                        origin = "override"
+                    return CorrectionInForce(prop, origin, r["who"], r["t"], r["id"])
+        return None
+
+    def clear_correction(self, *, by: str, reason: str | None = None) -> None:
+        """Record that the correction in force was cleared (the raw compass from now on): an
+        audit row `correction.clear`, which `correction_in_force` stops at."""
+        _need("by", by)
+        with self._tx("clear correction") as c:
+            self._audit(c, by, "correction.clear", None, {"reason": reason})
+
+    def pending_proposals(self) -> list[Proposal]:
+        """The proposals still waiting for an operator (status `proposed`), newest first."""
+        with self._read("pending proposals") as c:
+            rows = c.execute(
+                "SELECT * FROM proposals WHERE status = 'proposed' ORDER BY id DESC"
+            ).fetchall()
+        return [to_proposal(r) for r in rows]
 
     def max_proposal_id(self) -> int:
         """The highest proposal id stored; 0 when there is none (the engine numbers on)."""
@@ -1126,12 +1212,19 @@ class Store:
     # ---------------------------------------------------------------- alarms
 
     def add_alarm(self, *, t: float, kind: str, message: str, by: str = "engine") -> Alarm:
+        """Record a raised alarm. An open alarm of the same kind is closed in the same
+        transaction, as replaced by this one (the engine keeps one alarm per kind)."""
         _need("kind", kind)
         when = _finite("t", t, required=True)
         with self._tx("add alarm") as c:
             new_id = c.execute(
                 "INSERT INTO alarms (t, kind, message) VALUES (?, ?, ?)", (when, kind, message)
             ).lastrowid
+            c.execute(
+                "UPDATE alarms SET cleared_at = ?, cleared_by = ?, cleared_reason = ?"
+                " WHERE kind = ? AND id < ? AND cleared_at IS NULL AND acknowledged_at IS NULL",
+                (when, by, f"replaced by alarm {new_id}", kind, new_id),
+            )
             self._audit(c, by, "alarm.add", new_id, {"kind": kind, "message": message})
             r = c.execute("SELECT * FROM alarms WHERE id = ?", (new_id,)).fetchone()
         return to_alarm(r)
@@ -1152,6 +1245,64 @@ class Store:
                 self._audit(c, by, "alarm.acknowledge", alarm_id, {"kind": r["kind"]})
                 r = c.execute("SELECT * FROM alarms WHERE id = ?", (alarm_id,)).fetchone()
         return to_alarm(r)
+
+    def acknowledge_alarms(self, kind: str, *, by: str, at: float | None = None) -> list[int]:
+        """Acknowledge every open alarm of `kind` (what an operator's "ack" of the engine's
+        alarm `kind` means in the store); the ids acknowledged (none: nothing was open)."""
+        _need("kind", kind)
+        _need("by", by)
+        when = _finite("at", at) if at is not None else self._clock()
+        with self._tx("acknowledge alarms") as c:
+            ids = [
+                int(r[0])
+                for r in c.execute(
+                    "SELECT id FROM alarms WHERE kind = ? AND acknowledged_at IS NULL"
+                    " AND cleared_at IS NULL ORDER BY id",
+                    (kind,),
+                )
+            ]
+            for alarm_id in ids:
+                c.execute(
+                    "UPDATE alarms SET acknowledged_by = ?, acknowledged_at = ? WHERE id = ?",
+                    (by, when, alarm_id),
+                )
+                self._audit(c, by, "alarm.acknowledge", alarm_id, {"kind": kind})
+        return ids
+
+    def clear_alarms(
+        self, kind: str, *, by: str, reason: str, at: float | None = None
+    ) -> list[int]:
+        """Close every alarm of `kind` not closed yet (its condition ended, or acknowledged):
+        it no longer comes back after a restart. The ids closed."""
+        _need("kind", kind)
+        _need("by", by)
+        when = _finite("at", at) if at is not None else self._clock()
+        with self._tx("clear alarms") as c:
+            ids = [
+                int(r[0])
+                for r in c.execute(
+                    "SELECT id FROM alarms WHERE kind = ? AND cleared_at IS NULL ORDER BY id",
+                    (kind,),
+                )
+            ]
+            if ids:
+                c.execute(
+                    "UPDATE alarms SET cleared_at = ?, cleared_by = ?, cleared_reason = ?"
+                    f" WHERE id IN ({', '.join('?' for _ in ids)})",
+                    (when, by, reason, *ids),
+                )
+                self._audit(c, by, "alarm.clear", kind, {"ids": ids, "reason": reason})
+        return ids
+
+    def open_alarms(self) -> list[Alarm]:
+        """The alarms neither acknowledged nor cleared, newest first: what the engine gets
+        back after a restart."""
+        with self._read("open alarms") as c:
+            rows = c.execute(
+                "SELECT * FROM alarms WHERE acknowledged_at IS NULL AND cleared_at IS NULL"
+                " ORDER BY id DESC"
+            ).fetchall()
+        return [to_alarm(r) for r in rows]
 
     def list_alarms(
         self,
