@@ -1098,6 +1098,36 @@ class Engine:
         self._update(self._t if self._t is not None else float(t_applied), events)
         return events
 
+    def restore_proposal(
+        self, proposal_id: int, t: float, value_deg: float, inputs: CorrectionInputs, reason: str
+    ) -> list[Event]:
+        """Restore the proposal that waited for an operator before a restart: pending again
+        (accept / reject as before), in this deployment. No CorrectionProposed: it was
+        announced and stored already."""
+        if not (math.isfinite(value_deg) and -180.0 < value_deg <= 180.0):
+            raise ValueError(f"value_deg {value_deg!r}: must lie in (-180, 180]")
+        pid = int(proposal_id)
+        self._proposal = _Proposal(
+            pid, float(t), float(value_deg), inputs, reason, self._deployment
+        )
+        self._decided.pop(pid, None)
+        self._next_id = max(self._next_id, pid + 1)
+        events: list[Event] = []
+        self._update(self._t if self._t is not None else float(t), events)
+        return events
+
+    def restore_alarm(self, key: str, t: float, message: str) -> list[Event]:
+        """Restore an alarm that was neither acknowledged nor cleared before a restart: active
+        again, unacknowledged (a latched one until an operator acknowledges it, the others
+        until their condition is seen to end). No AlarmRaised: it was raised and stored
+        already."""
+        if not isinstance(key, str) or not key:
+            raise ValueError("an alarm needs a key")
+        self._alarms[key] = _Alarm(key, float(t), str(message))
+        events: list[Event] = []
+        self._update(self._t if self._t is not None else float(t), events)
+        return events
+
     # ----------------------------------------------------------------------------------------
     # compass
 
