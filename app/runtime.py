@@ -14,7 +14,12 @@ Everything runs on one asyncio event loop, and nothing on the heading path ever 
   hands it work and never waits for it — except an operator's action, whose HTTP answer waits
   until the action is durably committed (that is what "acknowledged" means). A failing store
   (locked, full, read-only) is counted, reported in /status and /readyz, and never stops the
-  heading output.
+  heading output. An action's record and the state change it makes (the override's row, the
+  proposal it accepts, the alarm it acknowledges) commit in one transaction, or neither does.
+* **Restart.** At start the engine gets back what the store says was in force: the correction
+  by the audit trail (``Store.correction_in_force``: the last acknowledged action wins, a clear
+  included), as mode E "restored" until the satellite confirms it; the proposal still waiting
+  for an operator; the alarms neither acknowledged nor cleared (:meth:`Runtime._restore`).
 * **Tick.** Each output is ticked when it has something due (a held heading's turn under the
   rate cap, the next keep-alive repeat: ``Output.next_tick_in``), by one loop timer per output,
   not polled; every second the engine gets a clock tick (staleness, silent devices). The status
@@ -39,6 +44,7 @@ from __future__ import annotations
 import asyncio
 import concurrent.futures
 import contextlib
+import functools
 import importlib
 import logging
 import math
@@ -47,7 +53,7 @@ import sys
 import time
 from collections import deque
 from collections.abc import Callable, Mapping
-from dataclasses import asdict
+from dataclasses import asdict, fields
 from datetime import UTC, datetime
 from typing import Any, TypeVar
 
@@ -79,6 +85,7 @@ from app.engine import (
 )
 from app.engine.deviation import DeviationCurve
 from app.engine.deviation import fit as fit_deviation
+from app.engine.events import Result
 from app.nmea.sentences import GGA, GLL, GNS, RMC, VTG
 from app.outputs import (
     CallbackTransport,
@@ -88,7 +95,7 @@ from app.outputs import (
     Transport,
     UdpTransport,
 )
-from app.store import MAX_PAGE_SIZE, DeviationSample, Store, StoreError
+from app.store import MAX_PAGE_SIZE, Action, DeviationSample, Proposal, Store, StoreError
 
 log = logging.getLogger("satcompass.runtime")
 
@@ -283,13 +290,7 @@ class Runtime:
         self._settings_overrides = self._load_settings()
         self.engine = self._build_engine()
         self._loop = asyncio.get_running_loop()
-        last = self.store.last_applied_correction()
-        if (
-            last is not None
-            and -180.0 < last.value_deg <= 180.0
-            and last.method != "deviation"  # an estimate is made afresh from the curve
-        ):
-            self._handle(self.engine.restore(last.value_deg, last.t, last.id))
+        self._restore()
         # the deviation fit's numpy, imported now: at the first fit it would cost the writer
         # thread some 60 ms (every write queued behind it, an operator's action too)
         importlib.import_module("numpy")
@@ -328,6 +329,63 @@ class Runtime:
             self.db_path,
             f", simulator {self.simulate}" if self.simulate else "",
         )
+
+    # what start() restored: the provenance of the correction in force (None: none restored)
+    _restored: dict[str, Any] | None = None
+
+    def _restore(self) -> None:
+        """Hand the engine back what was in force before the restart (see the module
+        docstring): the correction by the audit trail, the pending proposal, the open alarms.
+        A store that cannot be read restores nothing (logged): the raw compass, mode E."""
+        store = self.store
+        try:
+            in_force = store.correction_in_force()
+            pending = store.pending_proposals()
+            alarms = store.open_alarms()
+        except StoreError as e:
+            log.error("restore after restart: %s", e)
+            return
+        if in_force is not None:
+            p = in_force.proposal
+            if in_force.origin == "estimated":  # an estimate is made afresh from the curve
+                log.info("restart: correction %d was an estimate; not restored", p.id)
+            elif -180.0 < p.value_deg <= 180.0:
+                self._restored = in_force.provenance()
+                self._handle(self.engine.restore(p.value_deg, p.t, p.id))
+                log.info(
+                    "restart: correction %d (%+.3f°, %s by %s) restored, mode E until the "
+                    "satellite confirms it",
+                    p.id, p.value_deg, in_force.origin, in_force.applied_by,
+                )  # fmt: skip
+        stale = list(pending)
+        if pending:
+            newest = pending[0]
+            inputs = _inputs_of(newest)
+            if inputs is not None:
+                stale = pending[1:]
+                self._handle(
+                    self.engine.restore_proposal(
+                        newest.id, newest.t, newest.value_deg, inputs, newest.reason or ""
+                    )
+                )
+                log.info("restart: proposal %d waits for an operator again", newest.id)
+        for old in stale:  # one pending proposal at a time; these lost their superseding write
+            self._writer.fire(
+                functools.partial(
+                    store.update_proposal,
+                    old.id,
+                    status="superseded",
+                    by="engine",
+                    reason="superseded at restart",
+                )
+            )
+        seen: set[str] = set()
+        for al in alarms:  # newest first: one alarm per kind, the newest
+            if al.kind in seen:
+                continue
+            seen.add(al.kind)
+            self._handle(self.engine.restore_alarm(al.kind, al.t, al.message))
+            log.info("restart: alarm %s (%d) is active again", al.kind, al.id)
 
     async def stop(self) -> None:
         if not self._started:
@@ -560,7 +618,7 @@ class Runtime:
         elif isinstance(ev, CorrectionRejected):
             status = "rejected" if ev.author != "engine" else "superseded"
             store = self.store
-            self._writer.fire(
+            self._persist(
                 lambda: store.update_proposal(ev.id, status=status, by=ev.author, reason=ev.reason)
             )
             self.hub.publish("correction", self._proposal_event(ev.id, ev.value_deg, status, ev))
@@ -571,12 +629,18 @@ class Runtime:
             )
         elif isinstance(ev, AlarmRaised):
             store = self.store
-            self._writer.fire(lambda: store.add_alarm(t=ev.t, kind=ev.alarm, message=ev.message))
+            self._persist(lambda: store.add_alarm(t=ev.t, kind=ev.alarm, message=ev.message))
             self.hub.publish(
                 "alarm",
                 {"alarm": ev.alarm, "message": ev.message, "latched": ev.latched, "t": iso(ev.t)},
             )
         elif isinstance(ev, AlarmCleared):
+            store = self.store
+            self._persist(
+                lambda: store.clear_alarms(
+                    ev.alarm, by=ev.author or "engine", reason=ev.reason, at=ev.t
+                )
+            )
             self.hub.publish(
                 "alarm",
                 {"alarm": ev.alarm, "cleared": True, "reason": ev.reason, "author": ev.author,
@@ -584,6 +648,19 @@ class Runtime:
             )  # fmt: skip
         elif isinstance(ev, OperatorActionEvent):
             self.hub.publish("action", {k: v for k, v in asdict(ev).items()} | {"t": iso(ev.t)})
+
+    # inside _act: the store writes the engine's events call for, run in the action's
+    # transaction instead of each on its own (None: each is fired on its own)
+    _collecting: list[Callable[[], object]] | None = None
+    _refit_after_action = False
+
+    def _persist(self, fn: Callable[[], object]) -> None:
+        """Queue one store write for the engine's events: fired on the writer thread, or, while
+        an operator action is handled, collected to commit with the action's record."""
+        if self._collecting is not None:
+            self._collecting.append(fn)
+        else:
+            self._writer.fire(fn)
 
     def _persist_proposal(
         self,
@@ -609,9 +686,10 @@ class Runtime:
                 "satellite_lon_deg": inputs.sat_lon_deg,
                 "method": inputs.method,
                 "results": [asdict(r) for r in inputs.results],
+                "inputs": inputs.as_dict(),
             }
         deployment = str(self.engine.snapshot().deployment) if self.engine else None
-        self._writer.fire(
+        self._persist(
             lambda: store.add_proposal(
                 proposal_id=pid,
                 t=t,
@@ -639,7 +717,7 @@ class Runtime:
                 ev.inputs, decided_by=ev.author,
             )  # fmt: skip
         else:
-            self._writer.fire(
+            self._persist(
                 lambda: store.update_proposal(
                     ev.id, status="applied", by=ev.author, reason=ev.reason
                 )
@@ -657,7 +735,7 @@ class Runtime:
                 f"estimated from the deviation curve: ±{est.uncertainty_deg:.2f}° "
                 f"({est.samples} samples)"
             )
-        self._writer.fire(
+        self._persist(
             lambda: store.add_proposal(
                 proposal_id=ev.id,
                 t=ev.t,
@@ -677,7 +755,7 @@ class Runtime:
         """Store one satellite-verified (compass heading, correction) and refit after it."""
         store = self.store
         deployment = str(self.engine.snapshot().deployment)
-        self._writer.fire(
+        self._persist(
             lambda: store.add_deviation_sample(
                 t=t,
                 compass_deg=compass,
@@ -713,6 +791,9 @@ class Runtime:
         engine on the loop."""
         loop = self._loop
         if loop is None:
+            return
+        if self._collecting is not None:  # the sample commits with the action: refit after it
+            self._refit_after_action = True
             return
         fut = self._writer.submit(self._deviation_fit)
 
@@ -1016,7 +1097,7 @@ class Runtime:
             "pointing_az_deg": pointing,
             "expected_elevation_deg": expected_el,
             "heading": self.heading(),
-            "applied": st.applied,
+            "applied": self._applied_dict(st.applied),
             "acu": acu,
             "compass": st.compass,
             "position": st.position,
@@ -1040,6 +1121,16 @@ class Runtime:
                 else None
             ),
         }
+
+    def _applied_dict(self, applied: dict[str, Any] | None) -> dict[str, Any] | None:
+        """The engine's applied correction; a restored one also says where it came from
+        (``restored_from``: the audit trail's provenance of it)."""
+        r = self._restored
+        if applied is None or r is None or applied.get("source") != "restored":
+            return applied
+        if applied.get("id") != r["correction_id"]:
+            return applied
+        return applied | {"restored_from": r | {"applied_at": iso(r["applied_at"])}}
 
     def _store_health(self) -> dict[str, Any]:
         w = self._writer
@@ -1160,26 +1251,46 @@ class Runtime:
         except ActionError as e:
             cls = Conflict if e.http_status == 409 else Invalid
             raise cls(e.message) from None
-        self._handle(events)
-        self._refresh_heading()
         store = self.store
-        fut = self._writer.submit(
-            lambda: store.record_action(
-                author=author,
-                action=name,
-                role=role,
-                target_id=target,
-                value=value,
-                reason=reason,
-                remote_addr=remote,
-                t=self._clock(),
-            )
-        )
+        ops: list[Callable[[], object]] = []
+        self._collecting, self._refit_after_action = ops, False
+        try:
+            self._handle(events)
+        finally:
+            self._collecting = None
+        self._refresh_heading()
+        now = self._clock()
+        if isinstance(action, AckAlarm):  # before the clear a latched alarm's ack makes
+            ops.insert(0, lambda: store.acknowledge_alarms(action.alarm, by=author, at=now))
+        elif isinstance(action, Clear):
+            ops.append(lambda: store.clear_correction(by=author, reason=reason))
+
+        def commit() -> Action:
+            # the state change and its record: one transaction, durable before the answer
+            with store.transaction(f"operator action {name}"):
+                for op in ops:
+                    op()
+                return store.record_action(
+                    author=author,
+                    action=name,
+                    role=role,
+                    target_id=target,
+                    value=value,
+                    reason=reason,
+                    remote_addr=remote,
+                    t=self._clock(),
+                )
+
+        fut = self._writer.submit(commit)
+        if self._refit_after_action:
+            self._refit_after_action = False
+            self._refit_deviation()  # queued behind the commit: the fit sees the new sample
         try:
             recorded = await asyncio.wrap_future(fut)
         except StoreError as e:
             raise Unavailable(
-                f"the action was carried out but could not be recorded: {e}"
+                f"the action was carried out but could not be recorded: {e} (it is not "
+                "restored after a restart)"
             ) from None
         return {"action": self._row(recorded), "heading": self.heading(), "status": self.status()}
 
@@ -1366,6 +1477,26 @@ class Runtime:
         metric("heading_mode", "gauge", "1 for the current output mode",
                [(lbl(mode=m), 1.0 if m == mode else 0.0) for m in "AEMV"])  # fmt: skip
         return "\n".join(lines) + "\n"
+
+
+def _inputs_of(p: Proposal) -> CorrectionInputs | None:
+    """The engine's inputs of a stored proposal (schema 3 keeps them whole); None for a row
+    without them (an older row, or one this program's inputs no longer fit)."""
+    d = p.inputs
+    if not d:
+        return None
+    try:
+        results = tuple(
+            Result(**{f.name: r[f.name] for f in fields(Result) if f.name in r})
+            for r in d.get("results") or ()
+        )
+        known = {f.name for f in fields(CorrectionInputs)}
+        return CorrectionInputs(
+            **({k: v for k, v in d.items() if k in known} | {"results": results})
+        )
+    except (TypeError, ValueError, KeyError) as e:
+        log.error("proposal %d: its stored inputs do not fit (%s); not restored", p.id, e)
+        return None
 
 
 def _esc(v: str) -> str:
