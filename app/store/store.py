@@ -702,7 +702,8 @@ class Store:
                         origin = "estimated"
                     elif prop.method in (None, "manual") and not prop.results:
                         origin = "override"
-                    return CorrectionInForce(prop, origin, r["who"], r["t"], r["id"])
+                    who = prop.decided_by or r["who"]
+                    return CorrectionInForce(prop, origin, who, r["t"], r["id"])
         return None
 
     def clear_correction(self, *, by: str, reason: str | None = None) -> None:
