@@ -1383,11 +1383,13 @@ class Runtime:
         store = self.store
 
         def persist() -> None:
-            for k, v in changes.items():
-                store.put_setting(k, v, by=author)
-            store.record_action(
-                author=author, action="settings", value=changes, remote_addr=remote, t=self._clock()
-            )
+            with store.transaction("settings"):  # the settings and their record: one commit
+                for k, v in changes.items():
+                    store.put_setting(k, v, by=author)
+                store.record_action(
+                    author=author, action="settings", value=changes, remote_addr=remote,
+                    t=self._clock(),
+                )  # fmt: skip
 
         try:
             await asyncio.wrap_future(self._writer.submit(persist))
