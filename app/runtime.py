@@ -1260,7 +1260,7 @@ class Runtime:
             self._collecting = None
         self._refresh_heading()
         now = self._clock()
-        if isinstance(action, AckAlarm):  # before the clear a latched alarm's ack makes
+        if isinstance(action, AckAlarm):  # first: acknowledging a latched alarm also clears it
             ops.insert(0, lambda: store.acknowledge_alarms(action.alarm, by=author, at=now))
         elif isinstance(action, Clear):
             ops.append(lambda: store.clear_correction(by=author, reason=reason))
