@@ -4,7 +4,7 @@ SIGTERM or killed with SIGKILL, then started again on the same database.
 - The correction in force after a restart is the one the last acknowledged action left: a
   cleared override stays cleared, an action whose request never got its answer is not restored
   unless it committed (and then the audit trail shows it).
-- A restored correction is mode E ("restored") until the satellite confirms it; /heading and
+- A restored correction is mode E ("restored") until the satellite confirms it (then A); /heading and
   /bearing both use it.
 - A proposal waiting for an operator and an alarm nobody acknowledged survive, and accepting
   or acknowledging them after the restart works.
@@ -335,3 +335,28 @@ def test_an_alarm_acknowledged_after_a_restart_stays_acknowledged(tmp_path: Path
         st = c3.get("/api/v1/status").json()
         assert st["alarms"] == []
         assert st["proposal"] is not None  # the proposal still waits: only the alarm was acked
+
+
+# ---------------------------------------------------------------------------------------- (e)
+
+
+def test_a_restored_correction_is_mode_e_until_the_satellite_confirms_it(tmp_path: Path) -> None:
+    db = tmp_path / "restart.db"
+    auto = {"SATCOMPASS_APPROVAL": "auto"}
+    with serve(tmp_path, db=db, env=auto) as s, client(s, "read") as c:
+        verified = wait_until(
+            lambda: (h := c.get("/api/v1/heading").json())["mode"] == "A" and h, 120.0
+        )
+        stop(s, signal.SIGKILL)
+
+    with serve(tmp_path, db=db, env=auto) as s2, client(s2, "read") as c2:
+        # restored at start, before any device is read: the antenna needs seconds to lock and
+        # three windows to give a result
+        applied = c2.get("/api/v1/status").json()["applied"]
+        assert applied["id"] == verified["correction_id"]
+        assert applied["source"] == "restored" and applied["stale_reason"] == "restored"
+        assert applied["restored_from"]["origin"] == "satellite"
+        assert applied["restored_from"]["applied_by"] == "engine"
+        # then the satellite confirms it: verified again, the same correction
+        h = wait_until(lambda: (h := c2.get("/api/v1/heading").json())["mode"] == "A" and h, 120.0)
+        assert h["correction_deg"] == pytest.approx(verified["correction_deg"], abs=0.5)
