@@ -4,8 +4,8 @@ SIGTERM or killed with SIGKILL, then started again on the same database.
 - The correction in force after a restart is the one the last acknowledged action left: a
   cleared override stays cleared, an action whose request never got its answer is not restored
   unless it committed (and then the audit trail shows it).
-- A restored correction is mode E ("restored") until the satellite confirms it (then A); /heading and
-  /bearing both use it.
+- A restored correction is mode E ("restored") until the satellite confirms it (then A);
+  /heading and /bearing both use it.
 - A proposal waiting for an operator and an alarm nobody acknowledged survive, and accepting
   or acknowledging them after the restart works.
 
