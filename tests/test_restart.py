@@ -261,6 +261,19 @@ def pending_and_alarm(c: httpx.Client) -> dict[str, Any] | None:
     return st  # type: ignore[no-any-return]
 
 
+def stored(db: Path) -> None:
+    """Wait until the store holds the pending proposal and the alarm: the engine's own rows are
+    written behind it (nobody waits for an acknowledgement), so a kill right after they show
+    in /status may come before they are in the file."""
+    wait_until(
+        lambda: (
+            db_count(db, "SELECT COUNT(*) FROM proposals WHERE status = 'proposed'")
+            and db_count(db, "SELECT COUNT(*) FROM alarms WHERE kind = 'correction_too_large'")
+        ),
+        60.0,
+    )
+
+
 @pytest.mark.parametrize("sig", SIGNALS)
 def test_a_pending_proposal_and_an_unacknowledged_alarm_survive_a_restart(
     tmp_path: Path, sig: signal.Signals
@@ -268,14 +281,7 @@ def test_a_pending_proposal_and_an_unacknowledged_alarm_survive_a_restart(
     db = tmp_path / "restart.db"
     with serve(tmp_path, db=db, env=TOO_LARGE) as s, client(s, "read") as c:
         wait_until(lambda: pending_and_alarm(c), 120.0)
-        # the rows are written behind the engine: wait until the store has them too
-        wait_until(
-            lambda: (
-                db_count(db, "SELECT COUNT(*) FROM proposals WHERE status = 'proposed'")
-                and db_count(db, "SELECT COUNT(*) FROM alarms WHERE kind = 'correction_too_large'")
-            ),
-            60.0,
-        )
+        stored(db)
         proposal = c.get("/api/v1/status").json()["proposal"]
         stop(s, sig)
 
@@ -318,15 +324,12 @@ def test_an_alarm_acknowledged_after_a_restart_stays_acknowledged(tmp_path: Path
     db = tmp_path / "restart.db"
     with serve(tmp_path, db=db, env=TOO_LARGE) as s, client(s, "read") as c:
         wait_until(lambda: pending_and_alarm(c), 120.0)
-        wait_until(
-            lambda: db_count(db, "SELECT COUNT(*) FROM alarms WHERE kind = 'correction_too_large'"),
-            60.0,
-        )
+        stored(db)
         stop(s, signal.SIGKILL)
     with serve(tmp_path, db=db, scenario=None, env=TOO_LARGE) as s2, client(s2, "operate") as c2:
-        assert [a["alarm"] for a in c2.get("/api/v1/status").json()["alarms"]] == [
-            "correction_too_large"
-        ]
+        st = c2.get("/api/v1/status").json()
+        assert [a["alarm"] for a in st["alarms"]] == ["correction_too_large"]
+        assert st["proposal"] is not None
         r = c2.post("/api/v1/alarms/correction_too_large/ack")
         assert r.status_code == 200, r.text
         assert r.json()["status"]["alarms"] == []
