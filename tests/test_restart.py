@@ -11,7 +11,8 @@ SIGTERM or killed with SIGKILL, then started again on the same database.
 
 The scenario tests/restart.toml has a compass and a GPS but an antenna that never locks, so no
 satellite result changes what was restored; tests/browser/fast.toml locks within seconds and
-makes the proposal. Every wait is on a condition with a generous limit.
+makes the proposal. Every wait is on a condition with a generous limit. The engine's side
+(restore, restore_proposal, restore_alarm) is tested first, without a server.
 """
 
 from __future__ import annotations
@@ -26,7 +27,20 @@ from typing import Any
 
 import httpx
 import pytest
+from loggen import Deployment, Scenario, generate, run_engine
 from serving import ROOT, Server, serve, wait_until
+
+from app.engine import (
+    Accept,
+    AckAlarm,
+    AlarmCleared,
+    AlarmRaised,
+    CorrectionApplied,
+    CorrectionProposed,
+    Engine,
+    HeadingOutput,
+)
+from app.nmea.sentences import HDT
 
 NO_LOCK = ROOT / "tests" / "restart.toml"
 MANUAL = {"SATCOMPASS_APPROVAL": "manual"}
@@ -73,6 +87,52 @@ def bearing(c: httpx.Client, relative_deg: float) -> dict[str, Any]:
     r = c.post("/api/v1/bearing", json={"relative_deg": relative_deg})
     assert r.status_code == 200, r.text
     return r.json()  # type: ignore[no-any-return]
+
+
+# ---------------------------------------------------------------------------------------- engine
+
+
+def test_engine_a_restored_proposal_waits_and_accepting_it_applies_it() -> None:
+    log = generate(Scenario([Deployment(38.2, 128.6, heading_deg=100.0, duration_s=150.0)],
+                            deviation=lambda h: 3.0, seed=71))  # fmt: skip
+    before = run_engine(log, approval="manual")
+    p = before.proposed[0]
+    eng = Engine(approval="manual", next_id=p.id + 1)  # the new process: a fresh engine
+    events = eng.restore_proposal(p.id, p.t, p.value_deg, p.inputs, p.reason)
+    assert not [e for e in events if isinstance(e, CorrectionProposed)]  # stored already
+    snap = eng.snapshot()
+    assert snap.step == "awaiting_approval" and snap.proposal is not None
+    assert snap.proposal["id"] == p.id and snap.proposal["inputs"] == p.inputs.as_dict()
+    t = log.records[-1][0]
+    events = eng.operator(t, Accept(p.id, "kim"))
+    applied = [e for e in events if isinstance(e, CorrectionApplied)]
+    assert len(applied) == 1 and applied[0].id == p.id and applied[0].author == "kim"
+    out = eng.feed(t + 0.1, "compass", HDT("HC", 100.0))[-1]
+    assert isinstance(out, HeadingOutput) and out.mode == "A"
+    assert out.correction_deg == p.value_deg
+
+
+def test_engine_a_restored_latched_alarm_stays_until_acknowledged() -> None:
+    eng = Engine()
+    events = eng.restore_alarm("correction_too_large", 10.0, "3.1° > 1°")
+    assert not [e for e in events if isinstance(e, AlarmRaised)]  # stored already
+    eng.tick(20.0)
+    assert [a["alarm"] for a in eng.snapshot().alarms] == ["correction_too_large"]
+    events = eng.operator(30.0, AckAlarm("correction_too_large", "kim"))
+    cleared = [e for e in events if isinstance(e, AlarmCleared)]
+    assert cleared and cleared[0].reason == "acknowledged"
+    assert eng.snapshot().alarms == ()
+
+
+def test_engine_a_restored_correction_is_mode_e_whatever_it_was() -> None:
+    eng = Engine()
+    eng.restore(2.5, 100.0, 7)  # an override before the restart (mode M then)
+    out = eng.feed(101.0, "compass", HDT("HC", 40.0))[-1]
+    assert isinstance(out, HeadingOutput)
+    assert out.mode == "E" and out.correction_deg == 2.5 and out.correction_id == 7
+    applied = eng.snapshot().applied
+    assert applied is not None and applied["source"] == "restored"
+    assert applied["stale_reason"] == "restored"
 
 
 # ---------------------------------------------------------------------------------------- (a)
