@@ -657,7 +657,8 @@ class Store:
 
     def last_applied_correction(self) -> Proposal | None:
         """The correction in force: the most recently applied proposal not since withdrawn
-        (latest `decided_at`, then highest id). What the runtime restores on restart."""
+        (latest `decided_at`, then highest id). Blind to a clear: what the runtime restores on
+        restart is `correction_in_force()`."""
         with self._read("last applied correction") as c:
             r = c.execute(
                 "SELECT * FROM proposals WHERE status = 'applied'"
