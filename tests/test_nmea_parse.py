@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -20,6 +22,7 @@ from app.nmea import (
     TXT,
     VTG,
     XDR,
+    NoData,
     Rejected,
     Unknown,
     parse,
@@ -189,7 +192,7 @@ FIELD_REJECTIONS = [
     ("GPHDT,360.0,T", "out_of_range"),
     ("GPHDT,-0.5,T", "out_of_range"),
     ("GPHDT,12.5,M", "bad_unit"),
-    ("GPHDT,,T", "missing_field"),
+    ("GPHDT,,M", "missing_field"),
     ("GPHDT,12.5", "field_count"),
     ("GPHDT,12.5,T,", "field_count"),
     ("GPHDT,1e2,T", "bad_number"),
@@ -204,8 +207,8 @@ FIELD_REJECTIONS = [
     ("IIHDG,123.4,,E,,", "missing_field"),
     ("IIHDG,123.4,190.0,E,,", "out_of_range"),
     ("IIHDG,123.4,0.0,E,,,", "field_count"),
-    ("GPGGA,123519,4807.038,N,01131.000,E,1,08,0.9,545.4,M,46.9,M,", "field_count"),
-    ("GPGGA,123519,4807.038,N,01131.000,E,,08,0.9,545.4,M,46.9,M,,", "bad_mode"),
+    ("GPGGA,123519,4807.038,N,01131.000,E,1,08,0.9,545.4,M,46.9,M", "field_count"),
+    ("GPGGA,123519,4807.038,N,01131.000,E,A,08,0.9,545.4,M,46.9,M,,", "bad_mode"),
     ("GPGGA,123519,4807.038,N,01131.000,E,12,08,0.9,545.4,M,46.9,M,,", "bad_mode"),
     ("GPGGA,246000,4807.038,N,01131.000,E,1,08,0.9,545.4,M,46.9,M,,", "bad_time"),
     ("GPGGA,126000,4807.038,N,01131.000,E,1,08,0.9,545.4,M,46.9,M,,", "bad_time"),
@@ -219,16 +222,11 @@ FIELD_REJECTIONS = [
     ("GPGGA,123519,4807.038,N,18100.000,E,1,08,0.9,545.4,M,46.9,M,,", "bad_lon"),
     ("GPGGA,123519,4807.038,N,1131.000,E,1,08,0.9,545.4,M,46.9,M,,", "bad_lon"),
     ("GPGGA,123519,4807.038,N,01131.000,N,1,08,0.9,545.4,M,46.9,M,,", "bad_lon"),
-    ("GPGGA,123519,4807.038,N,01131.000,E,1,08,-0.9,545.4,M,46.9,M,,", "out_of_range"),
     ("GPGGA,123519,4807.038,N,01131.000,E,1,08,0.9,545.4,F,46.9,M,,", "bad_unit"),
-    ("GPGGA,123519,4807.038,N,01131.000,E,1,8.5,0.9,545.4,M,46.9,M,,", "bad_number"),
-    ("GPGGA,123519,4807.038,N,01131.000,E,2,08,0.9,545.4,M,46.9,M,1.0,2000", "bad_field"),
+    ("GPGGA,123519,4807.038,N,01131.000,E,1,08,0.9,5x45.4,M,46.9,M,,", "bad_number"),
     ("GPRMC,123519,X,4807.038,N,01131.000,E,022.4,084.4,230394,003.1,W", "bad_status"),
     ("GPRMC,123519,A,4807.038,N,01131.000,E,-22.4,084.4,230394,003.1,W", "out_of_range"),
     ("GPRMC,123519,A,4807.038,N,01131.000,E,022.4,360.0,230394,003.1,W", "out_of_range"),
-    ("GPRMC,123519,A,4807.038,N,01131.000,E,022.4,084.4,300294,003.1,W", "bad_date"),
-    ("GPRMC,123519,A,4807.038,N,01131.000,E,022.4,084.4,231394,003.1,W", "bad_date"),
-    ("GPRMC,123519,A,4807.038,N,01131.000,E,022.4,084.4,2303945,003.1,W", "bad_date"),
     ("GPRMC,123519,A,4807.038,N,01131.000,E,022.4,084.4,230394,003.1,W,X", "bad_mode"),
     ("GPRMC,123519,A,4807.038,N,01131.000,E,022.4,084.4,230394,003.1,W,A,X", "bad_mode"),
     ("GPRMC,123519,A,4807.038,N,01131.000,E,022.4,084.4,230394,003.1,W,A,S,", "field_count"),
@@ -362,18 +360,55 @@ def _undetectable(original: list[str], mutated: list[str]) -> bool:
     )
 
 
+# The fields a shift must never change: the core of each type. An optional field read leniently
+# (RMC date and variation, GGA/GNS satellites and HDOP) may come out absent, never wrong.
+CORE = {
+    "GGA": ("time_s", "lat_deg", "lon_deg", "quality", "alt_m", "geoid_sep_m"),
+    "RMC": ("time_s", "valid", "lat_deg", "lon_deg", "sog_kn", "cog_deg"),
+    "GNS": ("time_s", "lat_deg", "lon_deg", "mode", "alt_m", "geoid_sep_m"),
+}
+
+
+def _only_optional_fields_lost(original: object, survivor: object) -> bool:
+    """The survivor has the original's type and every value of the original, except optional
+    fields that came out absent."""
+    if type(survivor) is not type(original):
+        return False
+    core = CORE.get(type(original).__name__)
+    for f in dataclasses.fields(original):  # type: ignore[arg-type]
+        a, b = getattr(original, f.name), getattr(survivor, f.name)
+        if a != b and (core is None or f.name in core or b is not None):
+            return False
+    return True
+
+
 @pytest.mark.parametrize("body", FULL_SENTENCES, ids=[b[:5] for b in FULL_SENTENCES])
 def test_shifted_or_doubled_fields_with_a_recomputed_checksum_are_rejected(body: str) -> None:
     fields = body.split(",")
-    assert not isinstance(parse(sentence(body)), Rejected)
+    original = parse(sentence(body))
+    assert not isinstance(original, Rejected)
     survivors = []
     for what, mutated in shifts(fields):
         if _undetectable(fields, mutated):
             continue
         r = parse(sentence(",".join(mutated)))
-        if not isinstance(r, Rejected):
+        if not isinstance(r, Rejected) and not _only_optional_fields_lost(original, r):
             survivors.append((what, r))
     assert survivors == []
+
+
+@pytest.mark.parametrize("body", FULL_SENTENCES[:4], ids=[b[:5] for b in FULL_SENTENCES[:4]])
+def test_a_doubled_or_missing_comma_among_the_core_fields_is_rejected(body: str) -> None:
+    # GGA up to the geoid separation's unit, RMC up to the course: every comma doubled or lost
+    # there leaves a line whose checksum is right and which is still refused
+    fields = body.split(",")
+    last_core = 12 if body[2:5] == "GGA" else 8
+    for i in range(1, last_core + 1):
+        doubled = ",".join([*fields[:i], "", *fields[i:]])
+        lost = ",".join([*fields[: i - 1], fields[i - 1] + fields[i], *fields[i + 1 :]])
+        for mutated in (doubled, lost):
+            r = parse(sentence(mutated))
+            assert isinstance(r, Rejected), (mutated, r)
 
 
 def test_an_optional_trailing_field_can_come_and_go() -> None:
@@ -426,7 +461,7 @@ def test_random_field_rewrites_with_a_recomputed_checksum_never_raise(
         fields[i] = data.draw(st.text(PRINTABLE.filter(lambda ch: ch not in ",*$!"), max_size=12))
     r = parse(sentence(",".join(fields)))
     assert (
-        isinstance(r, Rejected)
+        isinstance(r, Rejected | NoData)
         or r.__class__.__name__ == body[2:5]
         or (body.startswith("P") and isinstance(r, PSATS))
     )

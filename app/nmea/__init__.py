@@ -3,7 +3,7 @@
     from app.nmea import Framer, parse
     framer = Framer()
     for line in framer.feed(chunk):
-        result = parse(line)   # a typed sentence, Unknown, or Rejected(reason, detail, line)
+        result = parse(line)   # a typed sentence, NoData, Unknown, or Rejected(reason, detail, line)
 
 See docs/nmea.md for what is accepted and rejected, and the builders' precision.
 """
@@ -43,6 +43,7 @@ from app.nmea.sentences import (
     VTG,
     XDR,
     AcuMode,
+    NoData,
     ParseResult,
     Rejected,
     Sentence,
@@ -68,6 +69,7 @@ __all__ = [
     "Framer",
     "LogError",
     "LogRecord",
+    "NoData",
     "ParseResult",
     "Rejected",
     "Sentence",

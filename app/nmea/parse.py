@@ -54,6 +54,7 @@ from app.nmea.sentences import (
     VTG,
     XDR,
     AcuMode,
+    NoData,
     ParseResult,
     Rejected,
     ThsMode,
@@ -72,7 +73,6 @@ REASONS: dict[str, str] = {
     "field_count": "wrong number of fields for the sentence type",
     "missing_field": "a field the type requires is empty",
     "bad_time": "time not hhmmss(.s...) or out of range",
-    "bad_date": "date not ddmmyy or not a calendar day",
     "bad_status": "status not A or V",
     "bad_lat": "latitude not ddmm.m... with N/S, or beyond 90°",
     "bad_lon": "longitude not dddmm.m... with E/W, or beyond 180°",
@@ -338,7 +338,9 @@ def _status(s: str, name: str = "status") -> bool:
 
 _POS_MODES = frozenset("ADEFMNPRS")  # autonomous, differential, estimated, float RTK, manual,
 # not valid, precise, RTK, simulator (NMEA 2.3+ mode indicator / GNS per-system mode)
-_NAV_STATUS = frozenset(("", "S", "C", "U", "V"))  # NMEA 4.1 navigational status
+# NMEA 4.10 navigational status (S safe, C caution, U unsafe, V not valid); NMEA 4.11 devices
+# send a mode-like letter there instead (A D E M N; V "valid")
+_NAV_STATUS = frozenset(("", "S", "C", "U", "V", "A", "D", "E", "M", "N"))
 
 
 def _mode(s: str) -> str | None:
@@ -351,18 +353,13 @@ def _mode(s: str) -> str | None:
 
 def _nav_status(s: str) -> None:
     if s not in _NAV_STATUS:
-        raise _Bad("bad_mode", f"navigational status {s!r} is not S, C, U or V")
+        raise _Bad("bad_mode", f"navigational status {s!r} is not one of ACDEMNSUV")
 
 
 def _unit(s: str, expected: str, value: object, name: str) -> None:
     """A unit/reference letter: must be ``expected``; may be empty only when the value is."""
     if s != expected and (s or value is not None):
         raise _Bad("bad_unit", f"{name} letter {s!r}, expected {expected!r}")
-
-
-def _station(s: str) -> None:
-    if s and (not s.isdigit() or int(s) > 1023):
-        raise _Bad("bad_field", f"differential station id {s!r} is not 0-1023")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -382,7 +379,7 @@ _new_xdr = _maker(XDR)
 _new_txt = _maker(TXT)
 
 
-def _hdg(t: str, f: list[str]) -> HDG:
+def _hdg(t: str, f: list[str]) -> HDG | NoData:
     # The compass's 10 Hz sentence, the hottest path: the common forms are decoded inline and
     # anything else goes through the general readers (which also produce the reasons).
     if len(f) != 6:
@@ -390,6 +387,8 @@ def _hdg(t: str, f: list[str]) -> HDG:
     _, h, d, dh, v, vh = f
     if h.replace(".", "", 1).isdigit() and (heading := float(h)) < 360.0:
         pass
+    elif not (h or d or dh or v or vh):
+        return NoData(t, "HDG")
     else:
         heading = _req_angle(h, "heading")
     dev: float | None
@@ -401,18 +400,22 @@ def _hdg(t: str, f: list[str]) -> HDG:
     return _new_hdg(t, heading, dev, var)
 
 
-def _hdm(t: str, f: list[str]) -> HDM:
+def _hdm(t: str, f: list[str]) -> HDM | NoData:
     if len(f) != 3:
         raise _count("HDM", f, "2")
+    if not f[1] and (f[2] == "M" or not f[2]):
+        return NoData(t, "HDM")
     h = _req_angle(f[1], "heading")
     if f[2] != "M":
         raise _Bad("bad_unit", f"HDM reference {f[2]!r}, expected 'M'")
     return _new_hdm(t, h)
 
 
-def _hdt(t: str, f: list[str]) -> HDT:
+def _hdt(t: str, f: list[str]) -> HDT | NoData:
     if len(f) != 3:
         raise _count("HDT", f, "2")
+    if not f[1] and (f[2] == "T" or not f[2]):
+        return NoData(t, "HDT")
     h = _req_angle(f[1], "heading")
     if f[2] != "T":
         raise _Bad("bad_unit", f"HDT reference {f[2]!r}, expected 'T'")
@@ -434,69 +437,106 @@ def _ths(t: str, f: list[str]) -> THS:
     return _new_ths(t, h, mode)
 
 
-def _gga(t: str, f: list[str]) -> GGA:
-    if len(f) != 15:
-        raise _count("GGA", f, "14")
+def _optional(read: Callable[..., _T | None], *args: Any) -> _T | None:
+    """An optional field read leniently: a value the reader refuses (garbage, a sentinel out of
+    range) makes the field absent, and the sentence stands."""
+    try:
+        return read(*args)
+    except _Bad:
+        return None
+
+
+def _null(f: list[str], letters: tuple[int, ...]) -> bool:
+    """Every field but the address and the unit/reference letters at ``letters`` is empty."""
+    return not any(x for i, x in enumerate(f) if i and i not in letters)
+
+
+_GGA_LETTERS = (10, 12)  # the altitude and geoid separation unit letters
+
+
+def _gga(t: str, f: list[str]) -> GGA | NoData:
+    n = len(f)
+    if n != 15 and not (n == 16 and not f[15]) and n != 14:
+        raise _count("GGA", f, "14 (13 without the station id, 15 with an empty last field)")
+    if _null(f, _GGA_LETTERS):
+        return NoData(t, "GGA")
     time_s = _time(f[1])
     lat = _coord(f[2], f[3], 4, "N", "S", "bad_lat", 90)
     lon = _coord(f[4], f[5], 5, "E", "W", "bad_lon", 180)
     q = f[6]
-    if len(q) != 1 or not q.isdigit():
+    if not q:
+        quality = 0  # unknown: taken as no fix
+    elif len(q) == 1 and q.isdigit():
+        quality = int(q)
+    else:
         raise _Bad("bad_mode", f"GGA quality {q!r} is not one digit")
-    sats = _int(f[7], "satellites", 0, 999)
-    hdop = _nonneg(f[8], "HDOP")
+    sats = _optional(_int, f[7], "satellites", 0, 999)
+    hdop = _optional(_nonneg, f[8], "HDOP")
     alt = _num(f[9], "altitude")
     _unit(f[10], "M", alt, "altitude unit")
     sep = _num(f[11], "geoid separation")
     _unit(f[12], "M", sep, "geoid separation unit")
-    _nonneg(f[13], "age of differential data")
-    _station(f[14])
-    return _new_gga(t, time_s, lat, lon, int(q), sats, hdop, alt, sep)
+    # the age of differential data and the station id are read by no one: not checked
+    return _new_gga(t, time_s, lat, lon, quality, sats, hdop, alt, sep)
 
 
-def _rmc(t: str, f: list[str]) -> RMC:
+_RMC_LETTERS = (11, 12, 13)  # variation direction, mode, navigational status
+
+
+def _rmc(t: str, f: list[str]) -> RMC | NoData:
     n = len(f)
     if n < 12 or n > 14:
         raise _count("RMC", f, "11, 12 (NMEA 2.3) or 13 (NMEA 4.1)")
+    if _null(f, _RMC_LETTERS):
+        return NoData(t, "RMC")
     time_s = _time(f[1])
-    valid = _status(f[2])
+    valid = _status(f[2]) if f[2] else False  # an empty status is not a valid fix
     lat = _coord(f[3], f[4], 4, "N", "S", "bad_lat", 90)
     lon = _coord(f[5], f[6], 5, "E", "W", "bad_lon", 180)
     sog = _nonneg(f[7], "speed over ground")
     cog = _angle(f[8], "course over ground")
-    date = _date(f[9])
-    var = _signed_ew(f[10], f[11], "magnetic variation")
-    mode = _mode(f[12]) if n > 12 else None
+    date = _optional(_date, f[9])
+    vh = f[11]
+    var = _optional(_signed_ew, f[10], vh, "magnetic variation")
+    if n > 12:
+        mode = _mode(f[12])
+    elif vh in _POS_MODES and vh != "E" and not f[10]:
+        mode = vh  # NMEA 2.3's mode letter where a 2.0 RMC has the variation direction
+    else:
+        mode = None
     if n == 14:
         _nav_status(f[13])
     return _new_rmc(t, time_s, valid, lat, lon, sog, cog, date, var, mode)
 
 
-def _gns(t: str, f: list[str]) -> GNS:
+def _gns(t: str, f: list[str]) -> GNS | NoData:
     n = len(f)
-    if n != 13 and n != 14:
-        raise _count("GNS", f, "12 or 13 (NMEA 4.1)")
+    if n != 13 and n != 14 and not (n == 15 and not f[14]):
+        raise _count("GNS", f, "12 or 13 (NMEA 4.1), 14 with an empty last field")
+    if _null(f, ()):
+        return NoData(t, "GNS")
     time_s = _time(f[1])
     lat = _coord(f[2], f[3], 4, "N", "S", "bad_lat", 90)
     lon = _coord(f[4], f[5], 5, "E", "W", "bad_lon", 180)
     mode = f[6]
     if not mode or len(mode) > 8 or not _POS_MODES.issuperset(mode):
         raise _Bad("bad_mode", f"GNS mode {mode!r} is not 1-8 letters of ADEFMNPRS")
-    sats = _int(f[7], "satellites", 0, 999)
-    hdop = _nonneg(f[8], "HDOP")
+    sats = _optional(_int, f[7], "satellites", 0, 999)
+    hdop = _optional(_nonneg, f[8], "HDOP")
     alt = _num(f[9], "altitude")
     sep = _num(f[10], "geoid separation")
-    _nonneg(f[11], "age of differential data")
-    _station(f[12])
-    if n == 14:
+    # the age of differential data and the station id are read by no one: not checked
+    if n >= 14:
         _nav_status(f[13])
     return _new_gns(t, time_s, lat, lon, mode, sats, hdop, alt, sep)
 
 
-def _gll(t: str, f: list[str]) -> GLL:
+def _gll(t: str, f: list[str]) -> GLL | NoData:
     n = len(f)
     if n != 7 and n != 8:
         raise _count("GLL", f, "6 or 7 (NMEA 2.3)")
+    if _null(f, ()):
+        return NoData(t, "GLL")
     return _new_gll(
         t,
         _coord(f[1], f[2], 4, "N", "S", "bad_lat", 90),
@@ -840,6 +880,12 @@ def _address(addr: str) -> tuple[str, str, _Decoder | None] | None:
     if hit is not None:
         return hit
     if not (addr.isalnum() and addr.isupper()):
+        if addr[:1] == "P" and len(addr) > 4 and addr[1:4].isalpha() and addr[1:4].isupper():
+            # P and a 3-letter maker's code, then the maker's own text (SiRF: "PSRFTXTWK:  1488")
+            hit = ("P", addr[1:], None)
+            if len(_ADDR) < _ADDR_MAX:
+                _ADDR[addr] = hit
+            return hit
         return None
     if addr[0] == "P":
         if len(addr) < 2:

@@ -5,7 +5,8 @@ the engine and the simulator. Angles in degrees, speeds in knots, times as the s
 them (UTC time of day in seconds, dates as (year, month, day)). A field the sentence left empty
 is ``None``.
 
-The codec never raises: ``parse`` returns one of these, or :class:`Rejected` with a reason, or
+The codec never raises: ``parse`` returns one of these, or :class:`Rejected` with a reason,
+:class:`NoData` for a null sentence (a type we decode, every data field empty), or
 :class:`Unknown` for a well-framed sentence of a type we do not decode.
 """
 
@@ -172,6 +173,17 @@ class TXT:
 
 
 @dataclass(frozen=True, slots=True)
+class NoData:
+    """A null sentence: a type we decode whose data fields are all empty, as a receiver without a
+    fix or a compass without a heading sends it (``$GPHDT,,T``, ``$GPGGA,,,,,,,,,,,,,,``). Not
+    malformed: well-formed, checksummed, and saying there is nothing to say. Counted apart from
+    rejections; the engine takes no sample from it."""
+
+    talker: str
+    kind: str
+
+
+@dataclass(frozen=True, slots=True)
 class Unknown:
     """A well-formed sentence of a type we do not decode: counted and ignored."""
 
@@ -190,4 +202,4 @@ class Rejected:
 
 
 Sentence = HDG | HDM | HDT | THS | GGA | RMC | GNS | GLL | VTG | PSATS | XDR | TXT
-ParseResult = Sentence | Unknown | Rejected
+ParseResult = Sentence | NoData | Unknown | Rejected
