@@ -1342,6 +1342,10 @@ class Runtime:
             for reason, count in (h.get("rejected") or {}).items():
                 rejected.append((lbl(source=n, reason=reason), float(count)))
         metric("source_rejected_total", "counter", "lines rejected, by reason", rejected)
+        metric("source_no_data_total", "counter", "null sentences (well-formed, no data), not malformed",
+               [(lbl(source=n), float(h.get("no_data") or 0)) for n, h in health])  # fmt: skip
+        metric("source_not_decoded_total", "counter", "well-formed sentences of a type not decoded",
+               [(lbl(source=n), float(h.get("ignored") or 0)) for n, h in health])  # fmt: skip
         st = self.engine.snapshot()
         metric("engine_sentences_total", "counter", "sentences fed to the engine",
                [("", float(st.counts.get("sentences", 0)))])  # fmt: skip

@@ -332,7 +332,8 @@ def test_metrics_are_prometheus_text(server: Server) -> None:
     assert r.headers["content-type"].startswith("text/plain")
     text = r.text
     for name in ("satcompass_source_up", "satcompass_engine_sentences_total",
-                 "satcompass_stream_clients", "satcompass_heading_mode"):  # fmt: skip
+                 "satcompass_stream_clients", "satcompass_heading_mode",
+                 "satcompass_source_no_data_total", "satcompass_source_not_decoded_total"):  # fmt: skip
         assert f"# TYPE {name}" in text
     assert re.search(r'satcompass_source_up\{source="sim-compass"\} 1\.0', text)
     assert re.search(r"^satcompass_engine_sentences_total [1-9]", text, re.M)

@@ -19,8 +19,9 @@ done once, here:
   missing device node has reappeared, so a replugged USB device is back at once.)
 * **Health.** :class:`HealthTracker` keeps state (``connecting``/``up``/``down``, plus
   ``stopped`` and, for a finished log, ``done``), when it changed, the last sentence time, a
-  sliding sentence rate, accepted / ignored / rejected-by-reason counts (framing drops under
-  ``framing.<reason>``, parse rejects under their reason key) and the last error.
+  sliding sentence rate, accepted / ignored (not decoded: a type we do not decode) / no-data
+  (null sentences such as ``$GPHDT,,T``) / rejected-by-reason (malformed: framing drops under
+  ``framing.<reason>``, parse rejects under their reason key) counts and the last error.
   :meth:`Source.health` returns it as a JSON-able dict.
 * **Delivery.** Every framed line becomes one :class:`Received` handed to the sink (a plain
   callable the runtime gives, e.g. ``queue.put_nowait``), whatever the parse result; a sink
@@ -42,6 +43,7 @@ from typing import Any, Literal
 
 from app.nmea.framing import Framer
 from app.nmea.parse import parse
+from app.nmea.sentences import NoData as NullSentence
 from app.nmea.sentences import ParseResult, Rejected, Unknown
 
 log = logging.getLogger("satcompass.devices")
@@ -187,7 +189,8 @@ class HealthTracker:
         self.since = clock()
         self.last_sentence_t: float | None = None
         self.accepted = 0
-        self.ignored = 0
+        self.ignored = 0  # not decoded: well-formed sentences of a type we do not decode
+        self.no_data = 0  # null sentences: a type we decode, every data field empty
         self.rejected: dict[str, int] = {}
         self.last_error: str | None = None
         self.last_error_t: float | None = None
@@ -216,6 +219,8 @@ class HealthTracker:
             self.rejected[result.reason] = self.rejected.get(result.reason, 0) + 1
         elif isinstance(result, Unknown):
             self.ignored += 1
+        elif isinstance(result, NullSentence):
+            self.no_data += 1
         else:
             self.accepted += 1
             self.last_sentence_t = t
@@ -246,6 +251,7 @@ class HealthTracker:
             "rate_per_s": round(self._rate.per_s(now), 3),
             "accepted": self.accepted,
             "ignored": self.ignored,
+            "no_data": self.no_data,
             "rejected": dict(sorted(self.rejected.items())),
             "rejected_total": sum(self.rejected.values()),
             "last_error": self.last_error,
