@@ -104,7 +104,7 @@ class _SourceBase(_Model):
     name: str = Field(pattern=_NAME)
     role: Role
     allow_no_checksum: bool = False
-    max_len: int = Field(82, ge=16, le=4096)
+    max_len: int = Field(256, ge=16, le=4096)  # app.nmea.framing.DEFAULT_MAX_LEN
     no_data_timeout_s: float = Field(10.0, ge=0, le=3600)  # 0 = never recycle a silent link
 
 

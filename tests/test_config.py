@@ -93,7 +93,7 @@ def test_every_kind_parses_with_its_defaults(tmp_path: Path) -> None:
     serial, gpsd, udp, srv, log, dac = cfg.sources
     assert isinstance(serial, SerialSourceConfig)
     assert (serial.baudrate, serial.bytesize, serial.parity, serial.stopbits) == (4800, 8, "N", 1)
-    assert serial.max_len == 82 and serial.no_data_timeout_s == 10 and not serial.allow_no_checksum
+    assert serial.max_len == 256 and serial.no_data_timeout_s == 10 and not serial.allow_no_checksum
     assert isinstance(gpsd, GpsdSourceConfig) and (gpsd.host, gpsd.port) == ("127.0.0.1", 2947)
     assert isinstance(udp, UdpSourceConfig) and udp.reply_address == ("10.0.0.9", 10111)
     assert srv.kind == "tcp-server" and srv.host == "0.0.0.0"

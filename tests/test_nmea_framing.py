@@ -9,14 +9,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from app.nmea import Framer, parse, sentence
-from app.nmea.sentences import HDT
+from app.nmea.framing import DEFAULT_MAX_LEN
+from app.nmea.sentences import GGA, HDT
 
 HDT_LINE = sentence("HCHDT,123.45,T")
 GGA_LINE = "$GNGGA,001043.00,4404.14036,N,12118.85961,W,1,12,0.98,1113.0,M,-21.3,M,,*47"
 
 
 def frame_all(
-    data: bytes, chunks: list[int] | None = None, max_len: int = 82
+    data: bytes, chunks: list[int] | None = None, max_len: int = DEFAULT_MAX_LEN
 ) -> tuple[Framer, list[str]]:
     """Feed ``data`` cut at the given chunk sizes (cycled), then flush: (framer, lines)."""
     f = Framer(max_len)
@@ -68,14 +69,31 @@ def test_a_sentence_cut_by_a_new_start_is_truncated_and_the_new_one_kept() -> No
     assert f.dropped == {"truncated": 1}
 
 
-def test_82_characters_including_cr_lf_is_the_limit() -> None:
+def test_82_characters_including_cr_lf_is_the_standard_limit_when_asked_for() -> None:
     body = "GPXXX," + "1" * 100
     longest = sentence(body[: 80 - 4])  # $ + body + *hh = 80 characters
     assert len(longest) == 80
     too_long = sentence(body[: 80 - 3])
-    f = Framer()
+    f = Framer(82)
     assert f.feed(f"{longest}\r\n{too_long}\r\n{HDT_LINE}\r\n".encode()) == [longest, HDT_LINE]
     assert f.dropped == {"too_long": 1}
+
+
+def test_the_default_limit_takes_what_gpsd_takes_and_more() -> None:
+    # gpsd takes up to NMEA_MAX = 102 characters (gpsd.h); a high-precision GGA from gpsd's
+    # regression logs (skytraq-dgps.log) is 87 + CR LF; MTK's PMTKCHN 203
+    hp_gga = (
+        "$GPGGA,213121.000,4404.1295864,N,12118.8685453,W,2,07,1.2,1102.537,M,-20.300,M,,0000*5F"
+    )
+    body = "PMTKCHN," + "1" * 300
+    at_default = sentence(body[: DEFAULT_MAX_LEN - 6])  # $ + body + *hh + CR LF = 256
+    over = sentence(body[: DEFAULT_MAX_LEN - 5])
+    assert DEFAULT_MAX_LEN >= 102 and len(at_default) + 2 == DEFAULT_MAX_LEN
+    f = Framer()
+    data = f"{hp_gga}\r\n{at_default}\r\n{over}\r\n{HDT_LINE}\r\n".encode()
+    assert f.feed(data) == [hp_gga, at_default, HDT_LINE]
+    assert f.dropped == {"too_long": 1}
+    assert isinstance(parse(hp_gga), GGA)
 
 
 def test_a_very_long_line_fed_in_small_chunks_is_counted_once() -> None:
@@ -119,7 +137,7 @@ def test_binary_noise_without_line_ends_does_not_grow_the_framer() -> None:
 # properties: an independent whole-stream model of the rules in the framing module's docstring
 
 
-def model(data: bytes, max_len: int = 82) -> tuple[list[str], Counter[str]]:
+def model(data: bytes, max_len: int = DEFAULT_MAX_LEN) -> tuple[list[str], Counter[str]]:
     out: list[str] = []
     dropped: Counter[str] = Counter()
     limit = max_len - 2

@@ -41,7 +41,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Literal
 
-from app.nmea.framing import Framer
+from app.nmea.framing import DEFAULT_MAX_LEN, Framer
 from app.nmea.parse import parse
 from app.nmea.sentences import NoData as NullSentence
 from app.nmea.sentences import ParseResult, Rejected, Unknown
@@ -609,7 +609,7 @@ class LineSource(Source):
         sink: Sink,
         *,
         allow_no_checksum: bool = False,
-        max_len: int = 82,
+        max_len: int = DEFAULT_MAX_LEN,
         **kw: Any,
     ) -> None:
         super().__init__(name, role, sink, **kw)

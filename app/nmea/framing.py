@@ -19,6 +19,19 @@ mix; empty lines are skipped). Within a line, a sentence begins at a start chara
 ==============  ==================================================================================
 
 The framer never raises and never grows: at most ``max_len`` bytes are held between calls.
+
+Why the default limit is :data:`DEFAULT_MAX_LEN` (256), not the standard's 82: IEC 61162-1 says
+a sentence is at most 82 characters, ``$`` through CR LF, and real receivers do not keep to it.
+A receiver in high-precision mode sends GGA/RMC with 7 to 8 decimals of a minute (a Skytraq
+GGA of 87 characters in gpsd's regression logs), SkyTraq's ``$PSTI,030`` takes 100, MTK's
+``$PMTKCHN`` 203. gpsd takes sentences of up to ``NMEA_MAX`` = 102 characters (gpsd.h: "Some
+receivers (TN-200, GSW 2.3.2) emit oversized sentences. The Trimble BX-960 receiver emits a
+91-character GGA message. The current hog champion is the Skytraq S2525F8 which emits a
+100-character PSTI message."; checked against its driver_nmea0183.c, which drops longer ones as
+"Overlong packet"). 256 takes every sentence of those logs and keeps the framer's memory bounded
+at 256 bytes a stream; a merged or runaway line that a longer limit lets through is refused by
+the field checks of :func:`app.nmea.parse.parse` (gpsd relies on the length alone for that). A
+stream that must be held to the standard passes ``max_len=82``.
 Lines are returned as ``str`` without the line end; they are *not* checked further (checksum
 and fields are :func:`app.nmea.parse.parse`'s job).
 """
@@ -29,6 +42,9 @@ _IDLE = 0  # no sentence started on this line
 _IN = 1  # collecting a sentence into _buf
 _DROP = 2  # the current sentence was dropped (too long): discard until line end or new start
 
+DEFAULT_MAX_LEN = 256
+"""The default longest sentence, ``$`` through CR LF (the module docstring says why)."""
+
 _DOLLAR = 0x24
 _BANG = 0x21
 
@@ -38,7 +54,7 @@ class Framer:
 
     __slots__ = ("_buf", "_garbage_run", "_limit", "_state", "dropped", "lines", "max_len")
 
-    def __init__(self, max_len: int = 82) -> None:
+    def __init__(self, max_len: int = DEFAULT_MAX_LEN) -> None:
         if max_len < 4:
             raise ValueError("max_len must be at least 4 ($, one character, CR LF)")
         self.max_len = max_len
