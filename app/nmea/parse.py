@@ -456,8 +456,8 @@ _GGA_LETTERS = (10, 12)  # the altitude and geoid separation unit letters
 
 def _gga(t: str, f: list[str]) -> GGA | NoData:
     n = len(f)
-    if n != 15 and not (n == 16 and not f[15]) and n != 14:
-        raise _count("GGA", f, "14 (13 without the station id, 15 with an empty last field)")
+    if n != 15 and n != 16 and n != 14:
+        raise _count("GGA", f, "14 (13 without the station id, 15 with BeiDou's extra field)")
     if _null(f, _GGA_LETTERS):
         return NoData(t, "GGA")
     time_s = _time(f[1])
