@@ -9,9 +9,17 @@ Theory of operation
    of the characters between the start character and ``*``;
 3. the address: ``ttSSS`` (2-character talker, 3-letter type) or ``P...`` (proprietary);
 4. for the types we decode, *every* field: the field count (the optional trailing fields of
-   later NMEA versions are accepted), then each field's format and range, in field order (the
-   reason given is the first failing field's). A line whose fields are shifted or doubled but
-   whose checksum was recomputed still fails here.
+   later NMEA versions, and the layouts of real receivers, are accepted), then each field's
+   format and range, in field order (the reason given is the first failing field's). A line
+   whose core fields are shifted or doubled but whose checksum was recomputed still fails here.
+
+Lenient where devices vary, strict where it protects (docs/nmea.md says which field is which):
+a *null sentence* (every data field empty, ``$GPHDT,,T``) is :class:`NoData`, not a rejection;
+an *optional* field with a bad or sentinel value (RMC date and variation, GGA/GNS satellites and
+HDOP) is read by :func:`_optional` and comes out ``None`` while the sentence stands; the *core*
+fields (time, status, position, quality, altitude and separation with their unit letters,
+speed, course, headings, mode letters) are checked strictly, so a shift can at most lose an
+optional field, never make a wrong value.
 
 GGA, RMC and PSATS (the 1 Hz GPS and ACU sentences) first try a fast path: one pattern per type
 that matches the whole line in its common shapes and converts the groups directly. It gives a
@@ -19,7 +27,8 @@ value only where the steps above would give that same value; anything else (no m
 checksum, a value at an edge the pattern leaves alone) takes the steps above, so every rejection
 and its reason are theirs (see the "fast paths" section below).
 
-A well-formed sentence of a type we do not decode is :class:`Unknown`. Any failure is
+A well-formed sentence of a type we do not decode is :class:`Unknown`; a null sentence of a type
+we decode is :class:`NoData`. Any failure is
 :class:`Rejected` with a short stable ``reason`` key (the table is in ``docs/nmea.md`` and in
 :data:`REASONS`) and a human ``detail``.
 
