@@ -484,3 +484,91 @@ def test_the_fast_constructors_make_exactly_the_dataclass_values() -> None:
         assert hash(made) == hash(value) and repr(made) == repr(value)
         with pytest.raises(dataclasses.FrozenInstanceError):
             setattr(made, dataclasses.fields(value)[0].name, None)
+
+
+# ----------------------------------------------------------------------------------------------
+# lenient where devices vary: null sentences, optional fields, the layouts of real receivers
+
+
+@pytest.mark.parametrize(
+    "body",
+    [
+        "GPHDT,,T",
+        "GPHDT,,",
+        "HCHDM,,M",
+        "IIHDG,,,,,",
+        "GPGGA,,,,,,,,,,,,,,",
+        "GPGGA,,,,,,,,,,M,,M,,",
+        "GNGGA,,,,,,,,,,,,,,,",
+        "GPRMC,,,,,,,,,,,",
+        "GPRMC,,,,,,,,,,,,",
+        "GNGNS,,,,,,,,,,,,",
+        "GPGLL,,,,,,",
+    ],
+)
+def test_null_sentences_are_no_data_not_rejections(body: str) -> None:
+    r = parse(sentence(body))
+    assert r == NoData(body[:2], body[2:5])
+
+
+def test_a_sentence_that_says_no_fix_is_still_its_type() -> None:
+    assert isinstance(parse(sentence("GPGGA,,,,,,0,,,,M,,M,,")), GGA)  # hemi.log
+    assert isinstance(parse(sentence("GPRMC,,V,,,,,,,,,,N")), RMC)
+    assert parse(sentence("INTHS,,V")) == THS("IN", None, "V")
+
+
+def test_a_bad_optional_field_is_absent_and_the_sentence_stands() -> None:
+    base = "GPRMC,123519,A,4807.038,N,01131.000,E,022.4,084.4,{date},{var}"
+    for date, var, want_date, want_var in [
+        ("230394", "999.9,E", (1994, 3, 23), None),  # the sentinel variation
+        ("230394", ",W", (1994, 3, 23), None),  # a letter without a value
+        ("230394", "3.1,", (1994, 3, 23), None),  # a value without its letter
+        ("230394", "3.1,X", (1994, 3, 23), None),
+        ("2208-1", "3.1,W", None, -3.1),  # a garbled date with a valid fix
+        ("310294", "3.1,W", None, -3.1),  # 31 February
+    ]:
+        r = parse(sentence(base.format(date=date, var=var)))
+        assert isinstance(r, RMC), (date, var, r)
+        assert (r.valid, r.lat_deg, r.sog_kn, r.date, r.variation_deg) == (
+            True, 48.1173, 22.4, want_date, want_var,
+        )  # fmt: skip
+    gga = parse(sentence("GPGGA,123519,4807.038,N,01131.000,E,1,8.5,-0.9,545.4,M,46.9,M,x,2000"))
+    assert isinstance(gga, GGA) and (gga.satellites, gga.hdop, gga.alt_m) == (None, None, 545.4)
+
+
+def test_the_layouts_real_receivers_send_decode() -> None:
+    fix = "123519.00,4807.038,N,01131.000,E"
+    # GGA: 13 fields (no station id), 15 (BeiDou's extra field, empty or not), quality empty
+    for tail in (
+        ",1,08,0.9,545.4,M,46.9,M,",
+        ",1,08,0.9,545.4,M,46.9,M,,0000,",
+        ",1,08,0.9,545.4,M,46.9,M,,0000,4.9",
+    ):
+        r = parse(sentence(f"GNGGA,{fix}{tail}"))
+        assert isinstance(r, GGA) and (r.quality, r.alt_m, r.geoid_sep_m) == (1, 545.4, 46.9), tail
+    assert parse(sentence(f"GPGGA,{fix},,08,0.9,545.4,M,46.9,M,,")).quality == 0  # type: ignore[union-attr]
+    rmc = "GPRMC,123519.00,{status},4807.038,N,01131.000,E,022.4,084.4,230394,003.1,W{tail}"
+    for status, tail, valid, mode in [
+        ("A", "", True, None),  # NMEA 2.0
+        ("A", ",D", True, "D"),  # 2.3: mode
+        ("A", ",A,S", True, "A"),  # 4.10: navigational status S C U V
+        ("A", ",A,V", True, "A"),
+        ("A", ",M,E", True, "M"),  # 4.11 devices: a mode-like letter there (nmea crate's test)
+        ("A", ",N,A", True, "N"),  # (pynmea2's tests)
+        ("", ",N,V", False, "N"),  # an empty status is not a valid fix
+        ("", "", False, None),
+    ]:
+        r = parse(sentence(rmc.format(status=status, tail=tail)))
+        assert isinstance(r, RMC) and (r.valid, r.mode, r.variation_deg) == (valid, mode, -3.1), (
+            tail
+        )
+    # the mode letter where a 2.0 RMC has the variation direction, and no variation
+    r = parse(sentence("GPRMC,105025.80,V,5612.9999,N,00306.7096,W,,,081009,,N"))
+    assert isinstance(r, RMC) and (r.variation_deg, r.mode) == (None, "N")
+    # GNS multi-mode: one letter per constellation (GPS, GLONASS, Galileo, BeiDou, QZSS, NavIC)
+    gns = parse(sentence(f"GNGNS,{fix},AANDFR,14,0.6,161.5,48.0,,,S"))
+    assert isinstance(gns, GNS) and gns.mode == "AANDFR" and gns.valid
+    gns = parse(sentence(f"GPGNS,{fix},D,19,0.6,406.110,-26.294,6.0,0138,S,"))  # nmea crate
+    assert isinstance(gns, GNS) and gns.alt_m == 406.11
+    # a maker's proprietary text after its three-letter code (SiRF) is not decoded, not malformed
+    assert parse("$PSRFTXTWK:   1488*4C") == Unknown("P", "SRFTXTWK:   1488")

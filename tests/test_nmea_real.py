@@ -389,3 +389,16 @@ if __name__ == "__main__":
     print(f"disagreements: {len(c.disagreements)}")
     print("framer drops (all lines):", dict(framer_drops()))
     print("framer drops (lines gpsd took):", dict(framer_drops_of_taken()))
+
+
+def test_a_source_counts_no_data_and_not_decoded_apart_from_malformed() -> None:
+    # a source's health over hemi.log (null HDT/GGA/VTG before the fix, then data) plus one
+    # damaged line: null sentences are no data, ZDA not decoded, only the damage malformed
+    from app.devices.base import HealthTracker
+
+    health = HealthTracker("hemi", "compass", "test", lambda: 1.0)
+    for line in [*sentences(REAL / "hemi.nmea"), "$GPHDT,274.07,T*04"]:
+        health.count(1.0, parse(line))
+    h = health.as_dict()
+    assert h["no_data"] == 211 and h["ignored"] > 0 and h["accepted"] > 0
+    assert h["rejected"] == {"checksum": 1}
