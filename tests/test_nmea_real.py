@@ -273,9 +273,10 @@ def framer_drops_of_taken() -> Counter[str]:
         ]
         f = Framer()
         lines = f.feed("".join(f"{s}\r\n" for s in took).encode("ascii"))
-        assert len(lines) + sum(f.dropped.values()) >= len(took) or f.dropped
         for reason, n in f.dropped.items():
             drops[f"{path.name}:{reason}"] += n
+        if lines != took:
+            drops[f"{path.name}:changed"] += 1
     return drops
 
 
@@ -323,6 +324,15 @@ def test_positions_times_speeds_courses_and_headings_agree_with_gpsd() -> None:
 
 def test_the_default_framer_drops_none_of_the_sentences_gpsd_took() -> None:
     assert framer_drops_of_taken() == Counter()
+    # of all the captures' lines it drops only the first halves of lines holding two sentences,
+    # cut short by the second (an overrun in the capture): the second is kept
+    assert framer_drops() == Counter(
+        {
+            "gp-320fw-2019-04-07-coldboot.nmea:truncated": 5,
+            "isync.nmea:truncated": 1,
+            "triton400.nmea:truncated": 1,
+        }
+    )
 
 
 def test_null_sentences_of_a_real_compass_are_no_data_not_malformed() -> None:
