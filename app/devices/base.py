@@ -60,6 +60,7 @@ class Received:
     ``raw_line`` is the NMEA line without CR LF, exactly as framed (for gpsd and poll-based ACU
     sources: the NMEA sentence equivalent to what the device reported, so it records and
     replays like any other); ``result`` is ``parse(raw_line)``: a typed sentence,
+    :class:`~app.nmea.sentences.NoData` (a null sentence),
     :class:`~app.nmea.sentences.Unknown` or :class:`~app.nmea.sentences.Rejected`.
     """
 
