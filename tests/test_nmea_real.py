@@ -292,6 +292,9 @@ def test_the_corpus_is_there_and_names_its_sources() -> None:
         assert lines[0].startswith("# Source:"), path
         sources = [x for x in lines if x.startswith(("# Source: github", "# Repository:"))]
         assert sources and all(" commit " in x for x in sources), path
+    for chk in REAL.glob("*.chk"):
+        head = chk.read_text(encoding="utf-8").split("\n")[:2]
+        assert head[0].startswith("# Source:") and " commit " in head[1], chk
     assert "BSD" in (REAL / "README.md").read_text(encoding="utf-8")
 
 
