@@ -80,11 +80,12 @@ def test_82_characters_including_cr_lf_is_the_standard_limit_when_asked_for() ->
 
 
 def test_the_default_limit_takes_what_gpsd_takes_and_more() -> None:
-    # gpsd takes up to NMEA_MAX = 102 characters (gpsd.h); a high-precision GGA from gpsd's
-    # regression logs (skytraq-dgps.log) is 87 + CR LF; MTK's PMTKCHN 203
-    hp_gga = (
-        "$GPGGA,213121.000,4404.1295864,N,12118.8685453,W,2,07,1.2,1102.537,M,-20.300,M,,0000*5F"
+    # gpsd takes up to NMEA_MAX = 102 characters (gpsd.h); a GGA with 7 decimals of a minute,
+    # as high-precision receivers send it, is 87 + CR LF; MTK's PMTKCHN up to 203
+    hp_gga = sentence(
+        "GPGGA,213121.000,3812.1295864,N,12836.8685453,E,2,07,1.2,1102.537,M,-20.300,M,,0000"
     )
+    assert len(hp_gga) > 82
     body = "PMTKCHN," + "1" * 300
     at_default = sentence(body[: DEFAULT_MAX_LEN - 6])  # $ + body + *hh + CR LF = 256
     over = sentence(body[: DEFAULT_MAX_LEN - 5])

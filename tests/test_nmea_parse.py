@@ -563,12 +563,31 @@ def test_the_layouts_real_receivers_send_decode() -> None:
             tail
         )
     # the mode letter where a 2.0 RMC has the variation direction, and no variation
-    r = parse(sentence("GPRMC,105025.80,V,5612.9999,N,00306.7096,W,,,081009,,N"))
+    r = parse(sentence("GPRMC,101010.00,V,3812.0000,N,12836.0000,E,,,011226,,N"))
     assert isinstance(r, RMC) and (r.variation_deg, r.mode) == (None, "N")
     # GNS multi-mode: one letter per constellation (GPS, GLONASS, Galileo, BeiDou, QZSS, NavIC)
     gns = parse(sentence(f"GNGNS,{fix},AANDFR,14,0.6,161.5,48.0,,,S"))
     assert isinstance(gns, GNS) and gns.mode == "AANDFR" and gns.valid
-    gns = parse(sentence(f"GPGNS,{fix},D,19,0.6,406.110,-26.294,6.0,0138,S,"))  # nmea crate
-    assert isinstance(gns, GNS) and gns.alt_m == 406.11
+    gns = parse(sentence(f"GPGNS,{fix},D,12,0.9,545.4,46.9,6.0,0138,S,"))  # an empty 14th
+    assert isinstance(gns, GNS) and gns.alt_m == 545.4
     # a maker's proprietary text after its three-letter code (SiRF) is not decoded, not malformed
-    assert parse("$PSRFTXTWK:   1488*4C") == Unknown("P", "SRFTXTWK:   1488")
+    assert parse(sentence("PSRFTXTVersion 1.0 x")) == Unknown("P", "SRFTXTVersion 1.0 x")
+
+
+def test_a_source_counts_no_data_and_not_decoded_apart_from_malformed() -> None:
+    from app.devices.base import HealthTracker
+
+    health = HealthTracker("gps", "gps", "test", lambda: 1.0)
+    lines = [
+        sentence("GPHDT,,T"),  # no data (twice)
+        sentence("GPGGA,,,,,,,,,,,,,,"),
+        sentence("GPGSV,1,1,00"),  # not decoded
+        sentence("GPGGA,123519,4807.038,N,01131.000,E,1,08,0.9,545.4,M,46.9,M,,"),
+        "$GPHDT,274.07,T*04",  # malformed: checksum
+        sentence("GPGGA,123519,4807.038,N,N,01131.000,E,1,08,0.9,545.4,M,46.9,M,"),  # shifted
+    ]
+    for line in lines:
+        health.count(1.0, parse(line))
+    h = health.as_dict()
+    assert (h["accepted"], h["no_data"], h["ignored"]) == (1, 2, 1)
+    assert h["rejected"] == {"checksum": 1, "bad_lon": 1} and h["rejected_total"] == 2

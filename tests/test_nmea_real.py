@@ -1,16 +1,20 @@
 """The codec on sentences nobody here wrote: gpsd's regression logs and other parsers' tests.
 
-``tests/logs/real/*.nmea`` are the NMEA lines of gpsd's ``test/daemon/*.log`` captures from real
+The corpus is third-party data and is not in this repository: it lives in the steering
+repository's ``shared/real-nmea/`` (CI lays ``shared/`` beside the clone; set
+``SATCOMPASS_REAL_NMEA`` to point elsewhere), and these tests skip, saying so, where it is
+absent. ``*.nmea`` there are the NMEA lines of gpsd's ``test/daemon/*.log`` captures from real
 receivers and compasses, and ``*.chk`` beside each is gpsd's own report of the same capture (the
 sentences it took, echoed, and its TPV/ATT objects); ``other_parsers.nmea`` holds the test
-sentences of pynmea2, go-nmea and the Rust ``nmea`` crate. README.md in that folder names every
-source and carries gpsd's licence. Lines starting with ``#`` are comments (as in gpsd's logs and
-our recorded logs); every other line is one sentence.
+sentences of pynmea2, go-nmea and the Rust ``nmea`` crate. Its README.md names every source and
+carries the licences. Lines starting with ``#`` are comments (as in gpsd's logs and our recorded
+logs); every other line is one sentence. What we decided about them is ours and is here:
+``tests/nmea_real_expected.toml``.
 
 What is checked:
 
 * every sentence decodes (a typed value, :class:`NoData` or :class:`Unknown`), or is rejected
-  as ``expected_rejections.toml`` says: per file and reason, the exact count, each entry with the
+  as ``nmea_real_expected.toml`` says: per file and reason, the exact count, each entry with the
   decision and why; a rejection not listed, or a listed one that no longer happens, fails;
 * the sentences gpsd took and decoded into a fix are never rejected here, unless listed;
 * the framer, with its default limit, drops none of the lines gpsd took;
@@ -24,7 +28,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import json
-import math
+import os
 import sys
 import tomllib
 from collections import Counter
@@ -36,6 +40,7 @@ import pytest
 if __name__ == "__main__":  # run as a script from the repository root
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from app.devices.base import HealthTracker
 from app.nmea import (
     GGA,
     GLL,
@@ -51,9 +56,26 @@ from app.nmea import (
     parse,
 )
 
-REAL = Path(__file__).parent / "logs" / "real"
-EXPECTED = REAL / "expected_rejections.toml"
+ROOT = Path(__file__).resolve().parent.parent
+EXPECTED = Path(__file__).parent / "nmea_real_expected.toml"
 OTHERS = "other_parsers.nmea"
+
+
+def _corpus_dir() -> Path:
+    env = os.environ.get("SATCOMPASS_REAL_NMEA")
+    if env:
+        return Path(env)
+    for candidate in (ROOT.parent / "shared" / "real-nmea", Path("/work/shared/real-nmea")):
+        if candidate.is_dir():
+            return candidate
+    return ROOT.parent / "shared" / "real-nmea"
+
+
+REAL = _corpus_dir()
+HAVE_CORPUS = (REAL / "README.md").is_file()
+pytestmark = pytest.mark.skipif(
+    not HAVE_CORPUS, reason=f"the real-sentence corpus is not at {REAL} (docs/nmea.md)"
+)
 
 # Tolerances against gpsd's report. gpsd prints latitude/longitude with 9 decimals, time with
 # milliseconds, speed (m/s) with 3 decimals, course with 4, heading with 3: a value of ours
@@ -76,7 +98,7 @@ def sentences(path: Path) -> list[str]:
 
 
 def corpus_files() -> list[Path]:
-    return sorted(REAL.glob("*.nmea"))
+    return sorted(REAL.glob("*.nmea")) if HAVE_CORPUS else []
 
 
 def expected_rejections() -> Counter[tuple[str, str]]:
@@ -354,22 +376,6 @@ def test_a_receiver_without_checksums_decodes_where_the_source_allows_it() -> No
     assert any(isinstance(r, GGA) and r.quality == 1 for r in decoded)
 
 
-def test_the_layouts_of_real_receivers_decode() -> None:
-    beidou = parse("$GNGGA,074150.799,,,,,0,00,,,M,0.0,M,,0000,*64")  # beidou-bd.log, 15 fields
-    assert isinstance(beidou, GGA) and beidou.quality == 0 and beidou.geoid_sep_m == 0.0
-    sentinel = parse("$GPRMC,181031.576,V,3926.276,N,07739.361,W,99.7,18.30,250915,,E*79")
-    assert isinstance(sentinel, RMC) and sentinel.variation_deg is None  # a letter, no value
-    moto = parse("$GPRMC,212607.891,V,,,,,,,181207,0,N*5C")  # motorola-t805: N, not E/W
-    assert isinstance(moto, RMC) and (moto.variation_deg, moto.mode) == (None, None)
-    guide = parse("$GPRMC,105025.80,V,5612.9999,N,00306.7096,W,,,081009,,W,N*05")  # myguide-3100
-    assert isinstance(guide, RMC) and (guide.variation_deg, guide.mode) == (None, "N")
-    no_mode = parse("$GPRMC,105025.80,V,5612.9999,N,00306.7096,W,,,081009,,N*7E")
-    assert isinstance(no_mode, RMC) and (no_mode.variation_deg, no_mode.mode) == (None, "N")
-    garbled = parse("$GPRMC,000231.099,A,4829.0005,N,00022.0015,E,0.15,212.28,2208-1,,,A*73")
-    assert isinstance(garbled, RMC) and garbled.valid and garbled.date is None
-    assert math.isclose(garbled.lat_deg or 0.0, 48 + 29.0005 / 60)
-
-
 @pytest.mark.parametrize("path", corpus_files(), ids=lambda p: p.name)
 def test_no_real_sentence_is_an_internal_error(path: Path) -> None:
     for line in sentences(path):
@@ -404,10 +410,9 @@ if __name__ == "__main__":
     print("framer drops (lines gpsd took):", dict(framer_drops_of_taken()))
 
 
-def test_a_source_counts_no_data_and_not_decoded_apart_from_malformed() -> None:
+def test_a_source_counts_no_data_and_not_decoded_apart_from_malformed_in_a_real_log() -> None:
     # a source's health over hemi.log (null HDT/GGA/VTG before the fix, then data) plus one
     # damaged line: null sentences are no data, ZDA not decoded, only the damage malformed
-    from app.devices.base import HealthTracker
 
     health = HealthTracker("hemi", "compass", "test", lambda: 1.0)
     for line in [*sentences(REAL / "hemi.nmea"), "$GPHDT,274.07,T*04"]:

@@ -24,11 +24,10 @@ Why the default limit is :data:`DEFAULT_MAX_LEN` (256), not the standard's 82: I
 a sentence is at most 82 characters, ``$`` through CR LF, and real receivers do not keep to it.
 A receiver in high-precision mode sends GGA/RMC with 7 to 8 decimals of a minute (a Skytraq
 GGA of 87 characters in gpsd's regression logs), SkyTraq's ``$PSTI,030`` takes 100, MTK's
-``$PMTKCHN`` 203. gpsd takes sentences of up to ``NMEA_MAX`` = 102 characters (gpsd.h: "Some
-receivers (TN-200, GSW 2.3.2) emit oversized sentences. The Trimble BX-960 receiver emits a
-91-character GGA message. The current hog champion is the Skytraq S2525F8 which emits a
-100-character PSTI message."; checked against its driver_nmea0183.c, which drops longer ones as
-"Overlong packet"). 256 takes every sentence of those logs and keeps the framer's memory bounded
+``$PMTKCHN`` 203. gpsd takes sentences of up to ``NMEA_MAX`` = 102 characters: its gpsd.h
+explains the number by receivers that exceed 82 (the TN-200, SiRF's GSW 2.3.2, a 91-character
+GGA from the Trimble BX-960, a 100-character PSTI from the Skytraq S2525F8), and its
+driver_nmea0183.c drops anything longer as an overlong packet. 256 takes every sentence of those logs and keeps the framer's memory bounded
 at 256 bytes a stream; a merged or runaway line that a longer limit lets through is refused by
 the field checks of :func:`app.nmea.parse.parse` (gpsd relies on the length alone for that). A
 stream that must be held to the standard passes ``max_len=82``.
