@@ -23,7 +23,7 @@ from app.engine import (
     HeadingOutput,
     Override,
 )
-from app.engine.deviation import DeviationCurve, design_row, fit
+from app.engine.deviation import DeviationCurve, FitLimits, design_row, fit
 from app.nmea.parse import parse
 from app.sim.models import deviation_deg
 from app.sim.scenario import parse_scenario
@@ -191,14 +191,15 @@ def test_estimate_is_applied_before_lock_and_replaced_by_the_satellite() -> None
     assert e.t < lock_at and e.inputs is None and e.estimate is not None
     assert e.author == "engine" and e.reason == "deviation curve"
     assert abs(e.value_deg - second.correction_deg) < 0.3  # measured: ~0.02°
-    assert e.estimate.samples == 10 and 0.1 <= e.estimate.uncertainty_deg < 0.2
+    # a 99 % protection level: t(10 headings − 5) √(s² + se² + 0.1²) + the tilt bound
+    assert e.estimate.samples == 10 and 0.4 <= e.estimate.uncertainty_deg < 0.8
     # until the satellite verifies: mode E, with the estimate in the corrected heading
     verified = [a for a in applied if a.source == "satellite" and a.t > e.t]
     assert verified and verified[0].previous_deg == e.value_deg
     between = [h for h in run.outputs if e.t <= h.t < verified[0].t]
     assert between and all(h.mode == "E" and h.correction_deg == e.value_deg for h in between)
     assert all(h.correction_id == e.id for h in between)
-    assert all(h.uncertainty_deg is not None and h.uncertainty_deg < 0.3 for h in between)
+    assert all(h.uncertainty_deg is not None and h.uncertainty_deg < 0.8 for h in between)
     after = [h for h in run.outputs if h.t > verified[0].t]
     assert after and all(h.mode == "A" for h in after)
     assert abs(verified[0].value_deg - second.correction_deg) < 0.1
@@ -293,7 +294,9 @@ def test_estimate_in_the_simulator_at_every_new_site() -> None:
     arrivals = sim.scenario.arrivals_s
     learn_until = arrivals[6] - 30.0  # driving to the 7th site
     events = _feed(sim, learn_until, eng)
-    curve = fit(samples_of(events))
+    # six sites are six distinct headings: below the default 8 of a good curve
+    assert not fit(samples_of(events)).good
+    curve = fit(samples_of(events), FitLimits(min_headings=6))
     assert curve.good, curve.reason
     eng.set_deviation(curve)
     later = _feed(sim, total, eng)

@@ -50,8 +50,8 @@ def test_cardinal_headings_alone_are_refused_whatever_the_count() -> None:
     # the same near the cardinals (a compass mean is never exactly 90.0)
     near = fit(samples([0.4, 89.7, 180.2, 269.9, 359.8, 90.3], noise=0.05))
     assert near.quality == "insufficient" and "cardinal" in near.reason
-    # one sample off the cardinals makes D observable
-    assert fit(samples([*hs, 30.0, 210.0], noise=0.05)).quality == "good"
+    # samples off the cardinals make D observable (and 8 distinct headings make a good curve)
+    assert fit(samples([*hs, 30.0, 120.0, 210.0, 300.0], noise=0.05)).quality == "good"
 
 
 def test_intercardinal_headings_alone_are_refused() -> None:

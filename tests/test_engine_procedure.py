@@ -353,7 +353,8 @@ def test_heading_output_on_every_compass_sample() -> None:
     assert all(o.mode == "A" and o.correction_id == a.id for o in after)
     for o in after:
         assert o.heading_deg == pytest.approx((o.heading_raw_deg + a.value_deg) % 360.0)  # type: ignore[operator]
-        assert o.uncertainty_deg is not None and 0.0 < o.uncertainty_deg < 0.5
+        # a 99 % protection level (was one standard deviation, < 0.5)
+        assert o.uncertainty_deg is not None and 0.0 < o.uncertainty_deg < 1.0
     assert before[0].uncertainty_deg is not None and before[0].uncertainty_deg >= 5.0
     # each output carries the procedure state: the window filling, the results, the gate
     assert {o.step for o in before} >= {"waiting", "measuring"}
@@ -482,7 +483,8 @@ def test_results_either_side_of_a_compass_step_between_windows_are_not_averaged(
     for a in run.applied:
         assert abs(wrap180(a.value_deg - tr.correction_at(a.t))) <= 0.1, a.t - tr.t_stop
     assert run.engine.snapshot().gate_counts.get("result_step", 0) >= 1
-    published = run_engine(log, config=EngineConfig(result_step_deg=90.0))
+    # the published procedure: no result step test, no protection limit
+    published = run_engine(log, config=EngineConfig(result_step_deg=90.0, max_protection_deg=180.0))
     first = published.applied[0]
     assert abs(wrap180(first.value_deg - tr.correction_at(first.t))) > 0.2
 
@@ -498,10 +500,17 @@ def test_a_slow_compass_wander_is_not_taken_for_steps(wave: tuple[float, float])
     deps = [Deployment(*_site(4), heading_deg=250.0, duration_s=600.0)]
     log = generate(Scenario(deps, compass_wave=wave, deviation=_dev(1.2), seed=77))
     tr = log.truth[0]
-    run = run_engine(log)
+    # the step tests against the published procedure, both without the protection limit (a
+    # wander is correlated compass noise: with the limit, fewer windows verify, 12 in one of these)
+    run = run_engine(log, config=EngineConfig(max_protection_deg=180.0))
     published = run_engine(
         log,
-        config=EngineConfig(compass_step_deg=180.0, result_step_deg=90.0, max_pointing_spikes=0),
+        config=EngineConfig(
+            compass_step_deg=180.0,
+            result_step_deg=90.0,
+            max_pointing_spikes=0,
+            max_protection_deg=180.0,
+        ),
     )
     measured = run.applied + run.of(CorrectionConfirmed)
     # as many as the published procedure gets, less one while the step tests learn the

@@ -102,6 +102,7 @@ from typing import Any, Final, Literal, get_args
 
 from app import geodesy
 from app.engine import attitude as _attitude
+from app.engine import protection as _protection
 from app.engine.deviation import DeviationCurve, FitLimits
 from app.engine.events import (
     Accept,
@@ -168,6 +169,8 @@ _INT_FIELDS: Final[dict[str, tuple[int, int]]] = {
     "max_pointing_spikes": (0, 2**31),
     "deviation_min_samples": (5, 2**31),
     "deviation_min_quadrants": (1, 4),
+    "deviation_min_headings": (5, 36),
+    "protection_max_results": (1, 2**31),
 }
 
 
@@ -223,6 +226,13 @@ class EngineConfig:
     deviation_max_rms_deg: float = 0.5  # residual standard error of a good curve
     # attitude (XDR pitch/roll): older than this, the vehicle is taken as level
     attitude_max_age_s: float = 2.0
+    # the protection level (99 %, app/engine/protection.py, docs/engine.md "Protection level")
+    assumed_tilt_deg: float = 0.2  # unknown tilt without attitude: error ≤ this × tan(el)
+    attitude_accuracy_deg: float = 0.05  # the attitude source's own error, × tan(el)
+    max_level_elevation_deg: float = 75.0  # above, without attitude: no satellite verification
+    max_protection_deg: float = 0.6  # a wider correction is not applied / confirmed: measure on
+    protection_max_results: int = 30  # results a correction may be taken over while measuring on
+    deviation_min_headings: int = 8  # distinct 10° headings of a good deviation curve
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -263,6 +273,15 @@ class EngineConfig:
             raise ValueError(
                 f"max_compass_spread_deg {self.max_compass_spread_deg!r}: must be below 180"
             )
+        if self.max_level_elevation_deg > 90.0:
+            raise ValueError(
+                f"max_level_elevation_deg {self.max_level_elevation_deg!r}: must be <= 90"
+            )
+        if self.protection_max_results < self.results_required:
+            raise ValueError(
+                f"protection_max_results {self.protection_max_results!r}: must be >= "
+                f"results_required ({self.results_required!r})"
+            )
         if self.deviation_max_condition < 1.0:
             raise ValueError(
                 f"deviation_max_condition {self.deviation_max_condition!r}: must be >= 1"
@@ -275,6 +294,7 @@ class EngineConfig:
             min_quadrants=self.deviation_min_quadrants,
             max_condition=self.deviation_max_condition,
             max_rms_deg=self.deviation_max_rms_deg,
+            min_headings=self.deviation_min_headings,
         )
 
     @classmethod
@@ -336,6 +356,17 @@ GATES: Final[dict[str, str]] = {
     "pointing window restarts",
     "attitude_invalid": "the reported pitch/roll cannot place the antenna at the satellite's "
     "elevation",
+    "elevation_too_high": "satellite too high for a level assumption: elevation above "
+    "{max_level_elevation_deg:g}°; an attitude source is needed",
+    "protection_wide": "the correction's protection level is wider than "
+    "{max_protection_deg:g}°: not applied, measuring on",
+}
+# the same with the measured values, when the engine has them
+_GATE_DETAILS: Final[dict[str, str]] = {
+    "elevation_too_high": "satellite too high for a level assumption: elevation "
+    "{elevation_deg:.1f}° above {max_level_elevation_deg:g}°; an attitude source is needed",
+    "protection_wide": "the correction's protection level ±{protection_deg:.2f}° is wider than "
+    "{max_protection_deg:g}°: not applied, measuring on",
 }
 
 ALARMS: Final[dict[str, str]] = {
@@ -361,7 +392,12 @@ STALE_REASONS: Final[dict[str, str]] = {
 }
 
 
-def gate_text(key: str, config: EngineConfig) -> str:
+def gate_text(key: str, config: EngineConfig, values: Mapping[str, Any] | None = None) -> str:
+    if values and key in _GATE_DETAILS:
+        try:
+            return _GATE_DETAILS[key].format(**config.as_dict(), **values)
+        except (KeyError, ValueError):
+            pass
     return GATES.get(key, key).format(**config.as_dict())
 
 
@@ -438,6 +474,7 @@ class _Applied:
     uncertainty_deg: float  # of the correction itself
     inputs: CorrectionInputs | None
     estimate: DeviationEstimate | None = None
+    bias_deg: float = 0.0  # the bias bound inside uncertainty_deg (app/engine/protection.py)
 
 
 @dataclass(slots=True)
@@ -739,6 +776,10 @@ class Engine:
         self._alarms: dict[str, _Alarm] = {}
         self._t: float | None = None
         self._compass_noise_deg = 0.0  # rms of compass samples about their mean, last window
+        # per result (by its t_start): the window's compass samples and pointing standard
+        # error, for the protection level (app/engine/protection.py)
+        self._noise: dict[float, tuple[tuple[float, ...], float]] = {}
+        self._gate_values: dict[str, float] | None = None  # measured values for gate_text
         self._ages_at = math.inf  # when the applied correction goes stale by age
 
         # the learned deviation curve, and whether this deployment still wants an estimate
@@ -953,7 +994,7 @@ class Engine:
             step=step,
             step_text=dict(STEPS)[step],
             gate=self._gate,
-            gate_text=gate_text(self._gate, cfg) if self._gate else None,
+            gate_text=gate_text(self._gate, cfg, self._gate_values) if self._gate else None,
             window_fill=len(self._win),
             window_size=cfg.window_samples,
             results=tuple(r.value_deg for r in self._results),
@@ -1090,7 +1131,7 @@ class Engine:
             t_verified=float(t_applied),
             deployment=self._deployment,
             stale="restored",
-            uncertainty_deg=self.config.stale_uncertainty_deg,
+            uncertainty_deg=_protection.one_sigma_level(self.config.stale_uncertainty_deg),
             inputs=None,
         )
         self._next_id = max(self._next_id, int(correction_id) + 1)
@@ -1489,6 +1530,10 @@ class Engine:
         att = self._attitude_at(t)
         self._level = None
         deck_el: float | None = None
+        if att is None and self._expected_elevation(fix) > cfg.max_level_elevation_deg:
+            # tilt × tan(el) unbounded enough that a level assumption verifies nothing
+            self._gate_values = {"elevation_deg": self._expected_elevation(fix)}
+            return "elevation_too_high"
         if att is not None:
             lp = _attitude.level_pointing(
                 pointing % 360.0, self._expected_elevation(fix), att[0], att[1]
@@ -1747,6 +1792,10 @@ class Engine:
             standard_error_deg=se,
         )
         self._counts["windows"] += 1
+        self._noise[t0] = (tuple(h for _, h in self._cq), parc.rms() / math.sqrt(len(win)))
+        if len(self._noise) > 2 * cfg.protection_max_results:  # results dropped since: forget
+            keep = {r.t_start for r in self._results}
+            self._noise = {k: v for k, v in self._noise.items() if k in keep or k == t0}
         prev, self._scatter_prev = self._scatter_prev, result
         self._last_result = result
         self._restart_window()  # windows never overlap
@@ -1768,25 +1817,50 @@ class Engine:
         need = cfg.results_required
         if hold or len(results) < need:
             return
-        del results[:-need]
-        mean, rspread = _circ_mean_spread([r.value_deg for r in results])
+        # the newest `need` results must agree (published); while the protection level is too
+        # wide, the older ones are kept and the correction is taken over all of them
+        del results[: -cfg.protection_max_results]
+        mean, rspread = _circ_mean_spread([r.value_deg for r in results[-need:]])
         if rspread > cfg.result_tolerance_deg:
             self._count("result_spread")
-            results.pop(0)
+            del results[: len(results) - need + 1]
             return
+        if len(results) > need:
+            mean, rspread = _circ_mean_spread([r.value_deg for r in results])
         inputs = self._inputs(tuple(results), _wrap180(mean), rspread)
+        if inputs.uncertainty_deg > cfg.max_protection_deg:
+            self._count("protection_wide")  # not verified: the next window adds a result
+            self._gate_values = {"protection_deg": inputs.uncertainty_deg}
+            return
         results.clear()
+        self._noise.clear()
         self._decide(t, _wrap180(mean), inputs, events)
 
     def _inputs(self, results: tuple[Result, ...], value: float, spread: float) -> CorrectionInputs:
         n = len(results)
         vals = [r.value_deg for r in results]
-        sd = math.sqrt(sum((v - value) ** 2 for v in vals) / (n - 1)) if n > 1 else 0.0
-        u = math.sqrt(
-            sd * sd / n
-            + _METHOD_UNCERTAINTY_DEG.get(self.method, 0.1) ** 2
-            + self.config.pointing_uncertainty_deg**2
+        cfg = self.config
+        noise = [self._noise[r.t_start] for r in results if r.t_start in self._noise]
+        if len(noise) == n:
+            compass_se, n_eff = _protection.compass_standard_error(
+                (w[0] for w in noise), results[0].compass_deg
+            )
+            pointing_se = math.sqrt(sum(w[1] ** 2 for w in noise)) / n
+        else:  # results made elsewhere (not by a window): as if independent
+            compass_se = math.hypot(*(r.standard_error_deg for r in results)) / n
+            n_eff, pointing_se = math.inf, 0.0
+        sigma = _protection.results_sigma(vals, value, compass_se, n_eff, pointing_se)
+        els = [r.expected_elevation_deg for r in results if r.expected_elevation_deg is not None]
+        pl = _protection.correction_protection(
+            sigma,
+            _METHOD_UNCERTAINTY_DEG.get(self.method, 0.1),
+            cfg.pointing_uncertainty_deg,
+            sum(els) / len(els) if els else None,
+            all(r.pitch_deg is not None for r in results),
+            cfg.assumed_tilt_deg,
+            cfg.attitude_accuracy_deg,
         )
+        u = pl.level_deg
         lon0 = results[0].lon
         tilted = [r for r in results if r.pitch_deg is not None and r.roll_deg is not None]
         pitch = sum(r.pitch_deg or 0.0 for r in tilted) / len(tilted) if tilted else None
@@ -1843,6 +1917,7 @@ class Engine:
             a.stale = None
             a.t_verified = t
             a.uncertainty_deg = inputs.uncertainty_deg
+            a.bias_deg = self._bias_of(inputs)
             events.append(CorrectionConfirmed(t, a.id, a.value_deg, value, inputs))
             return
         if abs(value) > cfg.max_correction_deg:
@@ -1917,9 +1992,15 @@ class Engine:
     ) -> None:
         prev = self._applied
         cfg = self.config
-        u = inputs.uncertainty_deg if inputs is not None else cfg.override_uncertainty_deg
+        u = (
+            inputs.uncertainty_deg
+            if inputs is not None
+            else _protection.one_sigma_level(cfg.override_uncertainty_deg)
+        )
+        bias = self._bias_of(inputs) if inputs is not None else 0.0
         if estimate is not None:
             u = estimate.uncertainty_deg
+            bias = self._tilt_bias_now()
         self._applied = _Applied(
             id=cid,
             value_deg=value,
@@ -1931,6 +2012,7 @@ class Engine:
             uncertainty_deg=u,
             inputs=inputs,
             estimate=estimate,
+            bias_deg=bias,
         )
         self._decided[cid] = "applied"
         events.append(
@@ -2037,7 +2119,9 @@ class Engine:
             and abs(_wrap180(value - a.value_deg)) <= 0.05
         ):
             return  # the estimate in force stands
-        u = math.sqrt(sigma * sigma + se * se + cfg.pointing_uncertainty_deg**2)
+        u = _protection.estimate_protection(
+            math.hypot(sigma, cfg.pointing_uncertainty_deg), se, curve.dof, self._tilt_bias_now()
+        ).level_deg
         estimate = DeviationEstimate(raw, u, se, sigma, curve.n)
         self._apply(
             t,
@@ -2050,6 +2134,26 @@ class Engine:
             events,
             estimate,
         )
+
+    def _bias_of(self, inputs: CorrectionInputs) -> float:
+        """The tilt bound inside a correction's protection level (as in _inputs)."""
+        res = inputs.results
+        els = [r.expected_elevation_deg for r in res if r.expected_elevation_deg is not None]
+        attitude = bool(res) and all(r.pitch_deg is not None for r in res)
+        cfg = self.config
+        return _protection.tilt_bias_deg(
+            sum(els) / len(els) if els else None,
+            cfg.attitude_accuracy_deg if attitude else cfg.assumed_tilt_deg,
+        )
+
+    def _tilt_bias_now(self) -> float:
+        """The tilt bound at the satellite's elevation here and now (no fix: at 45°)."""
+        cfg = self.config
+        fix = self._fix
+        el = self._expected_elevation(fix) if fix is not None else None
+        t = self._t if self._t is not None else 0.0
+        tilt = cfg.attitude_accuracy_deg if self._attitude_at(t) else cfg.assumed_tilt_deg
+        return _protection.tilt_bias_deg(el, tilt)
 
     def _check_age(self, t: float) -> None:
         a = self._applied
@@ -2091,19 +2195,23 @@ class Engine:
         )
         var = self._variation.current
         noise = self._compass_noise_deg
+        # protection levels (99 %, app/engine/protection.py): the compass's short-term noise
+        # passes into every sample; the configured figures are one standard deviation
+        pl_noise = _protection.with_noise
         if a is None:
-            u = cfg.uncorrected_uncertainty_deg
-            if var is not None:
-                u = math.hypot(u, var.uncertainty_deg)
+            u = _protection.one_sigma_level(
+                cfg.uncorrected_uncertainty_deg, var.uncertainty_deg if var is not None else 0.0
+            )
             self._out = (None, "E", u, None)
         elif a.source == "override":
-            self._out = (a.value_deg, "M", math.hypot(cfg.override_uncertainty_deg, noise), a.id)
+            u = _protection.one_sigma_level(cfg.override_uncertainty_deg, noise)
+            self._out = (a.value_deg, "M", u, a.id)
         elif a.stale is None:
-            self._out = (a.value_deg, "A", math.hypot(a.uncertainty_deg, noise), a.id)
+            self._out = (a.value_deg, "A", pl_noise(a.uncertainty_deg, a.bias_deg, noise), a.id)
         elif a.stale == "estimated":  # the fit's own uncertainty; nothing has gone stale
-            self._out = (a.value_deg, "E", math.hypot(a.uncertainty_deg, noise), a.id)
+            self._out = (a.value_deg, "E", pl_noise(a.uncertainty_deg, a.bias_deg, noise), a.id)
         else:
-            u = math.sqrt(a.uncertainty_deg**2 + noise**2 + cfg.stale_uncertainty_deg**2)
+            u = pl_noise(a.uncertainty_deg, a.bias_deg, noise, cfg.stale_uncertainty_deg)
             self._out = (a.value_deg, "E", u, a.id)
 
     def _derive_step(self, t: float) -> Step:
@@ -2138,7 +2246,7 @@ class Engine:
         if step == "settling" and gate is not None and gate in MOVING_GATES:
             gate = self._gate = "settling"
         if step != self._step or mode != self._mode or gate != self._last_gate:
-            reason = gate_text(gate, self.config) if gate else None
+            reason = gate_text(gate, self.config, self._gate_values) if gate else None
             a = self._applied
             if reason is None and a is not None and a.stale is not None:
                 reason = _stale_text(a.stale, self.config)

@@ -66,6 +66,7 @@ class FitLimits:
     min_quadrants: int = 3
     max_condition: float = 10.0
     max_rms_deg: float = 0.5
+    min_headings: int = 8  # distinct headings (10° bins) of a good curve
 
     def __post_init__(self) -> None:
         if isinstance(self.min_samples, bool) or not isinstance(self.min_samples, int):
@@ -82,6 +83,14 @@ class FitLimits:
             raise ValueError(f"max_condition {self.max_condition!r}: must be >= 1")
         if not (math.isfinite(self.max_rms_deg) and self.max_rms_deg > 0.0):
             raise ValueError(f"max_rms_deg {self.max_rms_deg!r}: must be > 0")
+        if (
+            isinstance(self.min_headings, bool)
+            or not isinstance(self.min_headings, int)
+            or not N_COEFFICIENTS <= self.min_headings <= 36
+        ):
+            raise ValueError(
+                f"min_headings {self.min_headings!r}: must be an integer {N_COEFFICIENTS}..36"
+            )
 
 
 def design_row(compass_deg: float) -> tuple[float, float, float, float, float]:
@@ -100,6 +109,19 @@ def quadrants_covered(headings: Iterable[float]) -> int:
     return len({quadrant(h) for h in headings})
 
 
+BIN_DEG: Final = 10.0
+
+
+def heading_bin(compass_deg: float) -> int:
+    """The 10° bin of a compass heading: 0 for [0, 10), ..., 35 for [350, 360)."""
+    return int((compass_deg % 360.0) // BIN_DEG) % 36
+
+
+def distinct_headings(headings: Iterable[float]) -> int:
+    """How many distinct headings (10° bins) the samples lie at."""
+    return len({heading_bin(h) for h in headings})
+
+
 @dataclass(frozen=True, slots=True)
 class DeviationCurve:
     """A fitted (or refused) deviation curve. ``coefficients`` is None when the samples do
@@ -116,6 +138,18 @@ class DeviationCurve:
     residuals: tuple[float, ...] = ()  # sample − curve, in the order of the samples given
     # (XᵀX)⁻¹ (unscaled covariance of the coefficients), row by row
     inverse_normal: tuple[tuple[float, ...], ...] | None = field(default=None, repr=False)
+    headings: int = 0  # distinct headings (10° bins) the samples lie at
+    dof: int = 0  # degrees of freedom of the residual standard error: headings − 5
+
+    def interval(self, compass_deg: float) -> float:
+        """The 99 % prediction interval (half-width) of a new deployment's correction at c:
+        t(dof) √(s² + se(c)²), the t point for the fit's degrees of freedom (distinct headings
+        − 5). inf when the curve cannot be checked (dof < 1)."""
+        from app.engine.protection import t_factor
+
+        if self.sigma_deg is None or self.inverse_normal is None:
+            return math.inf
+        return t_factor(self.dof) * self.uncertainty(compass_deg)
 
     @property
     def good(self) -> bool:
@@ -224,13 +258,53 @@ def fit(samples: Sequence[tuple[float, float]], limits: FitLimits | None = None)
             nq,
             cond,
         )
+    # one point per distinct heading (10° bin: the mean heading and the mean correction of
+    # its samples): repeated corrections at one heading are one piece of evidence about the
+    # curve there, not many (the same deployment's tilt, variation and pointing errors)
+    bins: dict[int, list[int]] = {}
+    for j, h in enumerate(hs):
+        bins.setdefault(heading_bin(h), []).append(j)
+    nb = len(bins)
+    if nb < N_COEFFICIENTS:
+        return DeviationCurve(
+            "insufficient",
+            f"the samples lie at {nb} distinct headings (10° bins); at least "
+            f"{max(N_COEFFICIENTS, lim.min_headings)} are needed",
+            n,
+            nq,
+            cond,
+            headings=nb,
+        )
+    bh = [
+        math.degrees(
+            math.atan2(
+                sum(math.sin(hs[j] * _RAD) for j in js), sum(math.cos(hs[j] * _RAD) for j in js)
+            )
+        )
+        % 360.0
+        for js in bins.values()
+    ]
+    bv = [sum(vs[j] for j in js) / len(js) for js in bins.values()]
+    xb = np.array([design_row(h) for h in bh], dtype=float)
+    if not math.isfinite(float(np.linalg.cond(xb))) or float(np.linalg.cond(xb)) > 1e12:
+        return DeviationCurve(
+            "insufficient",
+            f"the {nb} distinct headings (10° bins) do not determine all five coefficients: "
+            f"{_missing_text(bh)}",
+            n,
+            nq,
+            cond,
+            headings=nb,
+        )
+    coef, *_ = np.linalg.lstsq(xb, np.array(bv, dtype=float), rcond=None)
     y = np.array(vs, dtype=float)
-    coef, *_ = np.linalg.lstsq(x, y, rcond=None)
     resid = y - x @ coef
     ssr = float(resid @ resid)
     rms = math.sqrt(ssr / n)
-    dof = n - N_COEFFICIENTS
-    inv = np.linalg.inv(x.T @ x)
+    dof = nb - N_COEFFICIENTS
+    resid_b = np.array(bv, dtype=float) - xb @ coef
+    ssr_b = float(resid_b @ resid_b)
+    inv = np.linalg.inv(xb.T @ xb)
     k = tuple(float(c) for c in coef)
     res_by_sample = [math.nan] * len(samples)
     for j, i in enumerate(keep):
@@ -243,16 +317,27 @@ def fit(samples: Sequence[tuple[float, float]], limits: FitLimits | None = None)
         "rms_deg": rms,
         "residuals": tuple(res_by_sample),
         "inverse_normal": tuple(tuple(float(v) for v in row) for row in inv),
+        "headings": nb,
+        "dof": max(0, dof),
     }
     if dof < 1:
         return DeviationCurve(
             "poor",
-            f"{n} samples for {N_COEFFICIENTS} coefficients: no redundancy, the fit cannot "
-            "be checked",
+            f"{n} samples at {nb} distinct headings (10° bins) for {N_COEFFICIENTS} "
+            "coefficients: no redundancy, the fit cannot be checked",
             sigma_deg=None,
             **common,
         )
-    sigma = math.sqrt(ssr / dof)
+    # the scatter of the per-heading means about the curve, or of single samples if larger
+    sigma = max(math.sqrt(ssr_b / dof), math.sqrt(ssr / max(1, n - N_COEFFICIENTS)))
+    if nb < lim.min_headings:
+        return DeviationCurve(
+            "poor",
+            f"{n} samples at only {nb} distinct headings (10° bins); at least "
+            f"{lim.min_headings} are needed before the curve is trusted",
+            sigma_deg=sigma,
+            **common,
+        )
     if sigma > lim.max_rms_deg:
         return DeviationCurve(
             "poor",
@@ -263,7 +348,8 @@ def fit(samples: Sequence[tuple[float, float]], limits: FitLimits | None = None)
         )
     return DeviationCurve(
         "good",
-        f"{n} samples over {nq} quadrants, residual standard error {sigma:.2f}°",
+        f"{n} samples at {nb} distinct headings over {nq} quadrants, residual standard error "
+        f"{sigma:.2f}°",
         sigma_deg=sigma,
         **common,
     )
@@ -296,7 +382,9 @@ __all__ = [
     "FitLimits",
     "Quality",
     "design_row",
+    "distinct_headings",
     "fit",
+    "heading_bin",
     "quadrant",
     "quadrants_covered",
 ]
