@@ -229,7 +229,8 @@ def results_sigma(
     scatter = t_factor(n - 1) / K * sd / math.sqrt(n) if n > 1 else 0.0
     if not math.isfinite(compass_se_deg):
         return math.inf
-    compass = t_factor(int(compass_n_eff) - 1) / K * compass_se_deg
+    dof = int(min(compass_n_eff, 1e6)) - 1
+    compass = t_factor(dof) / K * compass_se_deg if compass_se_deg > 0.0 else 0.0
     return max(scatter, math.hypot(compass, pointing_se_deg))
 
 
