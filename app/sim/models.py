@@ -98,6 +98,11 @@ class Compass:
         self.last_true_deg: float | None = None  # last reading, true-referenced (what ACU gets)
         self._var_present = cfg.variation_field != "never"
         self._var_toggle_t = 0.0 if cfg.variation_field == "flicker" else math.inf
+        # correlated noise (noise_tau_s > 0): the Gauss-Markov state, started in its
+        # stationary distribution
+        self._gm_deg = rng.gauss(0.0, cfg.noise_deg) if cfg.noise_tau_s > 0 else 0.0
+        self._gm_t: float | None = None
+        self.last_noise_deg = 0.0  # the noise in the last reading (truth, for scoring)
 
     def truth(self, pose: Pose) -> CompassTruth:
         decl = self.declination(pose.lat_deg, pose.lon_deg)
@@ -112,9 +117,25 @@ class Compass:
             self._var_toggle_t += mean * self.rng.uniform(0.5, 1.5)
         return self._var_present
 
+    def _noise(self, t: float) -> float:
+        cfg = self.cfg
+        if cfg.noise_deg <= 0:
+            return 0.0
+        if cfg.noise_tau_s <= 0:
+            return self.rng.gauss(0.0, cfg.noise_deg)
+        # first-order Gauss-Markov: x' = a x + √(1 − a²) w, a = exp(−dt/τ); stationary σ
+        dt = 1.0 / cfg.rate_hz if self._gm_t is None else max(0.0, t - self._gm_t)
+        self._gm_t = t
+        a = math.exp(-dt / cfg.noise_tau_s)
+        self._gm_deg = a * self._gm_deg + math.sqrt(max(0.0, 1.0 - a * a)) * self.rng.gauss(
+            0.0, cfg.noise_deg
+        )
+        return self._gm_deg
+
     def sample(self, t: float, pose: Pose) -> HDG | HDT:
         truth = self.truth(pose)
-        noise = self.rng.gauss(0.0, self.cfg.noise_deg) if self.cfg.noise_deg > 0 else 0.0
+        noise = self._noise(t)
+        self.last_noise_deg = noise
         reading = wrap360(pose.heading_deg - truth.correction_deg + noise)
         self.last_true_deg = reading
         if self.cfg.sentence == "HDT":
@@ -236,8 +257,13 @@ class Acu:
         self.vehicle = vehicle
         self.heading_fed = heading_fed  # the heading the system (or raw compass) feeds the ACU
         self.ellipsoid_offset_m = ellipsoid_offset_m  # geoid separation: MSL -> ellipsoid
-        self.target: Satellite = configured
+        self.target: Satellite = configured  # the slot the ACU believes it tracks (reports)
         self.target_id: str = sat_id
+        # faults: the antenna really tracks another satellite (repoint) while reporting the
+        # target's id and longitude; or it sits on a side lobe, this far off in azimuth
+        self.pointing_sat: Satellite | None = None
+        self.lobe_offset_deg = 0.0
+        self.lobe_drop_db = 0.0
         self.phase: AcuMode = "I"
         self.locked = False
         self.phase_start = 0.0
@@ -259,17 +285,24 @@ class Acu:
         )
         return la.azimuth_deg, la.elevation_deg, pose
 
+    @property
+    def physical(self) -> Satellite:
+        """The satellite the antenna really points at (the target, unless re-pointed)."""
+        return self.pointing_sat if self.pointing_sat is not None else self.target
+
     def true_relative_deg(self, t: float) -> float:
-        """Where the satellite is relative to the bow, as the (vehicle-mounted) antenna sees it."""
-        az, el, pose = self._look(t, self.target)
+        """Where the antenna points relative to the bow, as the (vehicle-mounted) antenna
+        sees it: at the satellite it physically tracks, plus a side lobe's offset."""
+        az, el, pose = self._look(t, self.physical)
         if not (pose.pitch_deg or pose.roll_deg):
-            return wrap360(az - pose.heading_deg)
+            return wrap360(az - pose.heading_deg + self.lobe_offset_deg)
         rel, _ = vehicle_pointing(wrap360(az - pose.heading_deg), el, pose.pitch_deg, pose.roll_deg)
-        return rel
+        return wrap360(rel + self.lobe_offset_deg)
 
     @property
     def on_configured(self) -> bool:
-        return self.target == self.configured
+        """The antenna's main lobe is on the configured satellite (what it reports aside)."""
+        return self.physical == self.configured and self.lobe_offset_deg == 0.0
 
     # -- phase machine -------------------------------------------------------------------
 
@@ -346,10 +379,30 @@ class Acu:
             self._enter(t, "B", duration_s)
             self.outage_until = max(self.outage_until, t + duration_s)
 
+    def repoint(self, t: float, sat: Satellite) -> None:
+        """The antenna jumps to ``sat`` and tracks it, locked, while the ACU goes on reporting
+        the target's id and longitude (a fault of the ACU's satellite table or its tracking)."""
+        self.update(t)
+        self.pointing_sat = sat
+
+    def side_lobe(self, t: float, offset_deg: float, drop_db: float) -> None:
+        """The antenna slips ``offset_deg`` in azimuth onto a side lobe and keeps its lock,
+        the signal ``drop_db`` lower."""
+        self.update(t)
+        self.lobe_offset_deg, self.lobe_drop_db = offset_deg, drop_db
+
+    def clear_faults(self, t: float) -> bool:
+        """Back on the main lobe of the target; True when there was a fault to clear."""
+        self.update(t)
+        had = self.pointing_sat is not None or self.lobe_offset_deg != 0.0
+        self.pointing_sat, self.lobe_offset_deg, self.lobe_drop_db = None, 0.0, 0.0
+        return had
+
     def retarget(self, t: float, sat: Satellite, sat_id: str) -> None:
         """Point at another slot (a wrong one, or back to the configured one)."""
         self.update(t)
         self.target, self.target_id = sat, sat_id
+        self.pointing_sat, self.lobe_offset_deg, self.lobe_drop_db = None, 0.0, 0.0
         if self.phase in ("T", "S"):
             self._enter(t, "S", self._search_s(t, self.cfg.reacquire_s))
 
@@ -385,7 +438,7 @@ class Acu:
             el = self._search_el_deg + 2.0 * math.cos(2 * math.pi * age / _SEARCH_PERIOD_S)
             signal = round(max(0.0, 18.0 + self.rng.gauss(0.0, 4.0)), 1)
         else:  # T
-            az, elev, pose = self._look(t, self.target)
+            az, elev, pose = self._look(t, self.physical)
             noise = self.rng.gauss(0.0, cfg.pointing_noise_deg) if cfg.pointing_noise_deg else 0.0
             if cfg.spike_probability and self.rng.random() < cfg.spike_probability:
                 noise += self.rng.choice((-1.0, 1.0)) * self.rng.uniform(0.5, 1.0) * cfg.spike_deg
@@ -394,13 +447,12 @@ class Acu:
                 # the pedestal is fixed to the vehicle: azimuth in the deck plane, elevation
                 # above the deck
                 rel, elev = vehicle_pointing(wrap360(rel), elev, pose.pitch_deg, pose.roll_deg)
-            rel = wrap360(rel + noise)
+            rel = wrap360(rel + self.lobe_offset_deg + noise)
             el = elev
             if cfg.elevation_noise_deg:
                 el += self.rng.gauss(0.0, cfg.elevation_noise_deg)
-            signal = round(
-                (cfg.signal_locked if self.locked else 20.0) + self.rng.gauss(0.0, 1.0), 1
-            )
+            level = cfg.signal_locked - self.lobe_drop_db if self.locked else 20.0
+            signal = round(level + self.rng.gauss(0.0, 1.0), 1)
         self._last_rel_deg, self._last_el_deg = rel, el
         report_true = cfg.report_az_true and fed is not None
         return PSATS(

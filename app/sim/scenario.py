@@ -50,6 +50,10 @@ ACTIONS = (
     "blockage",  # duration_s (required)
     "wrong_satellite",  # satellite (catalog name/id), duration_s or until restore_satellite
     "acu_heading",  # value_deg: the heading fed to the ACU (omit value_deg: back to raw compass)
+    # faults for the integrity report (docs/simulator.md, "Fault scenarios"):
+    "repoint",  # satellite: the antenna tracks it, locked, while the ACU reports the old id/lon
+    "side_lobe",  # value_deg: azimuth offset onto a side lobe, locked, signal_drop_db lower
+    "mark",  # fault: names a condition that begins here (truth only; no device changes)
 )
 
 
@@ -83,7 +87,8 @@ class CompassConfig:
     sentence: CompassSentence = "HDG"
     rate_hz: float = 10.0
     phase_s: float = 0.05
-    noise_deg: float = 0.3  # white noise, standard deviation
+    noise_deg: float = 0.3  # standard deviation of the noise
+    noise_tau_s: float = 0.0  # 0: white; > 0: first-order Gauss-Markov with this time constant
     # deviation δ(h) = A + B sin h + C cos h + D sin 2h + E cos 2h of the magnetic heading h
     deviation: tuple[float, float, float, float, float] = (0.8, 1.6, -1.1, 0.5, 0.3)
     mount: Mount = "ceiling_centre"
@@ -143,6 +148,8 @@ class Event:
     duration_s: float | None = None
     satellite: str | None = None
     value_deg: float | None = None
+    signal_drop_db: float | None = None  # side_lobe: signal this much lower (default 4)
+    fault: str | None = None  # mark: the condition's name (e.g. "tilt_unreported")
 
 
 @dataclass(frozen=True, slots=True)
@@ -160,6 +167,9 @@ class Scenario:
     events: tuple[Event, ...]
     interactive: bool = False
     path: str | None = None
+    # for whoever runs the engine on it (bench/accuracy.py): the system learns a deviation
+    # curve from this scenario's own corrections, as the runtime does. The simulator ignores it.
+    learn_deviation: bool = False
 
     @property
     def arrivals_s(self) -> tuple[float, ...]:
@@ -307,6 +317,7 @@ def _compass(t: _Table) -> CompassConfig:
         rate_hz=t.number("rate_hz", d.rate_hz, lo=0.1, hi=50.0),
         phase_s=t.number("phase_s", d.phase_s, lo=0.0, hi=10.0),
         noise_deg=t.number("noise_deg", d.noise_deg, lo=0.0, hi=20.0),
+        noise_tau_s=t.number("noise_tau_s", d.noise_tau_s, lo=0.0, hi=3600.0),
         deviation=deviation,  # type: ignore[arg-type]
         mount=mount,  # type: ignore[arg-type]
         disturbance_deg=disturbance,
@@ -415,6 +426,7 @@ def parse_scenario(
     except ValueError as e:
         raise ScenarioError(f"{source}.satellite: {e}") from None
     interactive = top.boolean("interactive", False)
+    learn_deviation = top.boolean("learn_deviation", False)
 
     sites_t = top.sub("sites")
     sites = {key: _site(_Table(v, f"{source}.sites.{key}"), key) for key, v in sites_t.data.items()}
@@ -485,13 +497,19 @@ def parse_scenario(
             duration_s=t.opt_number("duration_s", lo=0.0),
             satellite=t.opt_string("satellite"),
             value_deg=t.opt_number("value_deg", lo=-360.0, hi=720.0),
+            signal_drop_db=t.opt_number("signal_drop_db", lo=0.0, hi=60.0),
+            fault=t.opt_string("fault"),
         )
         t.done()
         if action == "blockage" and ev.duration_s is None:
             raise ScenarioError(f"{t.where}.duration_s: required for blockage")
-        if action == "wrong_satellite":
+        if action == "side_lobe" and ev.value_deg is None:
+            raise ScenarioError(f"{t.where}.value_deg: required for side_lobe (the offset)")
+        if action == "mark" and not ev.fault:
+            raise ScenarioError(f"{t.where}.fault: required for mark (the condition's name)")
+        if action in ("wrong_satellite", "repoint"):
             if ev.satellite is None:
-                raise ScenarioError(f"{t.where}.satellite: required for wrong_satellite")
+                raise ScenarioError(f"{t.where}.satellite: required for {action}")
             try:
                 satellites.resolve(ev.satellite)
             except ValueError as e:
@@ -513,4 +531,5 @@ def parse_scenario(
         events=tuple(events),
         interactive=interactive,
         path=source,
+        learn_deviation=learn_deviation,
     )

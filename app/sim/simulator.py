@@ -90,6 +90,37 @@ def declination_source(scenario: Scenario) -> tuple[Callable[[float, float], flo
     return cached, "wmm"
 
 
+# Fault kinds recorded in Simulator.faults, by action. A fault begins at its event's time (the
+# physical change; its first evidence on the wire is the device's next sentence) and ends at
+# its end (None: still in force, or a step that stays).
+FAULT_OF_ACTION = {
+    "lock_loss": "lock_loss",
+    "lose_satellite": "lock_loss",
+    "blockage": "blockage",
+    "wrong_satellite": "wrong_satellite",
+    "repoint": "repoint",
+    "side_lobe": "side_lobe",
+    "gps_loss": "gps_loss",
+}
+
+
+@dataclass(slots=True)
+class Fault:
+    """A fault's onset and end in simulated time, for time-to-alert (``end_t`` None: open)."""
+
+    kind: str  # lock_loss, blockage, wrong_satellite, repoint, side_lobe, gps_loss,
+    # compass_step (a radar stage on or off: the compass reading steps), or a mark's name
+    t: float
+    end_t: float | None = None
+    detail: str = ""
+
+    def active(self, t: float) -> bool:
+        return self.t <= t and (self.end_t is None or t < self.end_t)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"kind": self.kind, "t": self.t, "end_t": self.end_t, "detail": self.detail}
+
+
 @dataclass(frozen=True, slots=True)
 class TruthSample:
     """What really is, at time ``t`` (the simulator's ground truth)."""
@@ -117,6 +148,13 @@ class TruthSample:
     # level − vehicle-frame azimuth of the configured satellite: what an engine that takes the
     # vehicle as level gets its correction wrong by
     tilt_shift_deg: float = 0.0
+    # where the antenna really points (it may differ from what the ACU reports: a fault)
+    acu_pointing_lon_deg: float | None = None  # longitude of the satellite physically tracked
+    acu_reported_lon_deg: float | None = None  # the longitude the ACU reports
+    acu_lobe_offset_deg: float = 0.0  # azimuth offset of a side lobe it sits on (0: main lobe)
+    compass_noise_deg: float = 0.0  # the noise in the compass's latest reading
+    fault: str | None = None  # the latest fault still in force (see Simulator.faults)
+    fault_since_t: float | None = None  # when it began
 
     def as_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -173,6 +211,17 @@ class Simulator:
             else 0
         )
         self.controls = Controls(self)
+        self.faults: list[Fault] = []  # every fault's onset (and end), in time order
+
+    def _fault_begin(
+        self, kind: str, t: float, detail: str = "", end_t: float | None = None
+    ) -> None:
+        self.faults.append(Fault(kind, t, end_t, detail))
+
+    def _fault_end(self, kinds: tuple[str, ...], t: float) -> None:
+        for f in self.faults:
+            if f.kind in kinds and f.end_t is None:
+                f.end_t = t
 
     def _rng(self, name: str) -> random.Random:
         return random.Random(f"satcompass-sim/{self.seed}/{name}")
@@ -265,6 +314,8 @@ class Simulator:
         rel_vehicle, _ = vehicle_pointing(
             rel_level, look.elevation_deg, pose.pitch_deg, pose.roll_deg
         )
+        current = [f for f in self.faults if f.active(t)]
+        fault = current[-1] if current else None
         return TruthSample(
             t=t,
             heading_deg=pose.heading_deg,
@@ -287,12 +338,19 @@ class Simulator:
             pitch_deg=pose.pitch_deg,
             roll_deg=pose.roll_deg,
             tilt_shift_deg=wrap180(rel_level - rel_vehicle),
+            acu_pointing_lon_deg=self.acu.physical.lon_deg,
+            acu_reported_lon_deg=self.acu.target.lon_deg,
+            acu_lobe_offset_deg=self.acu.lobe_offset_deg,
+            compass_noise_deg=self.compass.last_noise_deg,
+            fault=None if fault is None else fault.kind,
+            fault_since_t=None if fault is None else fault.t,
         )
 
     # -- events --------------------------------------------------------------------------
 
     def _apply(self, t: float, ev: Event) -> None:
         a = ev.action
+        self._record_fault(t, ev)
         if a == "radar_on":
             self.radar.stages.add("power")
             g = self.radar.generation
@@ -324,6 +382,7 @@ class Simulator:
             self.acu.lock_loss(t, ev.duration_s if a == "lock_loss" else None)
         elif a == "restore_satellite":
             self.acu.restore(t)
+            self.acu.clear_faults(t)
             if not self.acu.on_configured:
                 self.acu.retarget(t, self.scenario.satellite, self.scenario.acu_sat_id)
         elif a == "blockage":
@@ -336,11 +395,80 @@ class Simulator:
         elif a == "_retarget":
             if not self.acu.on_configured:
                 self.acu.retarget(t, self.scenario.satellite, self.scenario.acu_sat_id)
+        elif a == "repoint":
+            self.acu.repoint(t, satellites.resolve(ev.satellite or ""))
+            if ev.duration_s is not None:
+                self._push(t + ev.duration_s, Event(t + ev.duration_s, "_clear_pointing"))
+        elif a == "side_lobe":
+            drop = 4.0 if ev.signal_drop_db is None else ev.signal_drop_db
+            self.acu.side_lobe(t, ev.value_deg or 0.0, drop)
+            if ev.duration_s is not None:
+                self._push(t + ev.duration_s, Event(t + ev.duration_s, "_clear_pointing"))
+        elif a == "_clear_pointing":
+            self.acu.clear_faults(t)
+        elif a == "mark":
+            pass  # truth only (recorded above)
         elif a == "acu_heading":
             self._acu_heading = None if ev.value_deg is None else wrap360(ev.value_deg)
             self._acu_heading_until = math.inf
         else:  # pragma: no cover - scenario loading rejects unknown actions
             raise ValueError(f"unknown action {a!r}")
+
+    def _record_fault(self, t: float, ev: Event) -> None:
+        """Keep :attr:`faults` up to date with the event about to be applied at ``t``."""
+        a = ev.action
+        dur = ev.duration_s
+        end = None if dur is None else t + dur
+        if a in FAULT_OF_ACTION:
+            kind = FAULT_OF_ACTION[a]
+            if a == "lock_loss" and self.acu.phase != "T":
+                return  # no lock to lose
+            if a == "wrong_satellite":
+                detail = f"tracks {ev.satellite} and reports it"
+            elif a == "repoint":
+                detail = f"tracks {ev.satellite}, reports {self.acu.target_id}"
+            elif a == "side_lobe":
+                drop = 4.0 if ev.signal_drop_db is None else ev.signal_drop_db
+                detail = f"{ev.value_deg or 0.0:+g}° side lobe, {drop:g} dB lower"
+            else:
+                detail = ""
+            if a == "blockage" and self.acu.phase not in ("T", "S"):
+                return
+            self._fault_begin(kind, t, detail, end)
+        elif a == "mark":
+            self._fault_begin(ev.fault or "mark", t, "", end)
+        elif a in ("gps_restore",):
+            self._fault_end(("gps_loss",), t)
+        elif a == "restore_satellite":
+            self._fault_end(("lock_loss", "wrong_satellite", "repoint", "side_lobe"), t)
+        elif a in ("_retarget", "_clear_pointing"):
+            kinds = ("wrong_satellite",) if a == "_retarget" else ("repoint", "side_lobe")
+            self._fault_end(kinds, t)
+        elif a in ("radar_on", "radar_power_on", "antenna_rotating", "radiating", "radar_off"):
+            self._compass_step(t, a)
+        elif a.startswith("_stage:"):
+            _, stage, gen = a.split(":")
+            if int(gen) == self.radar.generation and stage not in self.radar.stages:
+                self._compass_step(t, f"radar {stage}")
+
+    def _compass_step(self, t: float, what: str) -> None:
+        """A radar stage switching changes the compass's disturbance: a compass step."""
+        before = self.radar.disturbance_deg(self.scenario.compass.disturbance_deg)
+        stages = set(self.radar.stages)
+        if what == "radar_off":
+            stages = set()
+        elif what in ("radar_on", "radar_power_on"):
+            stages.add("power")
+        elif what == "antenna_rotating":
+            stages.update(("power", "rotating"))
+        elif what == "radiating":
+            stages.update(("power", "rotating", "radiating"))
+        else:
+            stages.add(what.split()[-1])
+        shifts = self.scenario.compass.disturbance_deg
+        after = sum(shifts.get(s, 0.0) for s in stages)
+        if abs(after - before) > 1e-9:
+            self._fault_begin("compass_step", t, f"{after - before:+.2f}° ({what})")
 
     def apply_now(self, action: str, **params: Any) -> None:
         """Apply a scenario action (see :data:`app.sim.scenario.ACTIONS`) at the current time."""
