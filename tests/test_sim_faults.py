@@ -149,18 +149,40 @@ def test_correlated_compass_noise_has_its_sigma_and_time_constant_and_white_nois
     assert abs(_lag_corr(wn, 1)) < 0.1
 
 
-def test_the_deviation_scenario_learns_on_a_narrow_arc_and_then_stops_outside_it() -> None:
+def test_the_deviation_scenario_learns_on_an_arc_and_then_stops_in_the_gap_outside_it() -> None:
     sc = load_scenario("deviation-extrapolation")
     assert sc.learn_deviation
-    learned = [d.heading_deg for d in sc.deployments[:-1]]
+    learned = sorted(d.heading_deg for d in sc.deployments[:-1])
     new = sc.deployments[-1].heading_deg
-    assert max(learned) - min(learned) <= 150.0
-    assert min(abs(wrap180(new - h)) for h in learned) >= 100.0  # well outside the arc
+    assert len(set(learned)) == 5
+    # the new heading lies in the widest gap between the learned ones, away from both ends
+    gaps = [(learned[(i + 1) % 5] - h) % 360.0 for i, h in enumerate(learned)]
+    widest = max(range(5), key=lambda i: gaps[i])
+    assert 30.0 <= (new - learned[widest]) % 360.0 <= gaps[widest] - 30.0
     sim = Simulator(sc, seed=6)
     sim.step_until(sc.duration_s)
     (fault,) = sim.faults
     assert fault.kind == "deviation_extrapolated"
     assert fault.t == sc.arrivals_s[-1]
+
+
+def test_a_third_harmonic_adds_to_the_deviation_the_five_terms_give() -> None:
+    base = {
+        "sites": {"a": {"lat": 37.772, "lon": 128.947}},
+        "deployment": [{"site": "a", "heading_deg": 100.0, "stay_s": 50}],
+        "compass": {"variation_deg": -9.0},
+    }
+    plain = Simulator(parse_scenario(base, "x"), seed=0)
+    with_f = dict(base, compass={"variation_deg": -9.0, "deviation": {"F": 0.3, "G": -0.2}})
+    third = Simulator(parse_scenario(with_f, "x"), seed=0)
+    plain.step_until(2.0)
+    third.step_until(2.0)
+    a, b = plain.take_truth()[0], third.take_truth()[0]
+    mag = math.radians(3 * (100.0 + 9.0))
+    assert b.deviation_deg - a.deviation_deg == pytest.approx(
+        0.3 * math.sin(mag) - 0.2 * math.cos(mag)
+    )
+    assert b.correction_deg == pytest.approx(-b.deviation_deg)
 
 
 def test_a_radar_power_up_records_each_compass_step_and_a_lock_loss_its_span() -> None:

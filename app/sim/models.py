@@ -106,7 +106,11 @@ class Compass:
 
     def truth(self, pose: Pose) -> CompassTruth:
         decl = self.declination(pose.lat_deg, pose.lon_deg)
-        dev = deviation_deg(self.cfg.deviation, wrap360(pose.heading_deg - decl))
+        mag = wrap360(pose.heading_deg - decl)
+        dev = deviation_deg(self.cfg.deviation, mag)
+        f3, g3 = self.cfg.deviation3
+        if f3 or g3:
+            dev += f3 * math.sin(math.radians(3.0 * mag)) + g3 * math.cos(math.radians(3.0 * mag))
         dist = self.radar.disturbance_deg(self.cfg.disturbance_deg)
         return CompassTruth(dev, dist, wrap180(-(dev + dist)))
 

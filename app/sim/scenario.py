@@ -91,6 +91,8 @@ class CompassConfig:
     noise_tau_s: float = 0.0  # 0: white; > 0: first-order Gauss-Markov with this time constant
     # deviation δ(h) = A + B sin h + C cos h + D sin 2h + E cos 2h of the magnetic heading h
     deviation: tuple[float, float, float, float, float] = (0.8, 1.6, -1.1, 0.5, 0.3)
+    # + F sin 3h + G cos 3h: a third harmonic, beyond the five terms a learned curve models
+    deviation3: tuple[float, float] = (0.0, 0.0)
     mount: Mount = "ceiling_centre"
     disturbance_deg: dict[str, float] = field(default_factory=dict)  # per stage, from mount
     variation_field: VariationField = "always"
@@ -305,6 +307,7 @@ def _compass(t: _Table) -> CompassConfig:
     mount = t.string("mount", d.mount, tuple(MOUNT_DISTURBANCE_DEG))
     dev = t.sub("deviation")
     deviation = tuple(dev.number(k, v) for k, v in zip("ABCDE", d.deviation, strict=True))
+    deviation3 = (dev.number("F", 0.0, lo=-10.0, hi=10.0), dev.number("G", 0.0, lo=-10.0, hi=10.0))
     dev.done()
     dist = t.sub("disturbance")
     disturbance = dict(MOUNT_DISTURBANCE_DEG[mount])
@@ -319,6 +322,7 @@ def _compass(t: _Table) -> CompassConfig:
         noise_deg=t.number("noise_deg", d.noise_deg, lo=0.0, hi=20.0),
         noise_tau_s=t.number("noise_tau_s", d.noise_tau_s, lo=0.0, hi=3600.0),
         deviation=deviation,  # type: ignore[arg-type]
+        deviation3=deviation3,
         mount=mount,  # type: ignore[arg-type]
         disturbance_deg=disturbance,
         variation_field=t.string(  # type: ignore[arg-type]
