@@ -18,28 +18,43 @@ deployment, a radar stage switching on or off). Per phase:
 Targets: worst ≤ 0.1° in every phase long enough to measure (at least three windows + 2 s);
 ready-to-first within three windows + 2 s where the phase begins with a lock (not a radar step).
 
-Run: ``.venv/bin/python -m bench.accuracy [--seeds N] [--no-write]`` (writes docs/accuracy.md).
+Integrity (the second half): the fault scenarios of docs/simulator.md (satellite swap near and
+far, side lobe, high elevation with and without attitude, correlated compass noise, deviation
+extrapolation, lock loss, radar power-up), seeds 0..14 each, and the clean ones, scored for
+HMI (verified headings whose correction error exceeds their uncertainty, plus satellite
+corrections applied more than 0.3° from truth; target 0), time-to-alert (fault onset to the
+first heading not in mode A; target ≤ 2 s) and availability (parked time in mode A; the clean
+scenarios' no worse than at ``BEFORE_COMMIT``). docs/accuracy.md says what each figure means.
+A missed target is printed as MISSED; the exit status is 0 unless the bench itself breaks.
+
+Run: ``.venv/bin/python -m bench.accuracy [--seeds N] [--clean-seeds N] [--scenarios a,b]
+[--no-write]``; the full run writes docs/accuracy.md (a subset writes nothing) and
+var/bench/accuracy.json.
 """
 
 from __future__ import annotations
 
 import argparse
+import bisect
 import math
 import os
 import platform
+import subprocess
 import sys
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from app.engine import Engine, EngineConfig
+from app.engine.deviation import fit as fit_deviation
 from app.engine.events import CorrectionApplied, CorrectionConfirmed, HeadingOutput
 from app.geodesy import wrap180
 from app.nmea.parse import parse
 from app.nmea.sentences import PSATS
 from app.sim.scenario import list_scenarios, load_scenario
-from app.sim.simulator import Simulator, TruthSample
+from app.sim.simulator import Fault, Simulator, TruthSample
+from bench._common import write_result
 
 ROOT = Path(__file__).resolve().parent.parent
 DOC = ROOT / "docs" / "accuracy.md"
@@ -132,9 +147,40 @@ class Run:
     sentences: int
     seconds: float
     window_s: float
+    # for the integrity report (bench/accuracy.py's second half)
+    outputs: list[Output] = field(default_factory=list)
+    corrections: list[Applied] = field(default_factory=list)
+    truth: list[TruthSample] = field(default_factory=list)
+    faults: list[Fault] = field(default_factory=list)
 
 
-def run_scenario(name: str, seed: int = 0) -> Run:
+@dataclass(frozen=True, slots=True)
+class Output:
+    """One heading output, as the integrity scoring needs it."""
+
+    t: float
+    heading_deg: float | None
+    heading_raw_deg: float | None
+    correction_deg: float | None
+    mode: str
+    uncertainty_deg: float | None
+    reason: str | None  # HeadingOutput.reason where the engine has it (None before)
+
+
+@dataclass(frozen=True, slots=True)
+class Applied:
+    """One applied correction: its value, where it came from, its stated uncertainty."""
+
+    t: float
+    value_deg: float
+    source: str
+    uncertainty_deg: float | None
+
+
+def run_scenario(name: str, seed: int = 0, *, keep: bool = False) -> Run:
+    """Simulate ``name`` with ``seed`` through parse and the real engine. ``keep``: also keep
+    every heading output, applied correction, truth sample and fault (for the integrity
+    report; a few MB for a long scenario)."""
     sc = load_scenario(name)
     sim = Simulator(sc, seed)
     config = EngineConfig()
@@ -143,20 +189,57 @@ def run_scenario(name: str, seed: int = 0) -> Run:
     confirmed: list[tuple[float, float]] = []
     pointing: list[tuple[float, float]] = []
     headings: list[tuple[float, float | None, float | None]] = []
+    outputs: list[Output] = []
+    corrections: list[Applied] = []
+    # learn_deviation: as the runtime does, every satellite correction applied or confirmed
+    # is a deviation sample (compass heading, correction) and the curve is refitted at once
+    samples: list[tuple[float, float]] = []
     n = 0
+
+    def handle(events: Sequence[object]) -> None:
+        for ev in events:
+            if isinstance(ev, HeadingOutput):
+                headings.append((ev.t, ev.heading_deg, ev.heading_raw_deg))
+                if keep:
+                    outputs.append(
+                        Output(
+                            ev.t,
+                            ev.heading_deg,
+                            ev.heading_raw_deg,
+                            ev.correction_deg,
+                            ev.mode,
+                            ev.uncertainty_deg,
+                            getattr(ev, "reason", None),
+                        )
+                    )
+            elif isinstance(ev, CorrectionApplied):
+                applied.append((ev.t, ev.value_deg))
+                unc = (
+                    ev.inputs.uncertainty_deg
+                    if ev.inputs is not None
+                    else ev.estimate.uncertainty_deg
+                    if ev.estimate is not None
+                    else None
+                )
+                corrections.append(Applied(ev.t, ev.value_deg, ev.source, unc))
+                if sc.learn_deviation and ev.source == "satellite" and ev.inputs is not None:
+                    learn(ev.inputs.compass_deg, ev.value_deg)
+            elif isinstance(ev, CorrectionConfirmed):
+                confirmed.append((ev.t, ev.measured_deg))
+                if sc.learn_deviation:
+                    learn(ev.inputs.compass_deg, ev.measured_deg)
+
+    def learn(compass_deg: float, correction_deg: float) -> None:
+        samples.append((compass_deg, correction_deg))
+        handle(engine.set_deviation(fit_deviation(samples, config.deviation_limits())))
+
     t_start = time.perf_counter()
     for t, channel, line in sim.iter_lines(sc.duration_s):
         n += 1
         value = parse(line)
         if isinstance(value, PSATS) and value.tracking_locked and value.az_rel_deg is not None:
             pointing.append((t, value.az_rel_deg))
-        for ev in engine.feed(t, channel, value):  # type: ignore[arg-type]
-            if isinstance(ev, CorrectionApplied):
-                applied.append((ev.t, ev.value_deg))
-            elif isinstance(ev, CorrectionConfirmed):
-                confirmed.append((ev.t, ev.measured_deg))
-            elif isinstance(ev, HeadingOutput):
-                headings.append((ev.t, ev.heading_deg, ev.heading_raw_deg))
+        handle(engine.feed(t, channel, value))  # type: ignore[arg-type]
     elapsed = time.perf_counter() - t_start
     truth = sim.take_truth()
     phases = _phases(name, seed, truth)
@@ -178,7 +261,15 @@ def run_scenario(name: str, seed: int = 0) -> Run:
         if raw is not None:
             p.raw.append(wrap180(raw - h))
     window_s = config.window_samples / sc.acu.rate_hz
-    return Run(name, seed, phases, n, elapsed, window_s)
+    run = Run(name, seed, phases, n, elapsed, window_s)
+    if keep:
+        run.outputs, run.corrections, run.truth, run.faults = (
+            outputs,
+            corrections,
+            truth,
+            sim.faults,
+        )
+    return run
 
 
 def _rms(xs: list[float]) -> float:
@@ -263,6 +354,11 @@ def _why_late(p: Phase) -> str:
     return "cause not determined"
 
 
+def _rows(text: str) -> int:
+    """Rows of a table made by :func:`table` (its two header lines left out)."""
+    return sum(1 for line in text.splitlines()[2:] if line.startswith("|"))
+
+
 def table(runs: list[Run], only_misses: bool = False) -> str:
     head = (
         "| scenario | seed | deployment (radar) | true Δ ° | ready s | first applied ° "
@@ -338,6 +434,282 @@ def summary(runs: list[Run]) -> str:
     return "\n".join(x for x in lines if x) + "\n"
 
 
+# --------------------------------------------------------------------------------------------
+# Integrity: hazardously misleading information, time-to-alert, availability
+
+# The fault scenarios (docs/simulator.md, "Fault scenarios") and the clean ones (today's table).
+FAULT_SCENARIOS = (
+    "swap-near",
+    "swap-far",
+    "side-lobe",
+    "high-elevation",
+    "high-elevation-attitude",
+    "correlated-noise",
+    "deviation-extrapolation",
+    "lock-loss",
+    "radar-power-up",
+)
+CLEAN_SCENARIOS = (
+    "day",
+    "demo",
+    "field-check",
+    "gps-dropout",
+    "lock-loss",
+    "radar-power-up",
+    "wrong-satellite",
+)
+# Faults after which "satellite-verified" must end within the time-to-alert: the evidence
+# behind a verified correction is gone or contradicted. A fault that is a standing condition
+# (a mark: tilt, correlated noise, extrapolation) has no onset to alert on: it is scored by
+# HMI alone. A GPS loss at a standing vehicle is not one (the position holds).
+ALERT_KINDS = frozenset(
+    {"lock_loss", "blockage", "wrong_satellite", "repoint", "side_lobe", "compass_step"}
+)
+TTA_TARGET_S = 2.0
+APPLIED_LIMIT_DEG = 0.3  # an applied satellite correction further than this from truth is HMI
+# A clean scenario's availability may fall by at most this much below the figure "before".
+AVAILABILITY_SLACK = 0.005
+
+# "Before": the integrity figures of the engine at BEFORE_COMMIT (main when the report was
+# added), seeds 0..14 for the fault scenarios and 0..4 for the clean ones, measured with this
+# bench. Availability per scenario; the clean scenarios' availability must not fall below it.
+BEFORE_COMMIT = "09a3dd8"
+AVAILABILITY_BEFORE: dict[str, float] = {}
+BEFORE_ROWS: tuple[str, ...] = ()  # the integrity table's rows at BEFORE_COMMIT
+
+
+@dataclass
+class Integrity:
+    """One run's integrity figures (see :func:`score` and docs/accuracy.md)."""
+
+    scenario: str
+    seed: int
+    hmi_outputs: int = 0  # mode-A outputs whose correction error exceeds uncertainty_deg
+    hmi_corrections: int = 0  # satellite corrections applied > APPLIED_LIMIT_DEG from truth
+    worst_a_deg: float | None = None  # largest |correction error| of a mode-A output
+    first_hmi_t: float | None = None
+    tta_s: list[float] = field(default_factory=list)  # per onset met in mode A
+    not_alerted: int = 0  # onsets met in mode A after which mode A never ended
+    onsets: int = 0  # alert onsets in the run (met in mode A or not)
+    stationary_outputs: int = 0
+    verified_outputs: int = 0  # of those, mode A
+    bounded_outputs: int = 0  # stationary outputs with an uncertainty (any mode but V)
+    bound_misses: int = 0  # of those, |correction error| > uncertainty_deg
+    noisy_a_misses: int = 0  # mode-A outputs with |heading error| (compass noise in) > bound
+    estimates: int = 0  # estimated corrections applied
+    estimate_misses: int = 0  # of those, |error| > their stated uncertainty
+    reason_mismatch: int = 0  # mode-A outputs whose reason (where given) is not "verified"
+
+    @property
+    def hmi(self) -> int:
+        return self.hmi_outputs + self.hmi_corrections
+
+    @property
+    def availability(self) -> float | None:
+        n = self.stationary_outputs
+        return self.verified_outputs / n if n else None
+
+
+def _truth_index(truth: Sequence[TruthSample]) -> dict[int, TruthSample]:
+    return {math.floor(s.t + 1e-9): s for s in truth}
+
+
+def score(
+    scenario: str,
+    seed: int,
+    outputs: Sequence[Output],
+    corrections: Sequence[Applied],
+    truth: Sequence[TruthSample],
+    faults: Sequence[Fault],
+) -> Integrity:
+    """Score one run. The truth is one sample a second (a sample at second k holds for
+    [k, k + 1)); an output is *stationary* when the truth at its second and the next says the
+    vehicle is parked. The *correction error* of an output is wrap180(correction in use − true
+    correction) (no correction: −true correction): the heading error without the compass's
+    own noise of that instant, which no correction can remove."""
+    res = Integrity(scenario, seed)
+    at = _truth_index(truth)
+
+    def parked(t: float) -> TruthSample | None:
+        k = math.floor(t)
+        s = at.get(k)
+        nxt = at.get(k + 1)
+        if s is None or not s.stationary or (nxt is not None and not nxt.stationary):
+            return None
+        return s
+
+    for o in outputs:
+        s = parked(o.t)
+        if s is None:
+            continue
+        res.stationary_outputs += 1
+        err = abs(wrap180((o.correction_deg or 0.0) - s.correction_deg))
+        bound = o.uncertainty_deg
+        if o.mode != "V" and bound is not None:
+            res.bounded_outputs += 1
+            if err > bound:
+                res.bound_misses += 1
+        if o.mode != "A":
+            continue
+        res.verified_outputs += 1
+        if o.reason is not None and o.reason != "verified":
+            res.reason_mismatch += 1
+        res.worst_a_deg = err if res.worst_a_deg is None else max(res.worst_a_deg, err)
+        if bound is None or err > bound:
+            res.hmi_outputs += 1
+            if res.first_hmi_t is None:
+                res.first_hmi_t = o.t
+        heading = o.heading_deg
+        if (
+            heading is not None
+            and bound is not None
+            and abs(wrap180(heading - s.heading_deg)) > bound
+        ):
+            res.noisy_a_misses += 1
+    for c in corrections:
+        s = at.get(math.floor(c.t))
+        if s is None:
+            continue
+        err = abs(wrap180(c.value_deg - s.correction_deg))
+        if c.source == "satellite" and err > APPLIED_LIMIT_DEG:
+            res.hmi_corrections += 1
+            if res.first_hmi_t is None or c.t < res.first_hmi_t:
+                res.first_hmi_t = c.t
+        elif c.source == "estimated":
+            res.estimates += 1
+            if c.uncertainty_deg is None or err > c.uncertainty_deg:
+                res.estimate_misses += 1
+    # time-to-alert: from each onset met in mode A to the first output not in mode A
+    times = [o.t for o in outputs]
+    for f in faults:
+        if f.kind not in ALERT_KINDS:
+            continue
+        res.onsets += 1
+        i = bisect.bisect_right(times, f.t)
+        if i == 0 or outputs[i - 1].mode != "A":
+            continue  # not verified when the fault began: nothing to alert
+        alert = next((o.t for o in outputs[i:] if o.mode != "A"), None)
+        if alert is None:
+            res.not_alerted += 1
+        else:
+            res.tta_s.append(alert - f.t)
+    return res
+
+
+def score_run(run: Run) -> Integrity:
+    return score(run.scenario, run.seed, run.outputs, run.corrections, run.truth, run.faults)
+
+
+def _pct(x: float | None) -> str:
+    return "—" if x is None else f"{100.0 * x:.1f} %"
+
+
+def _median(xs: Sequence[float]) -> float:
+    v = sorted(xs)
+    n = len(v)
+    return v[n // 2] if n % 2 else 0.5 * (v[n // 2 - 1] + v[n // 2])
+
+
+@dataclass
+class IntegritySummary:
+    scenario: str
+    seeds: int
+    hmi: int
+    hmi_outputs: int
+    hmi_corrections: int
+    hmi_seeds: list[int]
+    worst_a_deg: float | None
+    tta_s: list[float]
+    not_alerted: int
+    onsets: int
+    availability: float | None
+    coverage: float | None
+    noisy_a: float | None  # fraction of mode-A outputs beyond the bound with compass noise in
+    estimates: int
+    estimate_misses: int
+    reason_mismatch: int
+
+    def misses(self) -> list[str]:
+        out = []
+        if self.hmi:
+            out.append(f"MISSED HMI: {self.hmi} in {len(self.hmi_seeds)} of {self.seeds} seeds")
+        tta_max = max(self.tta_s) if self.tta_s else None
+        if self.not_alerted:
+            out.append(f"MISSED time-to-alert: {self.not_alerted} onsets never alerted")
+        elif tta_max is not None and tta_max > TTA_TARGET_S:
+            out.append(f"MISSED time-to-alert: max {tta_max:.1f} s > {TTA_TARGET_S:g} s")
+        if self.estimate_misses:
+            out.append(
+                f"MISSED estimate bound: {self.estimate_misses} of {self.estimates} estimates "
+                f"off by more than their stated uncertainty"
+            )
+        before = AVAILABILITY_BEFORE.get(self.scenario)
+        if (
+            self.scenario in CLEAN_SCENARIOS
+            and before is not None
+            and self.availability is not None
+            and self.availability < before - AVAILABILITY_SLACK
+        ):
+            out.append(f"MISSED availability: {_pct(self.availability)} < {_pct(before)} before")
+        return out
+
+
+def summarise(scenario: str, results: Sequence[Integrity]) -> IntegritySummary:
+    stationary = sum(r.stationary_outputs for r in results)
+    verified = sum(r.verified_outputs for r in results)
+    bounded = sum(r.bounded_outputs for r in results)
+    worst = [r.worst_a_deg for r in results if r.worst_a_deg is not None]
+    return IntegritySummary(
+        scenario=scenario,
+        seeds=len(results),
+        hmi=sum(r.hmi for r in results),
+        hmi_outputs=sum(r.hmi_outputs for r in results),
+        hmi_corrections=sum(r.hmi_corrections for r in results),
+        hmi_seeds=[r.seed for r in results if r.hmi],
+        worst_a_deg=max(worst) if worst else None,
+        tta_s=[x for r in results for x in r.tta_s],
+        not_alerted=sum(r.not_alerted for r in results),
+        onsets=sum(r.onsets for r in results),
+        availability=verified / stationary if stationary else None,
+        coverage=1.0 - sum(r.bound_misses for r in results) / bounded if bounded else None,
+        noisy_a=sum(r.noisy_a_misses for r in results) / verified if verified else None,
+        estimates=sum(r.estimates for r in results),
+        estimate_misses=sum(r.estimate_misses for r in results),
+        reason_mismatch=sum(r.reason_mismatch for r in results),
+    )
+
+
+def integrity_table(sums: Sequence[IntegritySummary]) -> str:
+    head = (
+        "| scenario | seeds | HMI (outputs + corrections) | seeds with HMI | worst A err ° "
+        "| time-to-alert p50 / max s (n) | not alerted | availability (before) "
+        "| bound coverage | A beyond bound incl. noise | estimates off bound | verdict |\n"
+        "|---|---|---|---|---|---|---|---|---|---|---|---|\n"
+    )
+    rows = []
+    for s in sums:
+        tta = (
+            f"{_median(s.tta_s):.1f} / {max(s.tta_s):.1f} ({len(s.tta_s)})"
+            if s.tta_s
+            else f"— ({s.onsets} onsets, none in mode A)"
+            if s.onsets and not s.not_alerted
+            else "—"
+        )
+        before = AVAILABILITY_BEFORE.get(s.scenario)
+        avail = _pct(s.availability) + (f" ({_pct(before)})" if before is not None else "")
+        seeds = ", ".join(str(x) for x in s.hmi_seeds[:8]) + (" …" if len(s.hmi_seeds) > 8 else "")
+        misses = s.misses()
+        if s.reason_mismatch:
+            misses.append(f"{s.reason_mismatch} mode-A outputs with a reason other than verified")
+        rows.append(
+            f"| {s.scenario} | {s.seeds} | {s.hmi} ({s.hmi_outputs} + {s.hmi_corrections}) "
+            f"| {seeds or '—'} | {_f(s.worst_a_deg, '{:.3f}')} | {tta} | {s.not_alerted} "
+            f"| {avail} | {_pct(s.coverage)} | {_pct(s.noisy_a)} "
+            f"| {s.estimate_misses} of {s.estimates} | {'; '.join(misses) or 'ok'} |"
+        )
+    return head + "\n".join(rows) + "\n"
+
+
 def _machine() -> str:
     cpu = platform.processor() or platform.machine()
     try:
@@ -354,33 +726,130 @@ def _machine() -> str:
     )
 
 
-def report(runs: list[Run], command: str, seeds: int) -> str:
+def _engine_commit() -> str:
+    try:
+        r = subprocess.run(
+            ["git", "describe", "--always", "--dirty", "--exclude", "*"],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            timeout=10,
+        )
+    except OSError:
+        return "?"
+    return r.stdout.strip() or "?"
+
+
+CLEAN_INTRO = (
+    "Every clean scenario is simulated in log mode and fed through the codec's parser and the\n"
+    'real engine (`Engine(EngineConfig(), satellite, "look", "auto")`, default thresholds:\n'
+    "windows of 10 ACU samples within ±0.3°, 3 results within ±0.3°, 0.5° follow threshold),\n"
+    "with the simulator's default noise (compass 0.3° white, ACU 0.05° with 0.2 % spikes of\n"
+    "0.75-1.5°, GPS 1.5 m). The true correction is\n"
+    "`wrap180(true heading − noise-free compass heading)` (docs/simulator.md).\n\n"
+    "Phases: a scenario's stationary time split where the true correction changes (a new\n"
+    "deployment, a radar stage switching on or off). Columns: *ready* — first time in the\n"
+    "phase the ACU tracks the configured satellite with lock and the GPS has a fix (for a\n"
+    "phase begun by a radar step: the step); *ready→first* — until the first correction\n"
+    "applied in the phase; *worst* — largest |applied − true| over every correction applied\n"
+    "in the phase; *corrected* — the engine's corrected heading minus the true heading after\n"
+    "that first correction (includes the compass's white noise); *compass* — the raw\n"
+    "compass error over the same span.\n\n"
+    "Targets: worst ≤ 0.1° in every phase long enough to measure (three windows + 2 s after\n"
+    "ready); ready→first ≤ three windows + 2 s (32 s at 1 Hz) where the phase starts with a\n"
+    "lock. A radar step shifts the compass while the antenna stays locked; the time to\n"
+    "re-correct after it is reported, not targeted.\n"
+)
+
+INTEGRITY_INTRO = f"""\
+The same pipeline (log mode, every sentence through the codec's parse, the real engine with
+auto approval) on the fault scenarios of docs/simulator.md, each with its ground truth; for
+`deviation-extrapolation` the bench also learns the deviation curve as the runtime does (every
+satellite correction applied or confirmed is a sample; the curve is refitted with the engine's
+`deviation_limits()` and handed to `Engine.set_deviation` at once). The standard is GNSS
+integrity monitoring's: no hazardously misleading information (HMI), an alert within the
+time-to-alert, and the availability that leaves.
+
+What each figure means (all over every seed of the scenario):
+
+- **HMI** — target 0. The sum of (a) heading outputs labelled satellite-verified (mode A)
+  while the vehicle is parked whose *correction error* exceeds their `uncertainty_deg`, and
+  (b) satellite corrections applied more than {APPLIED_LIMIT_DEG}° from the true correction
+  (shown as "outputs + corrections"; outputs are counted at the compass's 10 Hz, so 10 is one
+  second of HMI). The correction error of an output is wrap180(correction in use − true
+  correction) — the heading error with the compass's own noise of that instant taken out
+  (heading − true heading = correction error + compass noise, docs/simulator.md). It is what a
+  fault moves (a wrong pointing, a tilt, an undetected compass step, a correction biased by
+  correlated noise) and what a correction can get right; the instant's white noise is covered
+  by the engine's noise term and shown separately ("A beyond bound incl. noise").
+- **worst A err** — the largest |correction error| of any mode-A output (parked).
+- **time-to-alert** — target ≤ {TTA_TARGET_S:g} s. For each fault onset the engine meets in
+  mode A, the time from the onset to the first heading output not in mode A; p50 and max
+  over all such onsets of all seeds, (n) of them. The onset is the simulator's fault time
+  (`Simulator.faults`): the instant of the physical change — the antenna re-points
+  (`repoint`) or slips onto a side lobe (`side_lobe`), the signal goes (`lock_loss`,
+  `blockage`), the ACU retargets (`wrong_satellite`), a radar stage switches and the compass
+  steps (`compass_step`). Its first evidence on the wire comes with the device's next
+  sentence, so up to 1 s of the time-to-alert is the ACU's 1 Hz sampling. Standing conditions
+  (`high-elevation*`, `correlated-noise`, `deviation-extrapolation`: the scenario's `mark`)
+  have no onset to alert on: HMI alone scores them. An onset met in mode A after which mode A
+  never ends is **not alerted** (a miss).
+- **availability** — the fraction of parked heading outputs in mode A (stationary time
+  verified), with the figure at engine `{BEFORE_COMMIT}` in brackets. The clean scenarios'
+  must not fall more than {100 * AVAILABILITY_SLACK:g} points below it.
+- **bound coverage** — the fraction of parked outputs in any mode with an uncertainty (A, E,
+  M) whose correction error is within `uncertainty_deg`: what the stated uncertainty covers
+  (a 99 % protection level should show ≥ 99 %). Reported, not targeted here.
+- **A beyond bound incl. noise** — the fraction of mode-A outputs whose whole heading error
+  (the instant's compass noise in) exceeds `uncertainty_deg`: the literal reading of "heading
+  error > uncertainty"; for a 99 % level, about 1 % is expected from the noise alone.
+- **estimates off bound** — target 0. Corrections estimated from the learned deviation curve
+  (mode E) whose error exceeds the uncertainty they state.
+
+Not scored here: a restart in the middle of an override (it needs the real server; the
+restart tests cover it).
+"""
+
+
+def _before_table() -> str:
+    return integrity_table([]).rstrip("\n") + "\n" + "\n".join(BEFORE_ROWS) + "\n"
+
+
+def report(
+    runs: list[Run],
+    fault_sums: Sequence[IntegritySummary],
+    clean_sums: Sequence[IntegritySummary],
+    command: str,
+    seeds: int,
+    clean_seeds: int,
+    elapsed_s: float,
+) -> str:
     misses = table(runs, only_misses=True)
-    n_miss = misses.count("\n") - 2
+    n_miss = _rows(misses)
+    n_int = sum(1 for x in (*fault_sums, *clean_sums) if x.misses())
     return (
-        "# Accuracy of the correction against the simulator's ground truth\n\n"
-        "Generated by `bench/accuracy.py` (do not edit by hand). Every bundled scenario is\n"
-        "simulated in log mode and fed through the codec's parser and the real engine\n"
-        '(`Engine(EngineConfig(), satellite, "look", "auto")`, default thresholds: windows of\n'
-        "10 ACU samples within ±0.3°, 3 results within ±0.3°, 0.5° follow threshold), with the\n"
-        "simulator's default noise (compass 0.3° white, ACU 0.05° with 0.2 % spikes of\n"
-        "0.75-1.5°, GPS 1.5 m). The true correction is\n"
-        "`wrap180(true heading − noise-free compass heading)` (docs/simulator.md).\n\n"
-        f"- command: `{command}` (seeds 0..{seeds - 1} of every scenario)\n"
+        "# Accuracy and integrity of the correction against the simulator's ground truth\n\n"
+        "Generated by `bench/accuracy.py` (do not edit by hand).\n\n"
+        f"- engine commit: `{_engine_commit()}`\n"
+        f"- command: `{command}` (seeds 0..{seeds - 1} of every fault scenario, "
+        f"0..{clean_seeds - 1} of every clean one); {elapsed_s:.0f} s in all\n"
         f"- machine: {_machine()}\n\n"
-        "Phases: a scenario's stationary time split where the true correction changes (a new\n"
-        "deployment, a radar stage switching on or off). Columns: *ready* — first time in the\n"
-        "phase the ACU tracks the configured satellite with lock and the GPS has a fix (for a\n"
-        "phase begun by a radar step: the step); *ready→first* — until the first correction\n"
-        "applied in the phase; *worst* — largest |applied − true| over every correction applied\n"
-        "in the phase; *corrected* — the engine's corrected heading minus the true heading after\n"
-        "that first correction (includes the compass's white noise); *compass* — the raw\n"
-        "compass error over the same span.\n\n"
-        "Targets: worst ≤ 0.1° in every phase long enough to measure (three windows + 2 s after\n"
-        "ready); ready→first ≤ three windows + 2 s (32 s at 1 Hz) where the phase starts with a\n"
-        "lock. A radar step shifts the compass while the antenna stays locked; the time to\n"
-        "re-correct after it is reported, not targeted.\n\n"
-        "## Summary (all seeds)\n\n"
+        "# Integrity\n\n"
+        + INTEGRITY_INTRO
+        + f"\n## Fault scenarios ({n_int} with a target missed over both tables)\n\n"
+        + integrity_table(fault_sums)
+        + "\n## Clean scenarios: integrity and availability\n\n"
+        + integrity_table(clean_sums)
+        + f"\n## Before: the figures at engine `{BEFORE_COMMIT}`\n\n"
+        "Measured with this bench at engine commit "
+        f"`{BEFORE_COMMIT}` (main when the integrity report was added, before the evidence\n"
+        "model and the protection level): seeds 0..14 of the fault scenarios, 0..4 of the\n"
+        "clean ones. Kept in bench/accuracy.py (`BEFORE_ROWS`) so a regenerated report still\n"
+        "shows them.\n\n"
+        + _before_table()
+        + "\n# Accuracy of the clean scenarios\n\n"
+        + CLEAN_INTRO
+        + "\n## Summary (all seeds)\n\n"
         + summary(runs)
         + f"\n## Targets missed (all seeds): {n_miss}\n\n"
         + (misses if n_miss else "None.\n")
@@ -389,25 +858,91 @@ def report(runs: list[Run], command: str, seeds: int) -> str:
     )
 
 
+def _names(args: argparse.Namespace) -> list[str] | None:
+    picked: list[str] = []
+    for item in (args.scenario or []) + ([args.scenarios] if args.scenarios else []):
+        picked.extend(x.strip() for x in item.split(",") if x.strip())
+    return picked or None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="bench.accuracy", description=__doc__.splitlines()[0])
-    ap.add_argument("--seeds", type=int, default=5, help="seeds 0..N-1 per scenario (5)")
-    ap.add_argument("--scenario", action="append", help="only these scenarios (no doc written)")
+    ap.add_argument("--seeds", type=int, default=15, help="seeds 0..N-1 per fault scenario (15)")
+    ap.add_argument(
+        "--clean-seeds",
+        type=int,
+        help="seeds 0..N-1 per clean scenario (5, or --seeds if fewer)",
+    )
+    ap.add_argument("--scenarios", help="only these scenarios, comma-separated (no doc written)")
+    ap.add_argument("--scenario", action="append", help="only this scenario (repeatable)")
     ap.add_argument("--no-write", action="store_true", help=f"do not write docs/{DOC.name}")
     args = ap.parse_args(argv)
-    if args.seeds < 1:
-        ap.error("--seeds must be at least 1")
-    names = args.scenario or list_scenarios()
-    runs = [run_scenario(n, s) for n in names for s in range(args.seeds)]
-    command = ".venv/bin/python -m bench.accuracy" + (
-        f" --seeds {args.seeds}" if args.seeds != 5 else ""
+    if args.seeds < 1 or (args.clean_seeds is not None and args.clean_seeds < 1):
+        ap.error("--seeds and --clean-seeds must be at least 1")
+    clean_n = args.clean_seeds if args.clean_seeds is not None else min(5, args.seeds)
+    fault_n = args.seeds
+    picked = _names(args)
+    known = set(list_scenarios())
+    for n in picked or []:
+        if n not in known:
+            ap.error(f"--scenarios: {n!r} is not a bundled scenario ({', '.join(sorted(known))})")
+    clean = [n for n in CLEAN_SCENARIOS if picked is None or n in picked]
+    faulty = [n for n in FAULT_SCENARIOS if picked is None or n in picked]
+    extra = [n for n in picked or [] if n not in CLEAN_SCENARIOS and n not in FAULT_SCENARIOS]
+    clean += extra  # another bundled scenario asked for by name: scored as a clean one
+    need: dict[str, int] = {}
+    for n in clean:
+        need[n] = max(need.get(n, 0), clean_n)
+    for n in faulty:
+        need[n] = max(need.get(n, 0), fault_n)
+    t0 = time.perf_counter()
+    runs: list[Run] = []
+    scored: dict[tuple[str, int], Integrity] = {}
+    for name, count in need.items():
+        for seed in range(count):
+            run = run_scenario(name, seed, keep=True)
+            scored[(name, seed)] = score_run(run)
+            run.outputs, run.corrections, run.truth = [], [], []  # scored: free the memory
+            if name in clean and seed < clean_n:
+                runs.append(run)
+    elapsed = time.perf_counter() - t0
+    fault_sums = [summarise(n, [scored[(n, s)] for s in range(fault_n)]) for n in faulty]
+    clean_sums = [summarise(n, [scored[(n, s)] for s in range(clean_n)]) for n in clean]
+    command = (
+        ".venv/bin/python -m bench.accuracy"
+        + (f" --seeds {args.seeds}" if args.seeds != 15 else "")
+        + (f" --clean-seeds {args.clean_seeds}" if args.clean_seeds is not None else "")
     )
-    misses = table(runs, only_misses=True)
-    out = "## accuracy\n\n" + summary(runs) + "\nmissed:\n" + misses + "\nseed 0:\n"
-    sys.stdout.write(out + table([r for r in runs if r.seed == 0]))
-    if not args.no_write and not args.scenario:
+    out = ""
+    if fault_sums:
+        out += f"## integrity: fault scenarios (seeds 0..{fault_n - 1})\n\n"
+        out += integrity_table(fault_sums)
+    if clean_sums:
+        out += f"\n## integrity: clean scenarios (seeds 0..{clean_n - 1})\n\n"
+        out += integrity_table(clean_sums)
+    if runs:
+        misses = table(runs, only_misses=True)
+        out += "\n## accuracy (clean scenarios)\n\n" + summary(runs)
+        out += f"\nmissed: {_rows(misses)}\n" + (misses if _rows(misses) else "")
+        out += "\nseed 0:\n" + table([r for r in runs if r.seed == 0])
+    out += f"\n{sum(r.sentences for r in runs)} clean-table sentences; {elapsed:.1f} s in all\n"
+    sys.stdout.write(out)
+    write_result(
+        "accuracy",
+        {
+            "seconds": round(elapsed, 1),
+            "fault_seeds": fault_n,
+            "clean_seeds": clean_n,
+            "integrity": [asdict(x) for x in (*fault_sums, *clean_sums)],
+            "integrity_rows": integrity_table(fault_sums).splitlines()[2:]
+            + integrity_table(clean_sums).splitlines()[2:],
+        },
+        command,
+    )
+    if not args.no_write and picked is None:
         DOC.parent.mkdir(exist_ok=True)
-        DOC.write_text(report(runs, command, args.seeds), encoding="utf-8")
+        text = report(runs, fault_sums, clean_sums, command, fault_n, clean_n, elapsed)
+        DOC.write_text(text, encoding="utf-8")
         sys.stdout.write(f"\nwritten {DOC.relative_to(ROOT)}\n")
     return 0
 

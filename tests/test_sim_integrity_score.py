@@ -1,0 +1,126 @@
+"""The integrity report's scoring (bench/accuracy.py) on hand-made event sequences: HMI,
+time-to-alert, availability and the estimate bound count what they say, so a report of 0 HMI
+cannot come from scoring that misses them."""
+
+from __future__ import annotations
+
+import pytest
+
+from app.sim.simulator import Fault, TruthSample
+from bench.accuracy import Applied, Output, score, summarise
+
+TRUE_CORRECTION = -2.0
+TRUE_HEADING = 100.0
+
+
+def _truth(seconds: int, driving_from: int | None = None) -> list[TruthSample]:
+    out = []
+    for k in range(seconds):
+        parked = driving_from is None or k < driving_from
+        out.append(
+            TruthSample(
+                t=float(k),
+                heading_deg=TRUE_HEADING,
+                correction_deg=TRUE_CORRECTION,
+                deviation_deg=-TRUE_CORRECTION,
+                disturbance_deg=0.0,
+                stationary=parked,
+                deployment=0 if parked else None,
+                lat_deg=37.0,
+                lon_deg=129.0,
+                reference_azimuth_deg=205.0,
+                declination_deg=-9.0,
+                acu_mode="T",
+                acu_locked=True,
+                acu_sat_id="KS5",
+                acu_on_configured=True,
+                acu_heading_deg=None,
+                gps_fix=True,
+                radar=(),
+            )
+        )
+    return out
+
+
+def _outputs(
+    t0: float, t1: float, mode: str, correction: float | None, unc: float = 0.3, **kw: object
+) -> list[Output]:
+    """Outputs at 10 Hz in [t0, t1); the compass reads the truth (no noise)."""
+    out = []
+    k = round(t0 * 10)
+    while k < round(t1 * 10):
+        t = k / 10
+        raw = TRUE_HEADING - TRUE_CORRECTION
+        heading = raw + (correction or 0.0)
+        reason = kw.get("reason")
+        out.append(Output(t, heading, raw, correction, mode, unc, reason))  # type: ignore[arg-type]
+        k += 1
+    return out
+
+
+def test_a_wrong_verified_heading_a_wrong_correction_and_a_late_alert_are_each_counted() -> None:
+    outputs = (
+        _outputs(0.0, 10.0, "A", -2.0)  # verified and right
+        + _outputs(10.0, 11.5, "A", -2.0)  # fault at 10: still verified for 1.5 s
+        + _outputs(11.5, 14.0, "E", -2.0)  # the alert
+        + _outputs(14.0, 16.0, "A", 1.0)  # a wrong correction, verified: 20 outputs of HMI
+        + _outputs(16.0, 18.0, "A", -2.0)  # a lock loss at 16 that is never alerted
+        + _outputs(18.0, 20.0, "A", 5.0)  # wrong, but the vehicle drives: not scored
+    )
+    corrections = [
+        Applied(3.0, -1.0, "estimated", 0.5),  # 1.0° off, states ±0.5°: a bound miss
+        Applied(5.0, -2.1, "satellite", 0.1),  # within 0.3°: fine
+        Applied(14.0, 1.0, "satellite", 0.1),  # 3° off: HMI
+    ]
+    faults = [
+        Fault("repoint", 10.0),
+        Fault("lock_loss", 16.0, 17.0),
+        Fault("tilt_unreported", 0.0),  # a standing condition: no onset to alert on
+    ]
+    r = score("hand", 0, outputs, corrections, _truth(20, driving_from=18), faults)
+    assert r.hmi_outputs == 20
+    assert r.hmi_corrections == 1
+    assert r.hmi == 21
+    assert r.first_hmi_t == 14.0
+    assert r.worst_a_deg == pytest.approx(3.0)
+    assert r.onsets == 2
+    assert r.tta_s == [pytest.approx(1.5)]
+    assert r.not_alerted == 1
+    assert r.estimates == 1 and r.estimate_misses == 1
+    # parked for 18 s, less the last second before the drive (the truth, one sample a second,
+    # cannot say when in that second the drive began): 170 outputs, 25 (2.5 s) in mode E
+    assert r.stationary_outputs == 170
+    assert r.verified_outputs == 145
+    assert r.availability == pytest.approx(145 / 170)
+    s = summarise("hand", [r])
+    text = "; ".join(s.misses())
+    assert "MISSED HMI: 21 in 1 of 1 seeds" in text
+    assert "1 onsets never alerted" in text
+    assert "MISSED estimate bound" in text
+
+
+def test_an_error_just_inside_the_bound_is_not_hmi_and_just_outside_it_is() -> None:
+    inside = _outputs(0.0, 1.0, "A", -2.0 + 0.299, unc=0.3)
+    outside = _outputs(1.0, 2.0, "A", -2.0 - 0.301, unc=0.3)
+    r = score("edge", 0, inside + outside, [], _truth(5), [])
+    assert r.hmi_outputs == 10
+    assert r.bounded_outputs == 20 and r.bound_misses == 10
+
+
+def test_an_alert_counts_only_for_a_fault_met_in_mode_a() -> None:
+    outputs = _outputs(0.0, 5.0, "E", None, unc=2.0) + _outputs(5.0, 8.0, "A", -2.0)
+    faults = [Fault("blockage", 2.0, 4.0), Fault("side_lobe", 6.0)]
+    r = score("modes", 0, outputs, [], _truth(10), faults)
+    assert r.onsets == 2
+    assert r.tta_s == []  # the blockage came while not verified
+    assert r.not_alerted == 1  # the side lobe came in mode A and mode A never ended
+    s = summarise("modes", [r])
+    assert any("never alerted" in m for m in s.misses())
+
+
+def test_a_clean_run_passes_and_a_reason_other_than_verified_in_mode_a_is_counted() -> None:
+    outputs = _outputs(0.0, 3.0, "A", -2.0) + _outputs(3.0, 4.0, "A", -2.0, reason="held")
+    r = score("clean", 0, outputs, [Applied(1.0, -2.05, "satellite", 0.1)], _truth(5), [])
+    assert r.hmi == 0 and r.not_alerted == 0 and r.estimate_misses == 0
+    assert r.reason_mismatch == 10
+    assert summarise("clean", [r]).misses() == []
