@@ -66,9 +66,12 @@ The terms
    σ/√N.
 
 3. **The results' own scatter** (random). The sample standard deviation s_r of the n
-   results, as t(n − 1) s_r / √n (the 1σ figure of before, with the t point for so few), is
-   kept as a floor: the random part is the larger of it and √(σ_c² + σ_p²), σ_c term 2 and
-   σ_p the pointing samples' standard error (white: the ACU's tenths and tracking jitter).
+   results, as s_r / √n (the figure of before), is kept as a floor: the random part is the
+   larger of it and √(σ_c² + σ_p²), σ_c term 2 and σ_p the pointing samples' standard error
+   (white: the ACU's tenths and tracking jitter). When the results scatter more than that
+   model explains (s_r² beyond n (σ_c² + σ_p²) × χ²₀.₉₉(n − 1)/(n − 1): something the model
+   does not see, such as a wander of the ACU or the reference), the scatter alone is trusted
+   and taken with the Student-t point for n − 1 degrees of freedom (9.9 for three results).
 
 4. **What the results cannot show** (random, configured): the reference method's systematic
    error (look angle 0.01°, the others 0.1°) and ``pointing_uncertainty_deg`` (0.1°: ACU
@@ -211,6 +214,15 @@ def compass_standard_error(
     return math.sqrt(sigma2 / n_eff), n_eff
 
 
+def chi2_99(dof: int) -> float:
+    """The upper 1 % point of χ² with ``dof`` degrees of freedom (Wilson–Hilferty; within
+    ~1 % of the tables from dof 2)."""
+    if dof < 1:
+        return math.inf
+    a = 2.0 / (9.0 * dof)
+    return dof * (1.0 - a + 2.3263 * math.sqrt(a)) ** 3
+
+
 def results_sigma(
     values: Sequence[float],
     mean_deg: float,
@@ -219,19 +231,25 @@ def results_sigma(
     pointing_se_deg: float,
 ) -> float:
     """The random part of a correction from its n results, as a σ to be bounded at K: the
-    larger of their own scatter, t(n − 1) s_r / √n, and the modelled standard error, the
-    compass's (with its correlation) at t(N_eff − 1) and the pointing's. Each t point is
-    folded into σ as t/K, so that K σ is the 99 % bound."""
+    larger of their own scatter, s_r / √n, and the modelled standard error, the compass's
+    (with its correlation) at t(N_eff − 1) and the pointing's. When the scatter is more than
+    the model explains (s_r² above the model's per-result variance × χ²₀.₉₉(n − 1)/(n − 1):
+    something the model does not see), the scatter is taken at t(n − 1) instead. Each t point
+    is folded into σ as t/K, so that K σ is the 99 % bound."""
     n = len(values)
-    if n == 0:
-        return math.inf
-    sd = math.sqrt(sum(_wrap180(v - mean_deg) ** 2 for v in values) / (n - 1)) if n > 1 else 0.0
-    scatter = t_factor(n - 1) / K * sd / math.sqrt(n) if n > 1 else 0.0
-    if not math.isfinite(compass_se_deg):
+    if n == 0 or not math.isfinite(compass_se_deg):
         return math.inf
     dof = int(min(compass_n_eff, 1e6)) - 1
     compass = t_factor(dof) / K * compass_se_deg if compass_se_deg > 0.0 else 0.0
-    return max(scatter, math.hypot(compass, pointing_se_deg))
+    model = math.hypot(compass, pointing_se_deg)
+    if n == 1:
+        return model
+    sd = math.sqrt(sum(_wrap180(v - mean_deg) ** 2 for v in values) / (n - 1))
+    per_result2 = n * (compass_se_deg**2 + pointing_se_deg**2)  # the model's, per result
+    scatter = sd / math.sqrt(n)
+    if sd * sd > per_result2 * chi2_99(n - 1) / (n - 1):
+        scatter *= t_factor(n - 1) / K
+    return max(scatter, model)
 
 
 def correction_protection(
@@ -273,6 +291,7 @@ __all__ = [
     "MIN_EFFECTIVE_SAMPLES",
     "K",
     "Protection",
+    "chi2_99",
     "compass_standard_error",
     "correction_protection",
     "estimate_protection",
