@@ -756,6 +756,7 @@ class Runtime:
                 "min_quadrants": cfg.deviation_min_quadrants,
                 "max_condition": cfg.deviation_max_condition,
                 "max_rms_deg": cfg.deviation_max_rms_deg,
+                "min_headings": cfg.deviation_min_headings,
             },
         )
         has_curve = curve.coefficients is not None

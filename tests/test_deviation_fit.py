@@ -149,3 +149,46 @@ def test_engine_settings_for_the_fit_and_attitude() -> None:
     ):
         with pytest.raises(ValueError, match=field):
             EngineConfig(**{field: value})  # type: ignore[arg-type]
+
+
+def test_twenty_samples_at_five_headings_are_not_a_good_curve() -> None:
+    """The field case: 20 corrections at only 5 headings (confirmations of the same
+    deployments) were rated good and gave ±0.10° where the estimate was 0.80° off."""
+    hs = [h + 0.7 * (i % 4) for h in (20.0, 95.0, 160.0, 200.0, 250.0) for i in range(4)]
+    got = fit(samples(hs, noise=0.02, seed=5))
+    assert got.n == 20 and got.headings == 5
+    assert not got.good and "distinct headings" in got.reason
+    # its 99 % interval at a heading outside the arc covers the true error (it is unbounded:
+    # five points determine five coefficients and nothing checks them)
+    assert got.interval(320.0) == math.inf
+
+
+def test_the_interval_at_an_unseen_heading_covers_the_true_error() -> None:
+    """Nine distinct headings over 10–250°, a curve with a third harmonic the five terms do
+    not model: at 305°, outside the arc, the 99 % interval is wide and covers the truth in
+    every seed; at the fitted headings it is narrow."""
+
+    def truth(c: float) -> float:
+        return curve(c) + 0.15 * math.sin(math.radians(3 * c))
+
+    hs = [10, 40, 70, 100, 130, 160, 190, 220, 250]
+    one_sigma_misses = 0
+    for seed in range(20):
+        rng = random.Random(seed)
+        got = fit([(h, truth(h) + rng.gauss(0.0, 0.05)) for h in hs])
+        assert got.headings == 9 and got.dof == 4
+        assert got.good
+        err = abs(got.predict(305.0) - truth(305.0))
+        assert err <= got.interval(305.0), (seed, err, got.interval(305.0))
+        assert got.interval(305.0) > 1.5 * got.interval(100.0)
+        one_sigma_misses += err > got.uncertainty(305.0)
+    assert one_sigma_misses >= 5  # the one-standard-deviation figure of before did not hold
+
+
+def test_distinct_headings_count_ten_degree_bins() -> None:
+    from app.engine.deviation import distinct_headings, heading_bin
+
+    assert heading_bin(9.99) == 0 and heading_bin(10.0) == 1 and heading_bin(359.9) == 35
+    assert distinct_headings([1.0, 2.0, 9.0, 11.0, 355.0, -5.0]) == 3
+    with pytest.raises(ValueError, match="min_headings"):
+        FitLimits(min_headings=4)

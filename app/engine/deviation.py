@@ -193,6 +193,9 @@ class DeviationCurve:
             item = {"compass_deg": h, "correction_deg": self.predict(h)}
             if self.sigma_deg is not None and self.inverse_normal is not None:
                 item["uncertainty_deg"] = self.uncertainty(h)
+                iv = self.interval(h)
+                if math.isfinite(iv):
+                    item["interval_deg"] = iv
             out.append(item)
         return out
 
@@ -209,6 +212,8 @@ class DeviationCurve:
             "coefficients": dict(zip(COEFFICIENT_NAMES, k, strict=True)) if k else None,
             "rms_deg": self.rms_deg,
             "sigma_deg": self.sigma_deg,
+            "headings": self.headings,
+            "dof": self.dof,
         }
 
 

@@ -74,7 +74,7 @@ class CorrectionInputs:
     method: str
     results: tuple[Result, ...]
     spread_deg: float  # largest deviation of a result from the correction
-    uncertainty_deg: float  # of the correction itself, see docs/engine.md
+    uncertainty_deg: float  # of the correction itself: 99 % protection level, docs/engine.md
     # mean attitude over the results that had one (None: none had, the vehicle taken as level)
     pitch_deg: float | None = None
     roll_deg: float | None = None
@@ -88,7 +88,7 @@ class DeviationEstimate:
     """What an estimated correction (source ``estimated``) was predicted from."""
 
     compass_deg: float  # the compass heading the learned curve was evaluated at
-    uncertainty_deg: float  # of the estimate: √(s² + se² + pointing_uncertainty²)
+    uncertainty_deg: float  # 99 % protection level: t(dof) √(s² + se² + pointing²) + tilt
     prediction_se_deg: float  # standard error of the fitted curve at that heading
     sigma_deg: float  # the fit's residual standard error
     samples: int  # samples behind the curve
@@ -111,7 +111,7 @@ class HeadingOutput:
     heading_deg: float | None  # corrected: wrap360(heading_raw_deg + correction_deg)
     correction_deg: float | None  # None: no correction in use (heading_deg is the raw heading)
     mode: Mode
-    uncertainty_deg: float | None  # one standard deviation, formula in docs/engine.md
+    uncertainty_deg: float | None  # 99 % protection level, docs/engine.md "Protection level"
     correction_id: int | None
     # the procedure state at this sample (the snapshot has the rest: texts, counters, ...)
     step: str = "measuring"
