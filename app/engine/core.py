@@ -1880,6 +1880,11 @@ class Engine:
             uncertainty_deg=u,
             pitch_deg=pitch,
             roll_deg=roll,
+            compass_noise_deg=(
+                compass_se * math.sqrt(n_eff)
+                if math.isfinite(n_eff) and math.isfinite(compass_se)
+                else None
+            ),
         )
 
     # ----------------------------------------------------------------------------------------
@@ -2207,11 +2212,18 @@ class Engine:
             u = _protection.one_sigma_level(cfg.override_uncertainty_deg, noise)
             self._out = (a.value_deg, "M", u, a.id)
         elif a.stale is None:
+            if a.inputs is not None and a.inputs.compass_noise_deg is not None:
+                noise = max(noise, a.inputs.compass_noise_deg)  # correlated: more than the rms
             self._out = (a.value_deg, "A", pl_noise(a.uncertainty_deg, a.bias_deg, noise), a.id)
         elif a.stale == "estimated":  # the fit's own uncertainty; nothing has gone stale
             self._out = (a.value_deg, "E", pl_noise(a.uncertainty_deg, a.bias_deg, noise), a.id)
         else:
-            u = pl_noise(a.uncertainty_deg, a.bias_deg, noise, cfg.stale_uncertainty_deg)
+            # after a move the heading-dependent deviation may differ by its whole range: the
+            # old correction is then no better known than the compass itself
+            stale = (
+                cfg.uncorrected_uncertainty_deg if a.stale == "moved" else cfg.stale_uncertainty_deg
+            )
+            u = pl_noise(a.uncertainty_deg, a.bias_deg, noise, stale)
             self._out = (a.value_deg, "E", u, a.id)
 
     def _derive_step(self, t: float) -> Step:

@@ -78,6 +78,9 @@ class CorrectionInputs:
     # mean attitude over the results that had one (None: none had, the vehicle taken as level)
     pitch_deg: float | None = None
     roll_deg: float | None = None
+    # the compass noise's standard deviation over the results' windows, its correlation
+    # allowed for (app/engine/protection.py; None: not measured)
+    compass_noise_deg: float | None = None
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
