@@ -485,6 +485,7 @@ class Integrity:
     scenario: str
     seed: int
     hmi_outputs: int = 0  # mode-A outputs whose correction error exceeds uncertainty_deg
+    grace_outputs: int = 0  # such outputs within TTA_TARGET_S of an onset (not HMI yet)
     hmi_corrections: int = 0  # satellite corrections applied > APPLIED_LIMIT_DEG from truth
     worst_a_deg: float | None = None  # largest |correction error| of a mode-A output
     first_hmi_t: float | None = None
@@ -529,6 +530,12 @@ def score(
     own noise of that instant, which no correction can remove."""
     res = Integrity(scenario, seed)
     at = _truth_index(truth)
+    # the time-to-alert allowed after each onset: a verified output beyond its bound then is
+    # not HMI yet (GNSS integrity's definition: misleading and not alerted in time)
+    grace = sorted((f.t, f.t + TTA_TARGET_S) for f in faults if f.kind in ALERT_KINDS)
+
+    def in_grace(t: float) -> bool:
+        return any(a <= t < b for a, b in grace)
 
     def parked(t: float) -> TruthSample | None:
         k = math.floor(t)
@@ -556,9 +563,12 @@ def score(
             res.reason_mismatch += 1
         res.worst_a_deg = err if res.worst_a_deg is None else max(res.worst_a_deg, err)
         if bound is None or err > bound:
-            res.hmi_outputs += 1
-            if res.first_hmi_t is None:
-                res.first_hmi_t = o.t
+            if in_grace(o.t):
+                res.grace_outputs += 1
+            else:
+                res.hmi_outputs += 1
+                if res.first_hmi_t is None:
+                    res.first_hmi_t = o.t
         heading = o.heading_deg
         if (
             heading is not None
@@ -617,6 +627,7 @@ class IntegritySummary:
     hmi: int
     hmi_outputs: int
     hmi_corrections: int
+    grace_outputs: int
     hmi_seeds: list[int]
     worst_a_deg: float | None
     tta_s: list[float]
@@ -665,6 +676,7 @@ def summarise(scenario: str, results: Sequence[Integrity]) -> IntegritySummary:
         hmi=sum(r.hmi for r in results),
         hmi_outputs=sum(r.hmi_outputs for r in results),
         hmi_corrections=sum(r.hmi_corrections for r in results),
+        grace_outputs=sum(r.grace_outputs for r in results),
         hmi_seeds=[r.seed for r in results if r.hmi],
         worst_a_deg=max(worst) if worst else None,
         tta_s=[x for r in results for x in r.tta_s],
@@ -781,7 +793,12 @@ What each figure means (all over every seed of the scenario):
   (heading − true heading = correction error + compass noise, docs/simulator.md). It is what a
   fault moves (a wrong pointing, a tilt, an undetected compass step, a correction biased by
   correlated noise) and what a correction can get right; the instant's white noise is covered
-  by the engine's noise term and shown separately ("A beyond bound incl. noise").
+  by the engine's noise term and shown separately ("A beyond bound incl. noise"). As in GNSS
+  integrity, an output is HMI when it is misleading *and not alerted in time*: a verified
+  output beyond its bound within {TTA_TARGET_S:g} s of a fault onset (the time-to-alert
+  allowed; an undetected compass step is misleading from its first sample) is left out of
+  (a) and counted in var/bench/accuracy.json (`grace_outputs`); after those {TTA_TARGET_S:g} s
+  it counts.
 - **worst A err** — the largest |correction error| of any mode-A output (parked).
 - **time-to-alert** — target ≤ {TTA_TARGET_S:g} s. For each fault onset the engine meets in
   mode A, the time from the onset to the first heading output not in mode A; p50 and max

@@ -4,6 +4,8 @@ cannot come from scoring that misses them."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import pytest
 
 from app.sim.simulator import Fault, TruthSample
@@ -105,6 +107,21 @@ def test_an_error_just_inside_the_bound_is_not_hmi_and_just_outside_it_is() -> N
     r = score("edge", 0, inside + outside, [], _truth(5), [])
     assert r.hmi_outputs == 10
     assert r.bounded_outputs == 20 and r.bound_misses == 10
+
+
+def test_a_wrong_verified_heading_within_the_time_to_alert_is_not_hmi_but_after_it_is() -> None:
+    # a compass step at 5.0 makes the verified heading wrong at once; mode A ends at 6.5 in
+    # the first run (in time: no HMI) and at 8.0 in the second (the outputs from 7.0 are HMI)
+    truth = _truth(10)
+    for k in range(5, 10):
+        truth[k] = replace(truth[k], correction_deg=TRUE_CORRECTION - 1.0)
+    step = [Fault("compass_step", 5.0)]
+    in_time = _outputs(0.0, 6.5, "A", -2.0) + _outputs(6.5, 10.0, "E", -2.0, unc=2.0)
+    late = _outputs(0.0, 8.0, "A", -2.0) + _outputs(8.0, 10.0, "E", -2.0, unc=2.0)
+    a = score("step", 0, in_time, [], truth, step)
+    b = score("step", 0, late, [], truth, step)
+    assert (a.hmi_outputs, a.grace_outputs, a.tta_s) == (0, 15, [pytest.approx(1.5)])
+    assert (b.hmi_outputs, b.grace_outputs, b.tta_s) == (10, 20, [pytest.approx(3.0)])
 
 
 def test_an_alert_counts_only_for_a_fault_met_in_mode_a() -> None:
