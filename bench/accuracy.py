@@ -25,7 +25,9 @@ HMI (verified headings whose correction error exceeds their uncertainty, plus sa
 corrections applied more than 0.3° from truth; target 0), time-to-alert (fault onset to the
 first heading not in mode A; target ≤ 2 s) and availability (parked time in mode A; the clean
 scenarios' no worse than at ``BEFORE_COMMIT``). docs/accuracy.md says what each figure means.
-A missed target is printed as MISSED; the exit status is 0 unless the bench itself breaks.
+A missed target is printed as MISSED and does not fail the run; the exit status is non-zero
+only for real breakage: an exception, or a run whose heading outputs fall below 95 % of its
+compass sentences (BROKEN).
 
 Run: ``.venv/bin/python -m bench.accuracy [--seeds N] [--clean-seeds N] [--scenarios a,b]
 [--no-write]``; the full run writes docs/accuracy.md (a subset writes nothing) and
@@ -51,7 +53,7 @@ from app.engine.deviation import fit as fit_deviation
 from app.engine.events import CorrectionApplied, CorrectionConfirmed, HeadingOutput
 from app.geodesy import wrap180
 from app.nmea.parse import parse
-from app.nmea.sentences import PSATS
+from app.nmea.sentences import HDG, HDT, PSATS
 from app.sim.scenario import list_scenarios, load_scenario
 from app.sim.simulator import Fault, Simulator, TruthSample
 from bench._common import write_result
@@ -152,6 +154,8 @@ class Run:
     corrections: list[Applied] = field(default_factory=list)
     truth: list[TruthSample] = field(default_factory=list)
     faults: list[Fault] = field(default_factory=list)
+    compass_sentences: int = 0  # HDG/HDT fed
+    heading_outputs: int = 0  # HeadingOutput events (one per compass sample when healthy)
 
 
 @dataclass(frozen=True, slots=True)
@@ -195,6 +199,7 @@ def run_scenario(name: str, seed: int = 0, *, keep: bool = False) -> Run:
     # is a deviation sample (compass heading, correction) and the curve is refitted at once
     samples: list[tuple[float, float]] = []
     n = 0
+    n_compass = 0
 
     def handle(events: Sequence[object]) -> None:
         for ev in events:
@@ -239,6 +244,8 @@ def run_scenario(name: str, seed: int = 0, *, keep: bool = False) -> Run:
         value = parse(line)
         if isinstance(value, PSATS) and value.tracking_locked and value.az_rel_deg is not None:
             pointing.append((t, value.az_rel_deg))
+        elif isinstance(value, HDG | HDT):
+            n_compass += 1
         handle(engine.feed(t, channel, value))  # type: ignore[arg-type]
     elapsed = time.perf_counter() - t_start
     truth = sim.take_truth()
@@ -262,6 +269,7 @@ def run_scenario(name: str, seed: int = 0, *, keep: bool = False) -> Run:
             p.raw.append(wrap180(raw - h))
     window_s = config.window_samples / sc.acu.rate_hz
     run = Run(name, seed, phases, n, elapsed, window_s)
+    run.compass_sentences, run.heading_outputs = n_compass, len(headings)
     if keep:
         run.outputs, run.corrections, run.truth, run.faults = (
             outputs,
@@ -474,8 +482,44 @@ AVAILABILITY_SLACK = 0.005
 # added), seeds 0..14 for the fault scenarios and 0..4 for the clean ones, measured with this
 # bench. Availability per scenario; the clean scenarios' availability must not fall below it.
 BEFORE_COMMIT = "09a3dd8"
-AVAILABILITY_BEFORE: dict[str, float] = {}
-BEFORE_ROWS: tuple[str, ...] = ()  # the integrity table's rows at BEFORE_COMMIT
+# fmt: off
+AVAILABILITY_BEFORE: dict[tuple[str, int], float] = {
+    ("swap-near", 15): 0.8301,
+    ("swap-far", 15): 0.3949,
+    ("side-lobe", 15): 0.8316,
+    ("high-elevation", 15): 0.7914,
+    ("high-elevation-attitude", 15): 0.3960,
+    ("correlated-noise", 15): 0.5487,
+    ("deviation-extrapolation", 15): 0.6341,
+    ("lock-loss", 15): 0.9241,
+    ("radar-power-up", 15): 0.8704,
+    ("day", 5): 0.9483,
+    ("demo", 5): 0.9907,
+    ("field-check", 5): 0.8051,
+    ("gps-dropout", 5): 0.8007,
+    ("lock-loss", 5): 0.9259,
+    ("radar-power-up", 5): 0.8719,
+    ("wrong-satellite", 5): 0.6338,
+}
+BEFORE_ROWS: tuple[str, ...] = (
+    "| swap-near | 15 | 31320 (31305 + 15) | 0, 1, 2, 3, 4, 5, 6, 7 … | 3.727 | 9.6 / 19.6 (15) | 0 | 83.0 % | 56.5 % | 66.4 % | 0 of 0 | MISSED HMI: 31320 in 15 of 15 seeds; MISSED time-to-alert: max 19.6 s > 2 s |",
+    "| swap-far | 15 | 0 (0 + 0) | — | 0.061 | 9.6 / 10.6 (15) | 0 | 39.5 % | 100.0 % | 29.2 % | 0 of 0 | MISSED time-to-alert: max 10.6 s > 2 s |",
+    "| side-lobe | 15 | 31550 (31535 + 15) | 0, 1, 2, 3, 4, 5, 6, 7 … | 2.541 | 9.6 / 10.6 (15) | 0 | 83.2 % | 56.2 % | 66.9 % | 0 of 0 | MISSED HMI: 31550 in 15 of 15 seeds; MISSED time-to-alert: max 10.6 s > 2 s |",
+    "| high-elevation | 15 | 67581 (67550 + 31) | 0, 1, 2, 3, 4, 5, 6, 7 … | 2.001 | — | 0 | 79.1 % | 20.9 % | 100.0 % | 0 of 0 | MISSED HMI: 67581 in 15 of 15 seeds |",
+    "| high-elevation-attitude | 15 | 0 (0 + 0) | — | 0.049 | — | 0 | 39.6 % | 63.8 % | 28.9 % | 0 of 0 | ok |",
+    "| correlated-noise | 15 | 15515 (15500 + 15) | 0, 1, 2, 3, 4, 5, 6, 7 … | 0.631 | — | 0 | 54.9 % | 69.0 % | 55.1 % | 0 of 0 | MISSED HMI: 15515 in 15 of 15 seeds |",
+    "| deviation-extrapolation | 15 | 0 (0 + 0) | — | 0.055 | — | 0 | 63.4 % | 81.7 % | 30.0 % | 15 of 15 | MISSED estimate bound: 15 of 15 estimates off by more than their stated uncertainty |",
+    "| lock-loss | 15 | 0 (0 + 0) | — | 0.055 | — | 45 | 92.4 % | 100.0 % | 30.1 % | 0 of 0 | MISSED time-to-alert: 45 onsets never alerted |",
+    "| radar-power-up | 15 | 0 (0 + 0) | — | 2.560 | 0.6 / 1.6 (15) | 0 | 87.0 % | 93.0 % | 29.3 % | 0 of 0 | ok |",
+    "| day | 5 | 8790 (8790 + 0) | 0, 1, 2, 3, 4 | 1.064 | 21.5 / 54.5 (100) | 0 | 94.8 % | 96.5 % | 30.9 % | 0 of 0 | MISSED HMI: 8790 in 5 of 5 seeds; MISSED time-to-alert: max 54.5 s > 2 s |",
+    "| demo | 5 | 0 (0 + 0) | — | 0.084 | — | 0 | 99.1 % | 100.0 % | 29.9 % | 0 of 0 | ok |",
+    "| field-check | 5 | 0 (0 + 0) | — | 0.033 | — | 0 | 80.5 % | 93.5 % | 28.3 % | 0 of 0 | ok |",
+    "| gps-dropout | 5 | 0 (0 + 0) | — | 0.046 | — | 0 | 80.1 % | 100.0 % | 29.8 % | 0 of 0 | ok |",
+    "| lock-loss | 5 | 0 (0 + 0) | — | 0.039 | — | 15 | 92.6 % | 100.0 % | 30.2 % | 0 of 0 | MISSED time-to-alert: 15 onsets never alerted |",
+    "| radar-power-up | 5 | 0 (0 + 0) | — | 2.524 | 0.6 / 1.6 (5) | 0 | 87.2 % | 93.0 % | 29.0 % | 0 of 0 | ok |",
+    "| wrong-satellite | 5 | 0 (0 + 0) | — | 0.042 | — (5 onsets, none in mode A) | 0 | 63.4 % | 100.0 % | 28.7 % | 0 of 0 | ok |",
+)
+# fmt: on
 
 
 @dataclass
@@ -654,7 +698,7 @@ class IntegritySummary:
                 f"MISSED estimate bound: {self.estimate_misses} of {self.estimates} estimates "
                 f"off by more than their stated uncertainty"
             )
-        before = AVAILABILITY_BEFORE.get(self.scenario)
+        before = AVAILABILITY_BEFORE.get((self.scenario, self.seeds))
         if (
             self.scenario in CLEAN_SCENARIOS
             and before is not None
@@ -707,7 +751,7 @@ def integrity_table(sums: Sequence[IntegritySummary]) -> str:
             if s.onsets and not s.not_alerted
             else "—"
         )
-        before = AVAILABILITY_BEFORE.get(s.scenario)
+        before = AVAILABILITY_BEFORE.get((s.scenario, s.seeds))
         avail = _pct(s.availability) + (f" ({_pct(before)})" if before is not None else "")
         seeds = ", ".join(str(x) for x in s.hmi_seeds[:8]) + (" …" if len(s.hmi_seeds) > 8 else "")
         misses = s.misses()
@@ -738,18 +782,20 @@ def _machine() -> str:
     )
 
 
-def _engine_commit() -> str:
+def _git(*args: str) -> str:
     try:
-        r = subprocess.run(
-            ["git", "describe", "--always", "--dirty", "--exclude", "*"],
-            cwd=ROOT,
-            capture_output=True,
-            text=True,
-            timeout=10,
-        )
+        r = subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True, timeout=10)
     except OSError:
-        return "?"
-    return r.stdout.strip() or "?"
+        return ""
+    return r.stdout.strip()
+
+
+def _engine_commit() -> str:
+    """The last commit that changed app/engine/ (``-dirty``: changed since), and HEAD's."""
+    engine = _git("log", "-1", "--format=%h", "--", "app/engine") or "?"
+    if _git("status", "--porcelain", "--", "app/engine"):
+        engine += "-dirty"
+    return f"{engine} (tree at {_git('rev-parse', '--short', 'HEAD') or '?'})"
 
 
 CLEAN_INTRO = (
@@ -915,10 +961,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     t0 = time.perf_counter()
     runs: list[Run] = []
     scored: dict[tuple[str, int], Integrity] = {}
+    broken: list[str] = []  # real breakage (non-zero exit): the heading output stopped
     for name, count in need.items():
         for seed in range(count):
             run = run_scenario(name, seed, keep=True)
             scored[(name, seed)] = score_run(run)
+            if run.heading_outputs < 0.95 * run.compass_sentences:
+                broken.append(
+                    f"{name} seed {seed}: {run.heading_outputs} heading outputs for "
+                    f"{run.compass_sentences} compass sentences"
+                )
             run.outputs, run.corrections, run.truth = [], [], []  # scored: free the memory
             if name in clean and seed < clean_n:
                 runs.append(run)
@@ -961,7 +1013,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         text = report(runs, fault_sums, clean_sums, command, fault_n, clean_n, elapsed)
         DOC.write_text(text, encoding="utf-8")
         sys.stdout.write(f"\nwritten {DOC.relative_to(ROOT)}\n")
-    return 0
+    for b in broken:
+        sys.stdout.write(f"BROKEN: {b}\n")
+    return 1 if broken else 0
 
 
 if __name__ == "__main__":
