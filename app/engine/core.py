@@ -778,8 +778,9 @@ class Engine:
         self._compass_noise_deg = 0.0  # rms of compass samples about their mean, last window
         # per result (by its t_start): the window's compass samples and pointing standard
         # error, for the protection level (app/engine/protection.py)
-        self._noise: dict[float, tuple[tuple[float, ...], float]] = {}
+        self._noise: dict[float, tuple[_protection.WindowStats, float]] = {}
         self._gate_values: dict[str, float] | None = None  # measured values for gate_text
+        self._out_key: tuple[Any, ...] | None = None  # what _refresh_output last computed from
         self._ages_at = math.inf  # when the applied correction goes stale by age
 
         # the learned deviation curve, and whether this deployment still wants an estimate
@@ -1792,7 +1793,10 @@ class Engine:
             standard_error_deg=se,
         )
         self._counts["windows"] += 1
-        self._noise[t0] = (tuple(h for _, h in self._cq), parc.rms() / math.sqrt(len(win)))
+        self._noise[t0] = (
+            _protection.window_stats(list(map(_second, self._cq)), compass),
+            parc.rms() / math.sqrt(len(win)),
+        )
         if len(self._noise) > 2 * cfg.protection_max_results:  # results dropped since: forget
             keep = {r.t_start for r in self._results}
             self._noise = {k: v for k, v in self._noise.items() if k in keep or k == t0}
@@ -1842,9 +1846,7 @@ class Engine:
         cfg = self.config
         noise = [self._noise[r.t_start] for r in results if r.t_start in self._noise]
         if len(noise) == n:
-            compass_se, n_eff = _protection.compass_standard_error(
-                (w[0] for w in noise), results[0].compass_deg
-            )
+            compass_se, n_eff = _protection.compass_standard_error_of(w[0] for w in noise)
             pointing_se = math.sqrt(sum(w[1] ** 2 for w in noise)) / n
         else:  # results made elsewhere (not by a window): as if independent
             compass_se = math.hypot(*(r.standard_error_deg for r in results)) / n
@@ -2201,7 +2203,19 @@ class Engine:
         var = self._variation.current
         noise = self._compass_noise_deg
         # protection levels (99 %, app/engine/protection.py): the compass's short-term noise
-        # passes into every sample; the configured figures are one standard deviation
+        # passes into every sample; the configured figures are one standard deviation. Called
+        # on every state update: recomputed only when what it depends on changed
+        key = (
+            (a.id, a.value_deg, a.source, a.stale, a.uncertainty_deg, a.bias_deg)
+            if a is not None
+            else None,
+            noise,
+            var.uncertainty_deg if var is not None else None,
+            cfg,
+        )
+        if key == self._out_key:
+            return
+        self._out_key = key
         pl_noise = _protection.with_noise
         if a is None:
             u = _protection.one_sigma_level(

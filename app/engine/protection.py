@@ -101,6 +101,7 @@ Pure arithmetic on floats; no state, no clock.
 from __future__ import annotations
 
 import math
+import operator
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Final
@@ -177,41 +178,75 @@ def _wrap180(a: float) -> float:
 MIN_EFFECTIVE_SAMPLES: Final = 12.0  # fewer: the compass's own scatter cannot be trusted
 
 
-def compass_standard_error(
-    windows: Iterable[Sequence[float]], ref_deg: float
-) -> tuple[float, float]:
-    """(standard error, N_eff) of the mean of the compass samples of several windows (each a
-    run of consecutive samples, degrees), with their correlation: term 2 of the module's
-    theory. ``ref_deg`` is any heading near them (angles are taken relative to it). The
-    standard error is inf when N_eff < :data:`MIN_EFFECTIVE_SAMPLES`."""
-    xs: list[list[float]] = [[_wrap180(h - ref_deg) for h in w] for w in windows if len(w)]
-    n = sum(len(w) for w in xs)
-    if n < 2:
-        return math.inf, float(n)
-    mean = sum(sum(w) for w in xs) / n
-    ss = 0.0
-    s11 = 0.0
+WindowStats = tuple[int, float, float, float, float, float, float]
+"""Of one window's compass samples relative to a heading ``ref``: (n, Σx, Σx², Σ xᵢxᵢ₊₁,
+first x, last x, ref)."""
+
+
+def window_stats(headings: Sequence[float], ref_deg: float) -> WindowStats:
+    """The sums :func:`compass_standard_error` needs of one window (a run of consecutive
+    compass samples, degrees), taken relative to ``ref_deg`` (a heading near them)."""
+    xs = [(h - ref_deg + 180.0) % 360.0 - 180.0 for h in headings]
+    if not xs:
+        return (0, 0.0, 0.0, 0.0, 0.0, 0.0, ref_deg)
+    return (
+        len(xs),
+        sum(xs),
+        sum(map(operator.mul, xs, xs)),
+        sum(map(operator.mul, xs, xs[1:])),
+        xs[0],
+        xs[-1],
+        ref_deg,
+    )
+
+
+def compass_standard_error_of(stats: Iterable[WindowStats]) -> tuple[float, float]:
+    """(standard error, N_eff) of the mean of the compass samples of several windows, from
+    their :func:`window_stats`: term 2 of the module's theory. The standard error is inf when
+    N_eff < :data:`MIN_EFFECTIVE_SAMPLES`."""
+    ws = [w for w in stats if w[0] > 0]
+    if not ws:
+        return math.inf, 0.0
+    ref = ws[0][6]
+    n = s1 = s2 = s11 = 0.0
     pairs = 0
-    for w in xs:
-        prev: float | None = None
-        for v in w:
-            d = v - mean
-            ss += d * d
-            if prev is not None:
-                s11 += prev * d
-                pairs += 1
-            prev = d
-    if ss <= 0.0:
-        return 0.0, float(n)
+    for k, a, b, c, first, last, r in ws:
+        d = (r - ref + 180.0) % 360.0 - 180.0  # shift to the common reference: x' = x + d
+        n += k
+        s1 += a + k * d
+        s2 += b + 2.0 * d * a + k * d * d
+        s11 += c + d * (2.0 * a - first - last) + (k - 1) * d * d
+        pairs += k - 1
+    if n < 2:
+        return math.inf, n
+    mean = s1 / n
+    ss = s2 - n * mean * mean
+    if ss <= 1e-18 * max(1.0, s2):
+        return 0.0, n
+    # Σ over the pairs within each window of (xᵢ − m)(xᵢ₊₁ − m)
+    ends = 0.0
+    for k, a, _b, _c, first, last, r in ws:
+        d = (r - ref + 180.0) % 360.0 - 180.0
+        ends += 2.0 * (a + k * d) - (first + d) - (last + d)
+    lag = s11 - mean * ends + pairs * mean * mean
     var = ss / n
-    r = (s11 / pairs) / var if pairs else 0.0
-    r += (1.0 + 4.0 * r) / n  # small-sample bias of the lag-1 estimate (AR(1), Kendall)
-    r = min(0.999, max(0.0, r))
-    n_eff = n * (1.0 - r) / (1.0 + r)
+    r1 = (lag / pairs) / var if pairs else 0.0
+    r1 += (1.0 + 4.0 * r1) / n  # small-sample bias of the lag-1 estimate (AR(1), Kendall)
+    r1 = min(0.999, max(0.0, r1))
+    n_eff = n * (1.0 - r1) / (1.0 + r1)
     if n_eff < MIN_EFFECTIVE_SAMPLES:
         return math.inf, n_eff
     sigma2 = var / (1.0 - 1.0 / n_eff)
     return math.sqrt(sigma2 / n_eff), n_eff
+
+
+def compass_standard_error(
+    windows: Iterable[Sequence[float]], ref_deg: float
+) -> tuple[float, float]:
+    """(standard error, N_eff) of the mean of the compass samples of several windows (each a
+    run of consecutive samples, degrees), with their correlation (term 2). ``ref_deg`` is any
+    heading near them."""
+    return compass_standard_error_of(window_stats(w, ref_deg) for w in windows)
 
 
 def chi2_99(dof: int) -> float:
@@ -276,14 +311,19 @@ def with_noise(level_deg: float, bias_deg: float, *sigmas_deg: float) -> float:
     """A protection level with more random parts (1σ each) added in quadrature to its random
     part: K √(((PL − b)/K)² + Σ σᵢ²) + b. Its random part is taken at K even when it came from
     a wider t point: √(x² + (K σ)²) ≤ x + K σ keeps the t part whole."""
-    random = max(0.0, level_deg - bias_deg)
-    extra = math.sqrt(sum(s * s for s in sigmas_deg))
-    return math.hypot(random, K * extra) + bias_deg
+    random = level_deg - bias_deg if level_deg > bias_deg else 0.0
+    e2 = 0.0
+    for s in sigmas_deg:  # (called on every state update: no generator)
+        e2 += s * s
+    return math.sqrt(random * random + K * K * e2) + bias_deg
 
 
 def one_sigma_level(sigma_deg: float, *more_deg: float) -> float:
     """K × the root-sum-square of 1σ figures (the configured, unmeasured uncertainties)."""
-    return K * math.sqrt(sigma_deg * sigma_deg + sum(s * s for s in more_deg))
+    e2 = sigma_deg * sigma_deg
+    for s in more_deg:
+        e2 += s * s
+    return K * math.sqrt(e2)
 
 
 __all__ = [
@@ -291,13 +331,16 @@ __all__ = [
     "MIN_EFFECTIVE_SAMPLES",
     "K",
     "Protection",
+    "WindowStats",
     "chi2_99",
     "compass_standard_error",
+    "compass_standard_error_of",
     "correction_protection",
     "estimate_protection",
     "one_sigma_level",
     "results_sigma",
     "t_factor",
     "tilt_bias_deg",
+    "window_stats",
     "with_noise",
 ]
