@@ -253,3 +253,28 @@ def test_the_stated_level_bounds_the_heading_error_at_99_percent() -> None:
                     exceed += 1
     assert n > 10_000
     assert exceed <= 0.01 * n, (exceed, n)
+
+
+def test_the_protection_settings_validate_and_name_the_field() -> None:
+    c = EngineConfig()
+    assert (c.assumed_tilt_deg, c.attitude_accuracy_deg, c.max_level_elevation_deg) == (
+        0.2,
+        0.05,
+        75.0,
+    )
+    assert (c.max_protection_deg, c.protection_max_results, c.deviation_min_headings) == (
+        0.6,
+        30,
+        8,
+    )
+    assert EngineConfig(assumed_tilt_deg=0.0).assumed_tilt_deg == 0.0  # a levelled platform
+    for field, value in (
+        ("assumed_tilt_deg", -0.1),
+        ("max_level_elevation_deg", 91.0),
+        ("max_protection_deg", 0.0),
+        ("protection_max_results", 2),
+        ("deviation_min_headings", 4),
+    ):
+        with pytest.raises(ValueError, match=field):
+            EngineConfig.from_mapping({field: value})
+    assert EngineConfig.from_mapping({"max_protection_deg": 1}).max_protection_deg == 1.0

@@ -254,7 +254,7 @@ class EngineConfig:
                 continue
             if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
                 raise ValueError(f"{f.name} {v!r}: must be a finite number")
-            if f.name == "settle_s":
+            if f.name in ("settle_s", "assumed_tilt_deg", "attitude_accuracy_deg"):
                 if v < 0.0:
                     raise ValueError(f"{f.name} {v!r}: must be >= 0")
             elif v <= 0.0:
