@@ -375,16 +375,23 @@ def test_compass_silence_gives_mode_v_and_an_alarm() -> None:
     assert any(getattr(e, "alarm", None) == "compass_lost" for e in events)
     assert run.applied  # it had a correction; it is kept for when the compass comes back
     out = eng.feed(t_end + 6.0, "compass", next(v for _, ch, v in log.records if ch == "compass"))  # type: ignore[arg-type]
-    assert isinstance(out[-1], HeadingOutput) and out[-1].mode == "A"
+    assert isinstance(out[-1], HeadingOutput) and out[-1].correction_deg is not None
+    # the ACU fell silent with it: the correction is held, not verified (docs/engine.md)
+    assert (out[-1].mode, out[-1].reason) == ("E", "held")
 
 
 def test_correction_goes_stale_when_not_verified_for_too_long() -> None:
     deps = [Deployment(*_site(0), heading_deg=100.0, duration_s=200.0, lock_drops=[(60.0, 1e9)])]
     log = generate(Scenario(deps, seed=61))
-    run = run_engine(log, config=EngineConfig(max_correction_age_s=60.0))
+    run = run_engine(log, config=EngineConfig(max_correction_age_s=60.0, hold_s=600.0))
     a = run.applied[0]
-    assert {o.mode for o in run.outputs if a.t < o.t < a.t + 55.0} == {"A"}
-    assert {o.mode for o in run.outputs if o.t > a.t + 61.0} == {"E"}
+    lost = log.truth[0].t_stop + 60.0
+    assert {o.mode for o in run.outputs if a.t < o.t < lost} == {"A"}
+    # the lock is lost: held (not verified) at once, and stale once it is too old
+    assert {(o.mode, o.reason) for o in run.outputs if lost + 0.5 < o.t < a.t + 60.0} == {
+        ("E", "held")
+    }
+    assert {(o.mode, o.reason) for o in run.outputs if o.t > a.t + 61.0} == {("E", "stale")}
     snap = run.engine.snapshot()
     assert snap.applied is not None and snap.applied["stale_reason"] == "aged"
 

@@ -102,6 +102,7 @@ from typing import Any, Final, Literal, get_args
 
 from app import geodesy
 from app.engine import attitude as _attitude
+from app.engine import evidence as _evidence
 from app.engine.deviation import DeviationCurve, FitLimits
 from app.engine.events import (
     Accept,
@@ -223,6 +224,13 @@ class EngineConfig:
     deviation_max_rms_deg: float = 0.5  # residual standard error of a good curve
     # attitude (XDR pitch/roll): older than this, the vehicle is taken as level
     attitude_max_age_s: float = 2.0
+    # the evidence model (app/engine/evidence.py, docs/engine.md "Evidence model")
+    hold_s: float = 60.0  # after a loss of evidence a verified correction is held this long
+    pointing_jump_deg: float = 0.5  # an ACU sample this far from the site's pointing: jumped
+    pointing_step_deg: float = 0.25  # a new correction's pointing this far from the applied's
+    compass_jump_deg: float = 0.25  # floor of the fast compass test (and of a correction's)
+    compass_fast_s: float = 2.0  # span of the fast compass test
+    signal_drop: float = 3.0  # a lock this far below the deployment's signal level: suspect
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -267,6 +275,18 @@ class EngineConfig:
             raise ValueError(
                 f"deviation_max_condition {self.deviation_max_condition!r}: must be >= 1"
             )
+
+    def evidence_limits(self) -> _evidence.EvidenceLimits:
+        """The thresholds of the evidence model, for :class:`app.engine.evidence.Evidence`."""
+        return _evidence.EvidenceLimits(
+            hold_s=self.hold_s,
+            pointing_jump_deg=self.pointing_jump_deg,
+            pointing_step_deg=self.pointing_step_deg,
+            compass_jump_deg=self.compass_jump_deg,
+            compass_fast_s=self.compass_fast_s,
+            signal_drop=self.signal_drop,
+            max_drift_m=self.max_drift_m,
+        )
 
     def deviation_limits(self) -> FitLimits:
         """The thresholds of a good deviation curve, for :func:`app.engine.deviation.fit`."""
@@ -336,6 +356,15 @@ GATES: Final[dict[str, str]] = {
     "pointing window restarts",
     "attitude_invalid": "the reported pitch/roll cannot place the antenna at the satellite's "
     "elevation",
+    "pointing_jump": "the antenna pointing jumped while the compass held: waiting for a fresh "
+    "acquisition (the ACU searches and locks again) and a window in line with this site's "
+    "pointing",
+    "weak_signal": "the antenna's signal is more than {signal_drop:g} below this deployment's "
+    "level: no result from it",
+    "compass_jump": "the compass heading stepped (fast compass test, {compass_fast_s:g} s "
+    "against the last window): the window restarts",
+    "identity_changed": "the ACU reports a changed satellite identity: the window restarts",
+    "moving_turned": "the vehicle turned in place (compass and pointing moved together)",
 }
 
 ALARMS: Final[dict[str, str]] = {
@@ -346,10 +375,12 @@ ALARMS: Final[dict[str, str]] = {
     "elevation_mismatch": "the antenna elevation does not match the configured satellite",
     "no_fix": "the antenna tracks but there is no valid GPS fix",
     "compass_lost": "no valid compass heading",
+    "pointing_jump": "the antenna re-pointed: not applied",
+    "weak_signal": "the antenna's signal is well below this deployment's level",
 }
-LATCHED_ALARMS: Final = frozenset({"compass_disturbed", "correction_too_large"})
+LATCHED_ALARMS: Final = frozenset({"compass_disturbed", "correction_too_large", "pointing_jump"})
 
-MOVING_GATES: Final = frozenset({"moving_sog", "moving_drift", "moving_compass"})
+MOVING_GATES: Final = frozenset({"moving_sog", "moving_drift", "moving_compass", "moving_turned"})
 
 STALE_REASONS: Final[dict[str, str]] = {
     "moved": "the vehicle moved since the correction was measured",
@@ -358,6 +389,8 @@ STALE_REASONS: Final[dict[str, str]] = {
     "aged": "the correction was last verified more than {max_correction_age_s:g} s ago",
     "restored": "restored after a restart, not yet confirmed by the satellite",
     "estimated": "estimated from the learned deviation curve, not yet verified by the satellite",
+    "lost": "the satellite evidence was lost more than {hold_s:g} s ago",
+    "repointed": "the antenna re-pointed: waiting for a fresh acquisition",
 }
 
 
@@ -494,6 +527,11 @@ class EngineState:
     last_result: Result | None
     deviation: dict[str, Any] | None = None  # the curve in use (summary), None: none given
     attitude: dict[str, Any] | None = None  # last pitch/roll and whether they are fresh
+    # the output's reason (app/engine/evidence.py REASONS), its words and since when
+    reason: str = "raw"
+    reason_text: str = ""
+    since_t: float | None = None
+    evidence: dict[str, Any] | None = None  # the evidence model's baseline and loss
 
     def as_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {}
@@ -751,12 +789,16 @@ class Engine:
         self._level: tuple[float, float, float, float] | None = None  # az, pitch, roll, shift
         self._win_level = False  # the open window's samples are level-frame azimuths
 
+        # the evidence model: the site's baseline, losses, the output's reason
+        self._ev = _evidence.Evidence(self.config.evidence_limits())
+
         # derived output state
         self._out: tuple[float | None, Mode, float | None, int | None] = (None, "E", None, None)
         self._step: Step = "measuring"
         self._mode: Mode = "V"
         self._refresh_output()
         self._mode = self._out[1] if self._heading_raw is not None else "V"
+        self._set_reason(0.0)
 
         self._handlers: dict[str, dict[type, Callable[[float, Any], list[Event]]]] = {
             "compass": {
@@ -820,8 +862,10 @@ class Engine:
         if self._win and self._acu_t is not None and t - self._acu_t > cfg.acu_gap_s:
             self._restart_window()
             self._block(t, "acu_silent")
+            self._ev.lose(t, "acu_silent")
         elif self._gate is None and (self._acu_t is None or t - self._acu_t > cfg.acu_gap_s):
             self._gate = "acu_silent"
+            self._ev.lose(t, "acu_silent")
         self._check_age(t)
         self._update(t, events)
         return events
@@ -866,6 +910,7 @@ class Engine:
             events.append(OperatorActionEvent(t, "clear", author, action.reason))
             self._applied = None
             self._estimate_due = False  # the operator wants the raw compass: no estimate now
+            self._ev.reset()  # and a fresh look at this site (ends a pointing-jump block)
         elif isinstance(action, AckAlarm):
             alarm = self._alarms.get(action.alarm)
             if alarm is None:
@@ -997,7 +1042,33 @@ class Engine:
             last_result=self._last_result,
             deviation=self._deviation.as_dict() if self._deviation is not None else None,
             attitude=self._attitude_dict(),
+            reason="invalid" if mode == "V" else self._ev.reason,
+            reason_text=(
+                _evidence.reason_text("invalid", None) if mode == "V" else self._ev.text()
+            ),
+            since_t=self._ev.since_t,
+            evidence=self._evidence_dict(),
         )
+
+    def _evidence_dict(self) -> dict[str, Any]:
+        ev = self._ev
+        loss = ev.loss
+        return {
+            "pointing_deg": ev.pointing,
+            "compass_deg": ev.compass,
+            "signal_level": ev.signal_level,
+            "blocked": ev.blocked,
+            "fresh_acquisition": ev.fresh,
+            "loss": {"key": loss.key, "t": loss.t, "lift": loss.lift} if loss else None,
+        }
+
+    def reason_text(self, key: str, since_t: float | None) -> str:
+        """Plain words for a heading output's reason: the engine's own (with its cause) when
+        it is the current one, else the key's generic words."""
+        ev = self._ev
+        if key == ev.reason and since_t == ev.since_t:
+            return ev.text()
+        return _evidence.reason_text(key, since_t)
 
     def _attitude_dict(self) -> dict[str, Any] | None:
         p, r = self._pitch, self._roll
@@ -1059,6 +1130,7 @@ class Engine:
         if not isinstance(config, EngineConfig):
             raise TypeError("config must be an EngineConfig")
         self.config = config
+        self._ev.set_limits(config.evidence_limits())
         self._variation.hold_s = config.variation_hold_s
         self._wmm_date = parse_date(config.wmm_date) if config.wmm_date else None
         return self._settings_changed()
@@ -1191,6 +1263,8 @@ class Engine:
                     self._last_gate,
                     len(self._win),
                     len(self._results),
+                    "invalid",
+                    self._ev.since_t if self._ev.reason == "invalid" else t,
                 )
             )
         return events
@@ -1210,8 +1284,13 @@ class Engine:
             cq.clear()
             cq.append((t, heading))
         events: list[Event] | None = None
+        if self._ev.compass is not None:  # the fast compass test, against the last window
+            jump = self._ev.on_compass(t, heading)
+            if jump is not None:
+                events = []
+                self._compass_jumped(t, jump, events)
         if self._compass_lost:
-            events = []
+            events = events if events is not None else []
             self._compass_lost = False
             self._compass_invalid = None
             self._clear_alarm(t, "compass_lost", "compass heading back", None, events)
@@ -1245,6 +1324,8 @@ class Engine:
             self._last_gate,
             len(self._win),
             len(self._results),
+            self._ev.reason,
+            self._ev.since_t,
         )
         if events is None:
             return [out]
@@ -1371,9 +1452,11 @@ class Engine:
             # correction stays (stale) and is compared with the next one
             if first and a is not None and a.source != "override" and a.stale is None:
                 a.stale = "compass_jump"
+            self._ev.compass_changed()
             return
         if self._relocating:
             return  # this motion already ended the deployment
+        self._ev.reset()
         # the GPS saw the vehicle move: a new deployment, calibrate afresh
         self._relocating = True
         self._deployment += 1
@@ -1408,17 +1491,24 @@ class Engine:
         prev_t = self._acu_t
         self._acu = s
         self._acu_t = t
+        self._ev.acu_status(s.mode == "T" and s.locked)
         gate = self._acu_gate(t, s, events)
         if gate is not None:
             self._count(gate)
             self._restart_window()
             self._gate = gate
+            if gate not in MOVING_GATES and gate != "settling":
+                self._ev.lose(t, gate)  # a verified correction is held from here
             self._update(t, events)
             return events
         pointing = s.pointing_rel_deg
         assert pointing is not None  # checked by the gate
-        win = self._win
         level = self._level
+        gate = self._evidence_sample(t, s, pointing % 360.0 if level is None else level[0], events)
+        if gate is not None:
+            self._update(t, events)
+            return events
+        win = self._win
         if win and prev_t is not None and t - prev_t > self.config.acu_gap_s:
             self._count("acu_gap")
             self._restart_window()
@@ -1651,6 +1741,7 @@ class Engine:
             ):
                 self._count("result_step")
                 del results[:k]
+                self._end_verified("compass_jump")  # the error changed: not verified now
                 return False
             if not apart_before:
                 return False  # the suspect was a wander
@@ -1689,6 +1780,7 @@ class Engine:
             self._count("compass_step")
             self._restart_window()
             self._results.clear()  # results from before the step measured another error
+            self._end_verified("compass_jump")  # a step test saw it: no longer verified
             return
         fixes = [f for f in self._fixq if f[0] <= t1] or ([self._fix] if self._fix else [])
         assert fixes
@@ -1750,6 +1842,7 @@ class Engine:
         prev, self._scatter_prev = self._scatter_prev, result
         self._last_result = result
         self._restart_window()  # windows never overlap
+        self._evidence_result(result)
         a = self._applied
         if (
             a is not None
@@ -1809,6 +1902,150 @@ class Engine:
         )
 
     # ----------------------------------------------------------------------------------------
+    # evidence (the rules and the site's baseline live in app/engine/evidence.py)
+
+    def _end_verified(self, key: str) -> None:
+        """A step test or the evidence says the correction in use is no longer verified."""
+        a = self._applied
+        if a is not None and a.source != "override" and a.stale is None:
+            a.stale = key
+
+    def _compass_jumped(self, t: float, jump: float, events: list[Event]) -> None:
+        """The fast compass test saw a step while the vehicle stands: not verified now. The
+        window and the results go on: the split-half and the result step tests keep a step
+        out of the next correction, which confirms or re-corrects as before."""
+        self._count("compass_jump")
+        if self._moving:
+            return
+        self._end_verified("compass_jump")
+        self._update(t, events)
+
+    def _evidence_sample(self, t: float, s: PSATS, p: float, events: list[Event]) -> str | None:
+        """Walk the evidence rules on an ACU sample that passed the gates; the gate that blocks
+        it, or None when it may enter the window."""
+        ev = self._ev
+        fix = self._fix
+        pos = (
+            (fix[1], fix[2], math.cos(math.radians(fix[1])) * _M_PER_DEG_LON_EQ)
+            if fix is not None
+            else None
+        )
+        was_blocked = ev.blocked is not None
+        identity = ev.identity
+        hit = ev.on_acu(t, p, s.signal, (s.sat_id, s.sat_lon_deg), pos)
+        if identity is not None and ev.identity != identity:
+            self._count("identity_changed")  # one window, one satellite identity
+            self._restart_window()
+            self._results.clear()
+        if hit is None:
+            if self._alarms:
+                self._alarm_off(t, "weak_signal", events)
+            return None
+        rule, change = hit
+        text = _evidence.rule_text(rule, change)
+        gate: str
+        if rule.action == "weak":
+            gate = "weak_signal"
+            self._raise(t, "weak_signal", events, detail=text)
+            ev.lose(t, "weak_signal")
+        elif rule.action == "new_deployment":
+            gate = "moving_drift" if rule.key == "position_jump" else "moving_turned"
+            self._motion(t, gate, events)
+            return gate
+        else:  # reject: the antenna re-pointed
+            gate = "pointing_jump"
+            if not was_blocked or ev.fresh:
+                self._reject_repointing(t, text, events)
+        self._count(gate)
+        self._restart_window()
+        self._gate = gate
+        return gate
+
+    def _reject_repointing(self, t: float, text: str, events: list[Event]) -> None:
+        self._raise(t, "pointing_jump", events, detail=text)
+        self._ev.block(t, text)
+        self._results.clear()
+        self._step_suspect = None
+        a = self._applied
+        if a is not None and a.source in ("satellite", "restored"):
+            self._end_verified("repointed")
+
+    def _evidence_result(self, r: Result) -> None:
+        """A window's result: the site's baseline now; a loss ends when it agrees with the
+        correction in use."""
+        ev = self._ev
+        noise = self._compass_noise_deg
+        ev.on_result(
+            r.pointing_az_deg,
+            r.compass_deg,
+            noise / math.sqrt(max(1, r.compass_samples)),
+            noise,
+            r.compass_spread_deg,
+            r.lat,
+            r.lon,
+        )
+        loss = ev.loss
+        a = self._applied
+        if loss is None or a is None or a.stale is not None:
+            ev.loss = None  # nothing verified to hold
+            return
+        sd = max(r.standard_error_deg, _scatter(self._result_diffs))
+        if abs(_wrap180(r.value_deg - a.value_deg)) <= max(self.config.result_step_deg, 4.0 * sd):
+            ev.loss = None
+
+    def _repointed(
+        self, t: float, value: float, inputs: CorrectionInputs, a: _Applied, events: list[Event]
+    ) -> bool:
+        """Walk the evidence rules on a new correction against the one in use (same site):
+        True when the change is not the compass's (the antenna re-pointed): rejected."""
+        old = a.inputs
+        if old is None or (old.pitch_deg is None) != (inputs.pitch_deg is None):
+            return False  # nothing to compare with (restored), or another pointing frame
+        cfg = self.config
+        change = _evidence.Change(
+            compass_deg=_wrap180(inputs.compass_deg - old.compass_deg),
+            pointing_deg=_wrap180(inputs.pointing_az_deg - old.pointing_az_deg),
+            compass_limit=cfg.compass_jump_deg,
+            pointing_limit=cfg.pointing_step_deg,
+        )
+        rule = _evidence.classify(change)
+        if rule.action in ("none", "recorrect"):
+            return False
+        self._count("pointing_jump")
+        text = _evidence.rule_text(_evidence.RULES_BY_KEY["repointed"], change)
+        if rule.key != "repointed":
+            text = _evidence.rule_text(_evidence.RULES_BY_KEY["unexplained"], change)
+        text = f"{text} (measured {value:+.2f}°, applied {a.value_deg:+.2f}°)"
+        self._reject_repointing(t, text, events)
+        return True
+
+    def _set_reason(self, t: float) -> None:
+        a = self._applied
+        ev = self._ev
+        since: float | None = None
+        detail: str | None = None
+        if self._compass_lost or self._heading_raw is None:
+            key = "invalid"
+        elif a is None:
+            key = "raw"
+        elif a.source == "override":
+            key, since = "manual", a.t_applied
+        elif a.stale is None:
+            loss = ev.loss
+            if loss is None:
+                key = "verified"
+            else:
+                key, since = "held", loss.t
+                detail = _evidence.LOSS_TEXT.get(loss.key, loss.key)
+        elif a.stale == "estimated":
+            key, since = "estimated", a.t_applied
+        elif a.stale == "restored":
+            key, since = "restored", a.t_applied
+        else:
+            key, detail = "stale", _stale_text(a.stale, self.config)
+        ev.set_reason(key, t, since, detail)
+
+    # ----------------------------------------------------------------------------------------
     # decisions
 
     def _decide(
@@ -1836,6 +2073,8 @@ class Engine:
                 # spread over a run of small compass steps would blend them
                 and inputs.spread_deg <= cfg.refine_threshold_deg
             ):
+                if self._repointed(t, value, inputs, a, events):
+                    return  # the change is the antenna's, not the compass's: never applied
                 self._apply(
                     t, self._new_id(), value, "satellite", "engine", "refined", inputs, events
                 )
@@ -1843,6 +2082,7 @@ class Engine:
             a.stale = None
             a.t_verified = t
             a.uncertainty_deg = inputs.uncertainty_deg
+            self._ev.loss = None  # three new results agree: the evidence is back
             events.append(CorrectionConfirmed(t, a.id, a.value_deg, value, inputs))
             return
         if abs(value) > cfg.max_correction_deg:
@@ -1865,6 +2105,8 @@ class Engine:
             else:
                 self._propose(t, value, inputs, "manual approval", events)
             return
+        if self._repointed(t, value, inputs, a, events):
+            return  # the change is the antenna's, not the compass's: never applied
         if a.source != "restored":
             self._raise(
                 t,
@@ -1933,6 +2175,9 @@ class Engine:
             estimate=estimate,
         )
         self._decided[cid] = "applied"
+        self._ev.loss = None  # a new correction: what was lost before does not hold it
+        if inputs is not None and source == "satellite":
+            self._ev.set_pointing(inputs.pointing_az_deg)
         events.append(
             CorrectionApplied(
                 t,
@@ -2060,6 +2305,15 @@ class Engine:
             and t - a.t_verified > self.config.max_correction_age_s
         ):
             a.stale = "aged"
+        loss = self._ev.loss
+        if (
+            loss is not None
+            and a is not None
+            and a.stale is None
+            and a.source != "override"
+            and t - loss.t > self.config.hold_s
+        ):
+            a.stale = "lost"  # held long enough: a confirmation is needed now
 
     def _settings_changed(self) -> list[Event]:
         self._restart_window()
@@ -2089,6 +2343,9 @@ class Engine:
             if a is not None and a.stale is None and a.source != "override"
             else math.inf
         )
+        loss = self._ev.loss
+        if loss is not None and self._ages_at < math.inf:
+            self._ages_at = min(self._ages_at, loss.t + cfg.hold_s)
         var = self._variation.current
         noise = self._compass_noise_deg
         if a is None:
@@ -2098,7 +2355,7 @@ class Engine:
             self._out = (None, "E", u, None)
         elif a.source == "override":
             self._out = (a.value_deg, "M", math.hypot(cfg.override_uncertainty_deg, noise), a.id)
-        elif a.stale is None:
+        elif a.stale is None and loss is None:
             self._out = (a.value_deg, "A", math.hypot(a.uncertainty_deg, noise), a.id)
         elif a.stale == "estimated":  # the fit's own uncertainty; nothing has gone stale
             self._out = (a.value_deg, "E", math.hypot(a.uncertainty_deg, noise), a.id)
@@ -2132,6 +2389,7 @@ class Engine:
         if self._estimate_due and self._deviation is not None:
             self._maybe_estimate(t, events)
         self._refresh_output()
+        self._set_reason(t)
         step = self._derive_step(t)
         mode: Mode = "V" if (self._compass_lost or self._heading_raw is None) else self._out[1]
         gate = self._gate

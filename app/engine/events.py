@@ -118,6 +118,10 @@ class HeadingOutput:
     gate: str | None = None  # key of the gate that blocks the window now
     window_fill: int = 0  # ACU samples in the pointing window so far
     results: int = 0  # results collected towards the next correction
+    # why the mode is what it is (app/engine/evidence.py REASONS): verified, held, stale,
+    # estimated, restored, manual, raw, invalid; and since when (e.g. the loss for held)
+    reason: str = "raw"
+    since_t: float | None = None
 
 
 @dataclass(frozen=True, slots=True)

@@ -1,0 +1,547 @@
+"""The evidence model: which sensor moved, and what the heading's mode and reason are.
+
+Theory of operation
+===================
+
+A measured correction is ``reference azimuth − pointing relative to the bow − compass``. While
+the vehicle stands, each of the three inputs holds still; when the correction changes, one of
+them moved, and which one decides what the engine may do. :class:`Evidence` keeps, for the
+site the vehicle stands at, a *baseline*: the compass mean and the pointing mean of the last
+pointing window that gave a result, its position, and the ACU's signal level and satellite
+identity while it was locked there. Every new piece of evidence is compared with it:
+
+- each compass sample: the mean of the last ``compass_fast_s`` (2 s) against the baseline's
+  compass mean (the *fast compass test*; the threshold is the larger of ``compass_jump_deg``
+  and 5 standard deviations of the difference, from the samples' own noise and from this
+  site's measured scatter of the difference, so a slow wander is no step);
+- each ACU sample: its pointing against the baseline's pointing (``pointing_jump_deg``), its
+  signal against the deployment's own level (``signal_drop``), its satellite identity;
+- each new correction: its compass and pointing means against those of the correction in use
+  (``compass_jump_deg``, ``pointing_step_deg``).
+
+The comparison is a :class:`Change` (how far each sensor moved), and :data:`RULES` is the
+table the engine walks, top to bottom, first match wins: condition on the change → action →
+the text the operator reads. The actions (:data:`Action`):
+
+  none            nothing moved: carry on
+  weak            the lock is well below this deployment's level: no result from the sample,
+                  alarm ``weak_signal``, the verified state is suspended
+  new_deployment  compass and pointing moved by opposite amounts: the vehicle turned in
+                  place (or the position jumped): calibrate afresh
+  reject          the pointing moved while the compass held (or both moved, not as a turn):
+                  the antenna re-pointed. The measured change is never applied; the verified
+                  state ends at once; alarm ``pointing_jump`` (latched) names the jump and what
+                  to check; verification waits for a *fresh acquisition* (below)
+  recorrect       the compass moved while the pointing held: a compass disturbance; the
+                  correction goes stale and is measured again (alarm ``compass_disturbed``
+                  when the new one is applied, as before)
+
+One ACU sample out of line is a *suspect*: the verified state is suspended at once (reason
+``held``) and the next sample tells: back in line, a spike (the state resumes); out of line
+again and near the first, the jump is confirmed (``reject``). So the time-to-alert of a
+pointing jump is at most one ACU period.
+
+Fresh acquisition (the rule after a rejected re-pointing): the ACU must report a status that
+is not tracking-with-lock (it leaves ``T`` or reports lock 0: it searched again), then lock
+again, and then a full pointing window must pass every gate — the identity gates, the
+elevation gate, and every sample in line with the site's pointing baseline. Until then every
+ACU sample is blocked (gate ``pointing_jump``). A new deployment (the vehicle moved) or an
+operator Clear ends the rule (and the baseline).
+
+Losses. Any ACU sample that a gate blocks (lock lost, tracking ended, another satellite,
+no fix, ...), the ACU falling silent, a change of the reported satellite identity, a weak
+signal or a suspect pointing sample is a *loss of evidence*: a verified correction is held
+(mode E, reason ``held``, since the loss) for ``hold_s``, then it goes stale (reason
+``stale``; a new confirmation is needed). A loss ends when a new pointing window's result
+agrees with the correction in use (within max(result_step_deg, 4 standard errors)); a suspect
+pointing sample's loss ends at the next sample in line.
+
+Reasons (:data:`REASONS`), the key every heading output carries next to its mode:
+
+  verified   A  a fresh satellite-verified correction, no loss of evidence
+  held       E  verified, but evidence was lost less than ``hold_s`` ago
+  stale      E  the correction went stale (the hold ran out, moved, disagrees, aged, ...)
+  estimated  E  from the learned deviation curve
+  restored   E  restored after a restart, not yet confirmed
+  manual     M  an operator's override
+  raw        E  no correction in use
+  invalid    V  no valid compass heading
+
+Nothing here reads a clock or does I/O; time is passed in.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import math
+import statistics
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Final, Literal
+
+Action = Literal["none", "weak", "new_deployment", "reject", "recorrect"]
+ReasonKey = Literal[
+    "verified", "held", "stale", "estimated", "restored", "manual", "raw", "invalid"
+]
+
+# --------------------------------------------------------------------------------------------
+# The evidence and the rules
+
+
+@dataclass(frozen=True, slots=True)
+class Change:
+    """How far each sensor moved from the baseline (None: not measured) and the limits that
+    tell a move from noise."""
+
+    compass_deg: float | None = None  # new compass − baseline compass
+    pointing_deg: float | None = None  # new pointing (relative to the bow) − baseline pointing
+    position_m: float | None = None  # distance from the baseline position
+    signal_drop: float | None = None  # deployment's signal level − the new signal
+    compass_limit: float = math.inf
+    pointing_limit: float = math.inf
+    position_limit: float = math.inf
+    signal_limit: float = math.inf
+
+    @property
+    def compass_moved(self) -> bool:
+        return self.compass_deg is not None and abs(self.compass_deg) > self.compass_limit
+
+    @property
+    def pointing_moved(self) -> bool:
+        return self.pointing_deg is not None and abs(self.pointing_deg) > self.pointing_limit
+
+    @property
+    def as_turn(self) -> bool:
+        """Compass and pointing moved by opposite amounts (a turn changes both, the
+        correction not): within the pointing limit of each other."""
+        if self.compass_deg is None or self.pointing_deg is None:
+            return False
+        return abs(self.compass_deg + self.pointing_deg) <= self.pointing_limit
+
+    def fields(self) -> dict[str, float]:
+        return {
+            "compass": self.compass_deg or 0.0,
+            "pointing": self.pointing_deg or 0.0,
+            "position": self.position_m or 0.0,
+            "signal": self.signal_drop or 0.0,
+        }
+
+
+@dataclass(frozen=True, slots=True)
+class Rule:
+    key: str
+    when: str  # the condition, in words (docs/engine.md)
+    test: Callable[[Change], bool]
+    action: Action
+    text: str  # what the operator reads; fields of Change.fields()
+
+
+RULES: Final[tuple[Rule, ...]] = (
+    Rule(
+        "weak_signal",
+        "the lock's signal is more than signal_drop below this deployment's own level",
+        lambda c: c.signal_drop is not None and c.signal_drop > c.signal_limit,
+        "weak",
+        "the antenna's signal is {signal:.1f} below this deployment's level (a side lobe or "
+        "another satellite?): no result from it; check the ACU's signal and pointing",
+    ),
+    Rule(
+        "position_jump",
+        "the position moved beyond max_drift_m from the baseline",
+        lambda c: c.position_m is not None and c.position_m > c.position_limit,
+        "new_deployment",
+        "the position jumped {position:.0f} m: a new deployment, calibrating afresh",
+    ),
+    Rule(
+        "turned",
+        "compass and pointing both moved, by opposite amounts",
+        lambda c: c.compass_moved and c.pointing_moved and c.as_turn,
+        "new_deployment",
+        "the compass ({compass:+.2f}°) and the antenna pointing ({pointing:+.2f}°) moved "
+        "together: the vehicle turned in place; a new deployment, calibrating afresh",
+    ),
+    Rule(
+        "unexplained",
+        "compass and pointing both moved, not as a turn",
+        lambda c: c.compass_moved and c.pointing_moved,
+        "reject",
+        "the antenna pointing jumped {pointing:+.2f}° and the compass {compass:+.2f}° at "
+        "once, not as a turn: not applied; check the ACU (satellite, lock, signal) and the "
+        "compass; verification resumes after a fresh acquisition",
+    ),
+    Rule(
+        "repointed",
+        "the pointing moved while the compass and the position held",
+        lambda c: c.pointing_moved,
+        "reject",
+        "the antenna pointing relative to the bow jumped {pointing:+.2f}° while the compass "
+        "held: the antenna re-pointed (another satellite, a side lobe, an ACU fault); not "
+        "applied; check which satellite the ACU tracks, its signal and its pointing; "
+        "verification resumes after a fresh acquisition",
+    ),
+    Rule(
+        "compass_step",
+        "the compass moved while the pointing and the position held",
+        lambda c: c.compass_moved,
+        "recorrect",
+        "the compass heading stepped {compass:+.2f}° while the antenna pointing held: a "
+        "compass disturbance; measuring the correction again",
+    ),
+    Rule("steady", "nothing moved", lambda c: True, "none", "no sensor moved"),
+)
+RULES_BY_KEY: Final = {r.key: r for r in RULES}
+
+
+def classify(change: Change) -> Rule:
+    """The first row of :data:`RULES` whose condition holds (``steady`` when none)."""
+    for rule in RULES:
+        if rule.test(change):
+            return rule
+    return RULES[-1]  # pragma: no cover - steady always matches
+
+
+def rule_text(rule: Rule, change: Change) -> str:
+    return rule.text.format(**change.fields())
+
+
+# --------------------------------------------------------------------------------------------
+# Reasons
+
+REASONS: Final[dict[str, tuple[str, str]]] = {
+    # key: (mode, text; {since} is HH:MM:SSZ, {detail} the cause)
+    "verified": ("A", "satellite-verified"),
+    "held": ("E", "held since {since}: {detail}"),
+    "stale": ("E", "stale since {since}: {detail}"),
+    "estimated": ("E", "estimated from the deviation curve since {since}"),
+    "restored": ("E", "restored after a restart at {since}, not yet confirmed"),
+    "manual": ("M", "manual override since {since}"),
+    "raw": ("E", "raw compass: no correction in use"),
+    "invalid": ("V", "no valid compass heading"),
+}
+
+# what was lost, by the gate (or evidence key) that said so
+LOSS_TEXT: Final[dict[str, str]] = {
+    "acu_not_tracking": "the antenna stopped tracking",
+    "acu_not_locked": "satellite lock lost",
+    "acu_silent": "no status from the antenna controller",
+    "acu_gap": "no status from the antenna controller",
+    "wrong_satellite": "the antenna reports another satellite",
+    "identity_changed": "the antenna reports a changed satellite identity",
+    "elevation_mismatch": "the antenna elevation does not match the satellite",
+    "no_fix": "no GPS fix",
+    "fix_stale": "the GPS fix is stale",
+    "no_pointing": "the ACU status carries no antenna azimuth",
+    "pointing_off": "an antenna pointing sample out of line with this site's",
+    "pointing_jump": "the antenna pointing jumped",
+    "weak_signal": "the antenna's signal is weak",
+    "attitude_invalid": "the reported pitch/roll cannot place the antenna",
+    "no_compass": "no valid compass heading",
+    "no_variation": "no magnetic variation",
+}
+
+
+def format_since(t: float | None) -> str:
+    """``HH:MM:SSZ`` of a UNIX time (the time as given for one outside the calendar)."""
+    if t is None or not math.isfinite(t):
+        return "?"
+    try:
+        return _dt.datetime.fromtimestamp(t, _dt.UTC).strftime("%H:%M:%SZ")
+    except (OverflowError, OSError, ValueError):
+        return f"{t:.0f}"
+
+
+def reason_text(key: str, since_t: float | None, detail: str | None = None) -> str:
+    """The plain words for a reason key, e.g. "held since 18:02:11Z: satellite lock lost"."""
+    text = REASONS.get(key, ("E", key))[1]
+    return text.format(since=format_since(since_t), detail=detail or "evidence lost")
+
+
+# --------------------------------------------------------------------------------------------
+# The state
+
+
+@dataclass(frozen=True, slots=True)
+class EvidenceLimits:
+    """The evidence thresholds (fields of EngineConfig of the same names)."""
+
+    hold_s: float = 60.0
+    pointing_jump_deg: float = 0.5
+    pointing_step_deg: float = 0.25
+    compass_jump_deg: float = 0.25
+    compass_fast_s: float = 2.0
+    signal_drop: float = 3.0
+    max_drift_m: float = 30.0
+
+
+_SIGMAS: Final = 5.0  # standard deviations of the fast compass test
+_SIGNAL_SAMPLES: Final = 3  # the signal test averages the last few samples (1 Hz: 2 s)
+
+
+def _wrap180(a: float) -> float:
+    r = (a + 180.0) % 360.0 - 180.0
+    return 180.0 if r == -180.0 else r
+
+
+@dataclass(slots=True)
+class Loss:
+    key: str  # what was lost (LOSS_TEXT)
+    t: float  # when
+    lift: Literal["sample", "result"]  # what ends it: the next sample in line, or a result
+
+
+class Evidence:
+    """The baseline at this site, the per-sample tests, the loss of evidence and the reason.
+
+    The engine calls :meth:`on_compass` on every compass sample, :meth:`on_acu` on every ACU
+    sample that passed the gates, :meth:`lose` when a gate blocks one, :meth:`on_result` on
+    every window's result, :meth:`reset` when the site ends."""
+
+    def __init__(self, limits: EvidenceLimits) -> None:
+        self.limits = limits
+        self.loss: Loss | None = None
+        # blocked after a rejected re-pointing: (text) until a fresh acquisition
+        self.blocked: str | None = None
+        self.fresh = False  # since blocked, the ACU left tracking-with-lock
+        self.reason: str = "raw"
+        self.since_t: float | None = None
+        self.detail: str | None = None
+        self._init_site()
+
+    def _init_site(self) -> None:
+        self.pointing: float | None = None  # baseline pointing (frame of the window samples)
+        self.position: tuple[float, float] | None = None
+        self._suspect: tuple[float, float] | None = None  # (t, pointing) out of line
+        self._signals: deque[float] = deque(maxlen=60)  # signals of samples in results
+        self._win_signals: deque[float] = deque(maxlen=30)  # of samples since the last result
+        self._recent_signal: deque[float] = deque(maxlen=_SIGNAL_SAMPLES)
+        self.signal_level: float | None = None
+        self.identity: tuple[str | None, float | None] | None = None
+        self._compass_reset()
+
+    def _compass_reset(self, keep_scatter: bool = False) -> None:
+        self.compass: float | None = None  # baseline compass mean
+        self._compass_sd = 0.0  # its standard error
+        self._noise = 0.0  # rms of a compass sample about the window mean
+        self._spread = 0.0  # largest deviation of a sample from the window mean
+        self._fast: deque[tuple[float, float]] = deque()  # (t, deviation from _anchor)
+        self._fast_sum = 0.0
+        self._anchor: float | None = None
+        if not keep_scatter:
+            # |fast mean − baseline| once a second: the site's own scatter of the test
+            self._diffs: deque[float] = deque(maxlen=21)
+        self._next_diff_t = -math.inf
+
+    def set_limits(self, limits: EvidenceLimits) -> None:
+        self.limits = limits
+
+    def reset(self) -> None:
+        """The site ended (a new deployment, an operator Clear): no baseline, no block."""
+        self.blocked = None
+        self.fresh = False
+        self.loss = None
+        self._init_site()
+
+    def compass_changed(self) -> None:
+        """The heading changed (moving_compass): the compass and pointing baselines are void."""
+        self.pointing = None
+        self._suspect = None
+        self._compass_reset()
+
+    # ---- losses
+
+    def lose(self, t: float, key: str, lift: Literal["sample", "result"] = "result") -> None:
+        loss = self.loss
+        if loss is None:
+            self.loss = Loss(key, t, lift)
+        elif lift == "result" and loss.lift == "sample":
+            loss.lift = "result"  # the stronger rule wins; the loss keeps its start
+            loss.key = key
+
+    # ---- the compass
+
+    def on_compass(self, t: float, heading: float) -> float | None:
+        """A compass sample; returns the step (degrees) when the fast test sees one, else
+        None. The baseline is then void until the next result."""
+        base = self.compass
+        if base is None:
+            return None
+        anchor = self._anchor
+        if anchor is None:
+            anchor = self._anchor = heading
+        d = heading - anchor
+        if d > 180.0:
+            d -= 360.0
+        elif d < -180.0:
+            d += 360.0
+        fast = self._fast
+        fast.append((t, d))
+        self._fast_sum += d
+        t0 = t - self.limits.compass_fast_s
+        while fast[0][0] <= t0:
+            self._fast_sum -= fast.popleft()[1]
+        n = len(fast)
+        if n < 5:
+            return None
+        mean = _wrap180(anchor + self._fast_sum / n - base)
+        sd = math.hypot(self._noise / math.sqrt(n), self._compass_sd)
+        limit = self.limits.compass_jump_deg
+        if len(self._diffs) >= 5:
+            sd = max(sd, statistics.median(self._diffs) / 0.6745)
+        else:  # until the site's scatter is known: beyond every sample of the last window
+            limit = max(limit, self._spread)
+        limit = max(limit, _SIGMAS * sd)
+        if abs(mean) > limit:
+            self._compass_reset(keep_scatter=True)
+            return mean
+        if t >= self._next_diff_t and fast[0][0] <= t0 + 0.5:  # a (nearly) full span, 1 a s
+            self._diffs.append(abs(mean))
+            self._next_diff_t = t + 1.0
+        return None
+
+    # ---- the ACU
+
+    def acu_status(self, tracking_locked: bool) -> None:
+        """Every ACU status: one that is not tracking-with-lock counts towards a fresh
+        acquisition."""
+        if not tracking_locked and self.blocked is not None:
+            self.fresh = True
+
+    def on_acu(
+        self,
+        t: float,
+        pointing: float,
+        signal: float | None,
+        identity: tuple[str | None, float | None],
+        position: tuple[float, float, float] | None,
+    ) -> tuple[Rule, Change] | None:
+        """An ACU sample that passed the gates. Returns the rule that fired (with the change)
+        when it calls for an action, None when the sample may enter the window. ``position``
+        is (lat, lon, metres per degree of longitude)."""
+        lim = self.limits
+        if self.identity is not None and identity != self.identity:
+            self.identity = identity
+            self.lose(t, "identity_changed")
+            self._suspect = None
+        elif self.identity is None:
+            self.identity = identity
+        drop: float | None = None
+        if signal is not None and math.isfinite(signal):
+            self._recent_signal.append(signal)
+            if self.signal_level is not None and len(self._recent_signal) == _SIGNAL_SAMPLES:
+                drop = self.signal_level - sum(self._recent_signal) / _SIGNAL_SAMPLES
+        dp: float | None = None
+        if self.pointing is not None:
+            dp = _wrap180(pointing - self.pointing)
+        dc: float | None = None
+        if self._fast and self.compass is not None and self._anchor is not None:
+            dc = _wrap180(self._anchor + self._fast_sum / len(self._fast) - self.compass)
+        dpos: float | None = None
+        if self.position is not None and position is not None:
+            dy = (position[0] - self.position[0]) * 111_132.0
+            dx = _wrap180(position[1] - self.position[1]) * position[2]
+            dpos = math.hypot(dx, dy)
+        change = Change(
+            compass_deg=dc,
+            pointing_deg=dp,
+            position_m=dpos,
+            signal_drop=drop,
+            compass_limit=max(lim.compass_jump_deg, lim.pointing_jump_deg),
+            pointing_limit=lim.pointing_jump_deg,
+            position_limit=lim.max_drift_m,
+            signal_limit=lim.signal_drop,
+        )
+        rule = classify(change)
+        if rule.action == "none" or rule.action == "recorrect":
+            # in line (a compass step is the fast compass test's business)
+            self._suspect = None
+            loss = self.loss
+            if loss is not None and loss.lift == "sample":
+                self.loss = None
+            if self.blocked is not None and not self.fresh:
+                return RULES_BY_KEY["repointed"], change  # still waiting for a fresh lock
+            if signal is not None and math.isfinite(signal):
+                self._win_signals.append(signal)
+            return None
+        if rule.action == "reject" and dp is not None:
+            s = self._suspect
+            if s is None or abs(_wrap180(pointing - s[1])) > lim.pointing_jump_deg:
+                # the first sample out of line (or not near the one before): a suspect
+                self._suspect = (t, pointing)
+                self.lose(t, "pointing_off", "sample")
+                if self.blocked is not None:
+                    return rule, change
+                return None
+            self._suspect = None
+        return rule, change
+
+    def block(self, t: float, text: str) -> None:
+        """A re-pointing was rejected: the verified state ends; a fresh acquisition needed."""
+        self.blocked = text
+        self.fresh = False
+        self._suspect = None
+        self.lose(t, "pointing_jump")
+
+    # ---- results
+
+    def on_result(
+        self,
+        pointing: float,
+        compass: float,
+        compass_se: float,
+        noise: float,
+        spread: float,
+        lat: float,
+        lon: float,
+    ) -> None:
+        """A window gave a result: it is the site's baseline now. The pointing baseline is
+        kept once set (a re-pointing must not move it), the compass one follows."""
+        if self.pointing is None:
+            self.pointing = pointing
+        if self.position is None:
+            self.position = (lat, lon)
+        self.compass = compass
+        self._compass_sd = compass_se
+        self._noise = noise
+        self._spread = spread
+        self.blocked = None
+        self.fresh = False
+        self._signals.extend(self._win_signals)
+        self._win_signals.clear()
+        if self._signals:
+            self.signal_level = statistics.median(self._signals)
+
+    def set_pointing(self, pointing: float) -> None:
+        """An applied satellite correction's pointing is the site's pointing baseline."""
+        self.pointing = pointing
+
+    # ---- the reason
+
+    def set_reason(self, key: str, t: float, since: float | None, detail: str | None) -> None:
+        if key != self.reason:
+            self.reason = key
+            self.since_t = since if since is not None else t
+        elif key == "held" and since is not None:
+            self.since_t = since
+        self.detail = detail
+
+    def text(self) -> str:
+        return reason_text(self.reason, self.since_t, self.detail)
+
+
+__all__ = [
+    "LOSS_TEXT",
+    "REASONS",
+    "RULES",
+    "Action",
+    "Change",
+    "Evidence",
+    "EvidenceLimits",
+    "Loss",
+    "ReasonKey",
+    "Rule",
+    "classify",
+    "format_since",
+    "reason_text",
+    "rule_text",
+]
