@@ -122,6 +122,12 @@ class Deployment:
     # ACU samples at these seconds after the stop (within half a sample) carry a pointing spike
     # of +spike_deg (the scenario's), whatever spike_prob says
     pointing_spikes: list[float] = field(default_factory=list)
+    # faults of the antenna with the lock kept, at seconds after the stop: from then on it
+    # tracks the satellite at that longitude (still reporting its target's id and longitude),
+    # its pointing is off by delta (a side lobe), its signal level is this
+    swaps: list[tuple[float, float]] = field(default_factory=list)  # (at, actual sat lon)
+    pointing_steps: list[tuple[float, float]] = field(default_factory=list)  # (at, delta)
+    signal_steps: list[tuple[float, float]] = field(default_factory=list)  # (at, level)
 
 
 @dataclass
@@ -378,7 +384,13 @@ def generate(sc: Scenario) -> Log:
             mode, lock = "T", True
             if any(a <= since < b for a, b in d.lock_drops):
                 lock = False
-        az, el = look(lat, lon, d.alt_m + 25.0, tgt.sat_lon)
+        sat_lon = tgt.sat_lon
+        for at, slon in d.swaps:
+            if kind == "park" and since >= at:
+                sat_lon = slon
+        az, el = look(lat, lon, d.alt_m + 25.0, sat_lon)
+        if kind == "park":
+            az += sum(delta for at, delta in d.pointing_steps if since >= at)
         if mode == "T":
             rel = _w360(az - h + rng.gauss(0.0, sc.pointing_noise_deg))
             if sc.spike_prob and rng.random() < sc.spike_prob:
@@ -396,6 +408,9 @@ def generate(sc: Scenario) -> Log:
         slon = f"{tgt.report_lon:.1f}" if tgt.report_lon is not None else ""
         sel = f"{el_r:.1f}" if el_r is not None else ""
         sig = 80 if lock else 20
+        for at, level in d.signal_steps:
+            if lock and kind == "park" and since >= at:
+                sig = int(level)
         emit(
             tt,
             "acu",

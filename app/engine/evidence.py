@@ -114,10 +114,12 @@ class Change:
     @property
     def as_turn(self) -> bool:
         """Compass and pointing moved by opposite amounts (a turn changes both, the
-        correction not): within the pointing limit of each other."""
+        correction not): within the pointing limit, or half the move (the compass's mean
+        lags the turn), of each other."""
         if self.compass_deg is None or self.pointing_deg is None:
             return False
-        return abs(self.compass_deg + self.pointing_deg) <= self.pointing_limit
+        limit = max(self.pointing_limit, 0.5 * abs(self.pointing_deg))
+        return abs(self.compass_deg + self.pointing_deg) <= limit
 
     def fields(self) -> dict[str, float]:
         return {
@@ -327,6 +329,7 @@ class Evidence:
         self._fast: deque[tuple[float, float]] = deque()  # (t, deviation from _anchor)
         self._fast_sum = 0.0
         self._anchor: float | None = None
+        self._jumped = False  # the fast test fired since the last result
         if not keep_scatter:
             # |fast mean − baseline| once a second: the site's own scatter of the test
             self._diffs: deque[float] = deque(maxlen=21)
@@ -391,8 +394,10 @@ class Evidence:
         else:  # until the site's scatter is known: beyond every sample of the last window
             limit = max(limit, self._spread)
         limit = max(limit, _SIGMAS * sd)
+        if self._jumped:
+            return None  # one step per baseline; the ACU samples still compare with it
         if abs(mean) > limit:
-            self._compass_reset(keep_scatter=True)
+            self._jumped = True
             return mean
         if t >= self._next_diff_t and fast[0][0] <= t0 + 0.5:  # a (nearly) full span, 1 a s
             self._diffs.append(abs(mean))
@@ -504,6 +509,7 @@ class Evidence:
         self._compass_sd = compass_se
         self._noise = noise
         self._spread = spread
+        self._jumped = False
         self.blocked = None
         self.fresh = False
         self._signals.extend(self._win_signals)
