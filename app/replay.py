@@ -198,6 +198,7 @@ def replay(
         "correction_deg": snap.correction_deg,
         "mode": snap.mode,
         "state": snap.step,
+        "reason": snap.reason,  # added: why the mode is what it is (docs/engine.md)
     }
     return report
 

@@ -23,7 +23,7 @@ ENTRY_KEYS = {
     "lat",
     "lon",
 }
-FINAL_KEYS = {"t", "heading_raw_deg", "heading_deg", "correction_deg", "mode", "state"}
+FINAL_KEYS = {"t", "heading_raw_deg", "heading_deg", "correction_deg", "mode", "state", "reason"}
 
 
 def _dev(h: float) -> float:
