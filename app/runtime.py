@@ -79,6 +79,7 @@ from app.engine import (
 )
 from app.engine.deviation import DeviationCurve
 from app.engine.deviation import fit as fit_deviation
+from app.engine.evidence import reason_text
 from app.nmea.sentences import GGA, GLL, GNS, RMC, VTG
 from app.outputs import (
     CallbackTransport,
@@ -843,7 +844,7 @@ class Runtime:
         self._handle_one(
             HeadingOutput(
                 now, st.heading_raw_deg, st.heading_deg, st.correction_deg, st.mode,
-                st.uncertainty_deg, st.correction_id,
+                st.uncertainty_deg, st.correction_id, reason=st.reason, since_t=st.since_t,
             )
         )  # fmt: skip
 
@@ -946,6 +947,9 @@ class Runtime:
                 "correction_id": None,
                 "state": state,
                 "position": snap_pos,
+                "reason": "invalid",
+                "reason_text": reason_text("invalid", None),
+                "since": None,
             }
         return {
             "time": iso(h.t),
@@ -958,6 +962,9 @@ class Runtime:
             "correction_id": h.correction_id,
             "state": state,
             "position": snap_pos,
+            "reason": h.reason,
+            "reason_text": self.engine.reason_text(h.reason, h.since_t),
+            "since": iso(h.since_t) if h.since_t is not None else None,
         }
 
     def heading(self) -> dict[str, Any]:
@@ -971,6 +978,7 @@ class Runtime:
             and (d["age_s"] > self.engine.config.compass_timeout_s)
         ):
             d.update(heading_deg=None, heading_raw_deg=None, mode="V", uncertainty_deg=None)
+            d.update(reason="invalid", reason_text=reason_text("invalid", None))
         return d
 
     def status(self) -> dict[str, Any]:

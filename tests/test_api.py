@@ -210,6 +210,8 @@ def test_manual_proposal_accept_then_conflicts_and_audit(
     heading = httpx.get(server.base + "/api/v1/heading", headers=read).json()
     assert heading["correction_id"] == pid and heading["mode"] == "A"
     assert heading["correction_deg"] == pytest.approx(p["value_deg"])
+    assert (heading["reason"], heading["reason_text"]) == ("verified", "satellite-verified")
+    assert heading["since"].endswith("Z")
 
     # the corrected heading goes back to the ACU over its own link (the simulated ACU reports
     # the heading it is given): within a second or so it uses the corrected, not the raw one
@@ -250,6 +252,7 @@ def test_override_sets_manual_mode_and_clear_returns(
     assert r.status_code == 200
     h = httpx.get(server.base + "/api/v1/heading", headers=read).json()
     assert h["mode"] == "M" and h["correction_deg"] == pytest.approx(3.25)
+    assert h["reason"] == "manual" and h["reason_text"].startswith("manual override since ")
     assert h["heading_deg"] == pytest.approx((h["heading_raw_deg"] + 3.25) % 360, abs=0.2)
     r = httpx.post(server.base + "/api/v1/corrections/clear", json={"reason": "done"}, headers=op)
     assert r.status_code == 200
