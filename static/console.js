@@ -101,6 +101,7 @@
     setText(byId('ro-correction'), signed(h.correction_deg));
     setText(byId('ro-unc'), finite(h.uncertainty_deg) ? '±' + h.uncertainty_deg.toFixed(2) + '°' : '—');
     setText(byId('ro-age'), age(h.age_s));
+    setText(byId('ro-reason'), h.reason_text || '');
     setText(byId('ov-now-correction'), signed(h.correction_deg));
     var mode = MODE_WORDS[h.mode] ? h.mode : 'V';
     var badge = byId('ro-mode');
