@@ -82,10 +82,17 @@ applied / confirmed / rejected, an alarm). No I/O, no clock: time is whatever th
    the window's mean pitch, roll and the azimuth shift. Without attitude the vehicle is taken
    as level.
 
+8. Evidence (:mod:`app.engine.evidence`, which owns its state): which sensor moved. A pointing
+   jump with the compass holding is never applied (alarm pointing_jump, no verification until
+   a fresh acquisition); a compass step ends mode A when any step test sees it; a gated ACU
+   sample, a silent ACU, a changed identity or a weak signal is a loss of evidence: the
+   verified correction is held (E) for ``hold_s``, then stale. A refined or disturbed
+   correction is checked against the evidence before it is applied.
+
 Output mode: V when the last compass sample gave no valid true heading (or the compass has
 been silent for ``compass_timeout_s``); M under an override; A with a fresh satellite-verified
-correction; E otherwise (a stale or estimated correction, or none: the raw compass is an
-estimate).
+correction and no loss of evidence; E otherwise (a held, stale or estimated correction, or
+none: the raw compass is an estimate). Each output carries its reason key (evidence.REASONS).
 """
 
 from __future__ import annotations
@@ -436,7 +443,12 @@ DECISIONS: Final[tuple[tuple[str, Decision, str], ...]] = (
         "fresh",
         "apply (auto) / propose (manual)",
     ),
-    ("otherwise", "disturbed", "alarm compass_disturbed; apply (auto) / propose (manual)"),
+    (
+        "otherwise (and the evidence says the compass moved; a pointing move is rejected: "
+        "app/engine/evidence.py)",
+        "disturbed",
+        "alarm compass_disturbed; apply (auto) / propose (manual)",
+    ),
 )
 
 _METHOD_UNCERTAINTY_DEG: Final[dict[str, float]] = {
