@@ -321,7 +321,7 @@ class Evidence:
         self.identity: tuple[str | None, float | None] | None = None
         self._compass_reset()
 
-    def _compass_reset(self, keep_scatter: bool = False) -> None:
+    def _compass_reset(self) -> None:
         self.compass: float | None = None  # baseline compass mean
         self._compass_sd = 0.0  # its standard error
         self._noise = 0.0  # rms of a compass sample about the window mean
@@ -330,9 +330,9 @@ class Evidence:
         self._fast_sum = 0.0
         self._anchor: float | None = None
         self._jumped = False  # the fast test fired since the last result
-        if not keep_scatter:
-            # |fast mean − baseline| once a second: the site's own scatter of the test
-            self._diffs: deque[float] = deque(maxlen=21)
+        # |fast mean − baseline| once a second: the site's own scatter of the test
+        self._diffs: deque[float] = deque(maxlen=21)
+        self._scatter = 0.0  # median(_diffs) / 0.6745, once there are 5
         self._next_diff_t = -math.inf
 
     def set_limits(self, limits: EvidenceLimits) -> None:
@@ -390,7 +390,7 @@ class Evidence:
         sd = math.hypot(self._noise / math.sqrt(n), self._compass_sd)
         limit = self.limits.compass_jump_deg
         if len(self._diffs) >= 5:
-            sd = max(sd, statistics.median(self._diffs) / 0.6745)
+            sd = max(sd, self._scatter)
         else:  # until the site's scatter is known: beyond every sample of the last window
             limit = max(limit, self._spread)
         limit = max(limit, _SIGMAS * sd)
@@ -401,6 +401,8 @@ class Evidence:
             return mean
         if t >= self._next_diff_t and fast[0][0] <= t0 + 0.5:  # a (nearly) full span, 1 a s
             self._diffs.append(abs(mean))
+            if len(self._diffs) >= 5:
+                self._scatter = statistics.median(self._diffs) / 0.6745
             self._next_diff_t = t + 1.0
         return None
 
