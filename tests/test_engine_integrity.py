@@ -318,3 +318,39 @@ def test_the_clean_scenario_stays_verified_with_reason_verified() -> None:
     assert {(o.mode, o.reason) for o in outs} == {("A", "verified")}
     assert {o.since_t for o in outs} == {a.t}
     assert AcuTarget().report_id == "KS5"
+
+
+def test_a_held_heading_goes_out_as_ths_mode_e_on_a_real_udp_output() -> None:
+    """The outputs send the engine's mode: while the correction is held after a lock loss,
+    the radar's THS says E (estimated), never A."""
+    import asyncio
+    import socket
+
+    from app.outputs import Output, UdpTransport
+
+    log = _log(20, lock_drops=[(FAULT_AT, 1e9)], duration_s=100.0)
+    run = run_engine(log)
+    held = [o for o in run.outputs if o.reason == "held"]
+    verified = [o for o in run.outputs if o.reason == "verified"]
+    assert held and verified
+
+    async def scenario() -> list[str]:
+        rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        rx.bind(("127.0.0.1", 0))
+        rx.settimeout(2.0)
+        now = [1000.0]
+        out = Output("radar", UdpTransport("127.0.0.1", rx.getsockname()[1]), clock=lambda: now[0])
+        await out.transport.start()
+        modes = []
+        try:
+            for o in (verified[-1], held[0], held[-1]):
+                now[0] += 1.0
+                out.offer_heading(o.heading_deg, o.mode)
+                ths = [ln for ln in rx.recv(2048).decode("ascii").split("\r\n") if "THS" in ln]
+                modes.append(ths[0].split("*")[0].split(",")[2])
+        finally:
+            await out.transport.stop()
+            rx.close()
+        return modes
+
+    assert asyncio.run(scenario()) == ["A", "E", "E"]
