@@ -354,3 +354,42 @@ def test_a_held_heading_goes_out_as_ths_mode_e_on_a_real_udp_output() -> None:
         return modes
 
     assert asyncio.run(scenario()) == ["A", "E", "E"]
+
+
+@pytest.mark.parametrize(
+    ("name", "seed"),
+    [("swap-near", 0), ("swap-far", 1), ("side-lobe", 2), ("radar-power-up", 3)],
+)
+def test_the_simulators_fault_scenarios_never_apply_a_wrong_correction(
+    name: str, seed: int
+) -> None:
+    """The simulator's own fault scenarios (app/sim/scenarios): every correction applied is
+    within 0.3° of the truth, and mode A ends within 2 s of each fault's onset."""
+    from app.nmea.parse import parse
+    from app.sim.scenario import load_scenario
+    from app.sim.simulator import Simulator
+
+    sc = load_scenario(name)
+    sim = Simulator(sc, seed)
+    eng = Engine(EngineConfig(), sc.satellite, "look", "auto")
+    applied: list[CorrectionApplied] = []
+    outs: list[HeadingOutput] = []
+    for t, channel, line in sim.iter_lines(sc.duration_s):
+        for ev in eng.feed(t, channel, parse(line)):  # type: ignore[arg-type]
+            if isinstance(ev, CorrectionApplied):
+                applied.append(ev)
+            elif isinstance(ev, HeadingOutput):
+                outs.append(ev)
+    truth = {round(s.t): s.correction_deg for s in sim.take_truth()}
+    assert applied
+    for a in applied:
+        assert abs(wrap180(a.value_deg - truth[math.floor(a.t)])) <= 0.3, a
+    onsets = [f.t for f in sim.faults if f.kind in ("repoint", "side_lobe", "compass_step")]
+    checked = 0
+    for t0 in onsets:
+        if not [o for o in outs if t0 - 1.0 < o.t < t0 and o.mode == "A"]:
+            continue  # not verified when it began (an earlier stage of the same fault)
+        first = next(o for o in outs if o.t >= t0 and o.mode != "A")
+        assert first.t - t0 <= TTA_S, (name, t0)
+        checked += 1
+    assert checked >= 1
