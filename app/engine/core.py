@@ -1056,7 +1056,7 @@ class Engine:
             attitude=self._attitude_dict(),
             reason="invalid" if mode == "V" else self._ev.reason,
             reason_text=(
-                _evidence.reason_text("invalid", None) if mode == "V" else self._ev.text()
+                _evidence.reason_text("invalid", None) if mode == "V" else self._reason_words()
             ),
             since_t=self._ev.since_t,
             evidence=self._evidence_dict(),
@@ -1079,8 +1079,18 @@ class Engine:
         it is the current one, else the key's generic words."""
         ev = self._ev
         if key == ev.reason and since_t == ev.since_t:
-            return ev.text()
+            return self._reason_words()
         return _evidence.reason_text(key, since_t)
+
+    def _reason_words(self) -> str:
+        """The current reason in words, its cause formatted only now (not on every update)."""
+        ev = self._ev
+        detail = ev.detail
+        if ev.reason == "held" and detail is not None:
+            detail = _evidence.LOSS_TEXT.get(detail, detail)
+        elif ev.reason == "stale" and detail is not None:
+            detail = _stale_text(detail, self.config)
+        return _evidence.reason_text(ev.reason, ev.since_t, detail)
 
     def _attitude_dict(self) -> dict[str, Any] | None:
         p, r = self._pitch, self._roll
@@ -1296,8 +1306,8 @@ class Engine:
             cq.clear()
             cq.append((t, heading))
         events: list[Event] | None = None
-        if self._ev.compass is not None:  # the fast compass test, against the last window
-            jump = self._ev.on_compass(t, heading)
+        if t >= self._ev.next_t:  # the fast compass test, against the last window
+            jump = self._ev.check_compass(t, self._carc, cq[0][0] if self._win else None)
             if jump is not None:
                 events = []
                 self._compass_jumped(t, jump, events)
@@ -1503,7 +1513,8 @@ class Engine:
         prev_t = self._acu_t
         self._acu = s
         self._acu_t = t
-        self._ev.acu_status(s.mode == "T" and s.locked)
+        if self._ev.blocked is not None:
+            self._ev.acu_status(s.mode == "T" and s.locked)
         gate = self._acu_gate(t, s, events)
         if gate is not None:
             self._count(gate)
@@ -1936,15 +1947,11 @@ class Engine:
         """Walk the evidence rules on an ACU sample that passed the gates; the gate that blocks
         it, or None when it may enter the window."""
         ev = self._ev
-        fix = self._fix
-        pos = (
-            (fix[1], fix[2], math.cos(math.radians(fix[1])) * _M_PER_DEG_LON_EQ)
-            if fix is not None
-            else None
-        )
         was_blocked = ev.blocked is not None
         identity = ev.identity
-        hit = ev.on_acu(t, p, s.signal, (s.sat_id, s.sat_lon_deg), pos)
+        hit = ev.on_acu(
+            t, p, s.signal, s.sat_id, s.sat_lon_deg, self._carc, self._cq if self._win else None
+        )
         if identity is not None and ev.identity != identity:
             self._count("identity_changed")  # one window, one satellite identity
             self._restart_window()
@@ -1993,8 +2000,6 @@ class Engine:
             noise / math.sqrt(max(1, r.compass_samples)),
             noise,
             r.compass_spread_deg,
-            r.lat,
-            r.lon,
         )
         loss = ev.loss
         a = self._applied
@@ -2047,14 +2052,13 @@ class Engine:
             if loss is None:
                 key = "verified"
             else:
-                key, since = "held", loss.t
-                detail = _evidence.LOSS_TEXT.get(loss.key, loss.key)
+                key, since, detail = "held", loss.t, loss.key
         elif a.stale == "estimated":
             key, since = "estimated", a.t_applied
         elif a.stale == "restored":
             key, since = "restored", a.t_applied
         else:
-            key, detail = "stale", _stale_text(a.stale, self.config)
+            key, detail = "stale", a.stale  # its words are made when asked for
         ev.set_reason(key, t, since, detail)
 
     # ----------------------------------------------------------------------------------------

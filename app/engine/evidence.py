@@ -7,11 +7,12 @@ A measured correction is ``reference azimuth − pointing relative to the bow �
 the vehicle stands, each of the three inputs holds still; when the correction changes, one of
 them moved, and which one decides what the engine may do. :class:`Evidence` keeps, for the
 site the vehicle stands at, a *baseline*: the compass mean and the pointing mean of the last
-pointing window that gave a result, its position, and the ACU's signal level and satellite
-identity while it was locked there. Every new piece of evidence is compared with it:
+pointing window that gave a result, and the ACU's signal level and satellite identity while
+it was locked there (the position is the engine's drift check's: every fix against where the
+vehicle stopped, ``max_drift_m``; beyond it is the ``position_jump`` row, a new deployment). Every new piece of evidence is compared with it:
 
-- each compass sample: the mean of the last ``compass_fast_s`` (2 s) against the baseline's
-  compass mean (the *fast compass test*; the threshold is the larger of ``compass_jump_deg``
+- the compass, twice a second: the mean of the open window's compass samples of the last
+  ``compass_fast_s`` (2 s, from the engine's running sums) against the baseline's compass mean (the *fast compass test*; the threshold is the larger of ``compass_jump_deg``
   and 5 standard deviations of the difference, from the samples' own noise and from this
   site's measured scatter of the difference, so a slow wander is no step);
 - each ACU sample: its pointing against the baseline's pointing (``pointing_jump_deg``), its
@@ -78,7 +79,7 @@ import statistics
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Final, Literal
+from typing import Final, Literal, Protocol
 
 Action = Literal["none", "weak", "new_deployment", "reject", "recorrect"]
 ReasonKey = Literal[
@@ -277,6 +278,18 @@ class EvidenceLimits:
 
 
 _SIGMAS: Final = 5.0  # standard deviations of the fast compass test
+_BLOCK_S: Final = 0.5  # the fast compass test runs once per block of this many seconds
+
+
+class RunningAngles(Protocol):
+    """The engine's running statistics of the open window's compass samples: each angle
+    as its deviation from ``anchor``, their sum ``sd`` and count ``n``."""
+
+    anchor: float
+    n: int
+    sd: float
+
+
 _SIGNAL_SAMPLES: Final = 3  # the signal test averages the last few samples (1 Hz: 2 s)
 
 
@@ -312,7 +325,6 @@ class Evidence:
 
     def _init_site(self) -> None:
         self.pointing: float | None = None  # baseline pointing (frame of the window samples)
-        self.position: tuple[float, float] | None = None
         self._suspect: tuple[float, float] | None = None  # (t, pointing) out of line
         self._signals: deque[float] = deque(maxlen=60)  # signals of samples in results
         self._win_signals: deque[float] = deque(maxlen=30)  # of samples since the last result
@@ -326,13 +338,18 @@ class Evidence:
         self._compass_sd = 0.0  # its standard error
         self._noise = 0.0  # rms of a compass sample about the window mean
         self._spread = 0.0  # largest deviation of a sample from the window mean
-        self._fast: deque[tuple[float, float]] = deque()  # (t, deviation from _anchor)
-        self._fast_sum = 0.0
-        self._anchor: float | None = None
+        # when the fast compass test runs next (every _BLOCK_S; never without a baseline)
+        self.next_t = math.inf
+        # (t, running sum, count, first sample's t) of the engine's window compass sums
+        self._snaps: deque[tuple[float, float, int, float | None]] = deque()
         self._jumped = False  # the fast test fired since the last result
         # |fast mean − baseline| once a second: the site's own scatter of the test
         self._diffs: deque[float] = deque(maxlen=21)
         self._scatter = 0.0  # median(_diffs) / 0.6745, once there are 5
+        self._scatter2 = 0.0
+        self._noise2 = 0.0  # _noise², _compass_sd², the test's floor² (see check_compass)
+        self._compass_se2 = 0.0
+        self._floor2 = self.limits.compass_jump_deg**2
         self._next_diff_t = -math.inf
 
     def set_limits(self, limits: EvidenceLimits) -> None:
@@ -363,46 +380,76 @@ class Evidence:
 
     # ---- the compass
 
-    def on_compass(self, t: float, heading: float) -> float | None:
-        """A compass sample; returns the step (degrees) when the fast test sees one, else
-        None. The baseline is then void until the next result."""
+    def _fast_mean(
+        self, t: float, arc: RunningAngles, first_t: float | None
+    ) -> tuple[float, int, bool] | None:
+        """(mean compass of about the last ``compass_fast_s`` − the baseline, the samples it
+        is of, whether it spans the whole ``compass_fast_s``), from the engine's running sums
+        of the open window's compass samples (``arc``; ``first_t`` the time of its first
+        sample, which changes when the sums are rebuilt) and the snapshots of them taken at
+        each test: O(1)."""
         base = self.compass
-        if base is None:
+        n = arc.n
+        if base is None or n == 0:
             return None
-        anchor = self._anchor
-        if anchor is None:
-            anchor = self._anchor = heading
-        d = heading - anchor
-        if d > 180.0:
-            d -= 360.0
-        elif d < -180.0:
-            d += 360.0
-        fast = self._fast
-        fast.append((t, d))
-        self._fast_sum += d
+        snaps = self._snaps
+        if snaps and snaps[-1][3] != first_t:
+            snaps.clear()  # the sums were rebuilt: older snapshots do not apply
         t0 = t - self.limits.compass_fast_s
-        while fast[0][0] <= t0:
-            self._fast_sum -= fast.popleft()[1]
-        n = len(fast)
-        if n < 5:
+        while len(snaps) > 1 and snaps[1][0] <= t0:
+            snaps.popleft()
+        if snaps and snaps[0][0] <= t0 and snaps[0][2] < n:
+            sd = arc.sd - snaps[0][1]
+            k = n - snaps[0][2]
+            full = True
+        else:  # the window began less than a span ago: all of its samples
+            sd, k, full = arc.sd, n, False
+        return _wrap180(arc.anchor + sd / k - base), k, full
+
+    def check_compass(self, t: float, arc: RunningAngles, first_t: float | None) -> float | None:
+        """The fast compass test, at ``t`` (the engine calls it once ``t >= next_t``, every
+        ``_BLOCK_S``: half a second more to alert at most, nothing per sample). ``arc`` and
+        ``first_t`` as for :meth:`_fast_mean` (the same arithmetic, inline: this runs twice a
+        second). Returns the step (degrees) when it sees one, else None."""
+        self.next_t = t + _BLOCK_S
+        n = arc.n
+        base = self.compass
+        if not n or base is None:
             return None
-        mean = _wrap180(anchor + self._fast_sum / n - base)
-        sd = math.hypot(self._noise / math.sqrt(n), self._compass_sd)
-        limit = self.limits.compass_jump_deg
-        if len(self._diffs) >= 5:
-            sd = max(sd, self._scatter)
-        else:  # until the site's scatter is known: beyond every sample of the last window
-            limit = max(limit, self._spread)
-        limit = max(limit, _SIGMAS * sd)
+        snaps = self._snaps
+        if snaps and snaps[-1][3] != first_t:
+            snaps.clear()  # the sums were rebuilt: older snapshots do not apply
+        total = arc.sd
+        snaps.append((t, total, n, first_t))
         if self._jumped:
             return None  # one step per baseline; the ACU samples still compare with it
-        if abs(mean) > limit:
+        t0 = t - self.limits.compass_fast_s
+        while len(snaps) > 1 and snaps[1][0] <= t0:  # the current one is newer than t0
+            snaps.popleft()
+        s0 = snaps[0]
+        full = s0[0] <= t0 and s0[2] < n
+        if full:
+            total -= s0[1]
+            n -= s0[2]
+        if n < 5:
+            return None
+        mean = (arc.anchor + total / n - base + 180.0) % 360.0 - 180.0
+        # beyond max(floor, 5 sd): sd² from the samples' noise and the baseline's standard
+        # error, or the site's scatter once known (else the floor is the last window's spread)
+        var = self._noise2 / n + self._compass_se2
+        if self._scatter2 > var:
+            var = self._scatter2
+        m2 = mean * mean
+        if m2 > self._floor2 and m2 > _SIGMAS * _SIGMAS * var:
             self._jumped = True
             return mean
-        if t >= self._next_diff_t and fast[0][0] <= t0 + 0.5:  # a (nearly) full span, 1 a s
-            self._diffs.append(abs(mean))
-            if len(self._diffs) >= 5:
-                self._scatter = statistics.median(self._diffs) / 0.6745
+        if full and t >= self._next_diff_t:
+            diffs = self._diffs
+            diffs.append(abs(mean))  # the site's scatter of the test, once a second
+            if len(diffs) >= 5:
+                self._scatter = statistics.median(diffs) / 0.6745
+                self._scatter2 = self._scatter * self._scatter
+                self._floor2 = self.limits.compass_jump_deg**2
             self._next_diff_t = t + 1.0
         return None
 
@@ -419,39 +466,47 @@ class Evidence:
         t: float,
         pointing: float,
         signal: float | None,
-        identity: tuple[str | None, float | None],
-        position: tuple[float, float, float] | None,
+        sat_id: str | None,
+        sat_lon: float | None,
+        arc: RunningAngles,
+        samples: deque[tuple[float, float]] | None,
     ) -> tuple[Rule, Change] | None:
         """An ACU sample that passed the gates. Returns the rule that fired (with the change)
-        when it calls for an action, None when the sample may enter the window. ``position``
-        is (lat, lon, metres per degree of longitude)."""
+        when it calls for an action, None when the sample may enter the window. ``arc``: the
+        engine's compass sums, ``samples`` the open window's compass samples (None: no window;
+        as for :meth:`check_compass`). A position jump is the engine's drift gate's, on every
+        fix."""
         lim = self.limits
-        if self.identity is not None and identity != self.identity:
-            self.identity = identity
+        ident = self.identity
+        if ident is None:
+            self.identity = (sat_id, sat_lon)
+        elif ident[0] != sat_id or ident[1] != sat_lon:
+            self.identity = (sat_id, sat_lon)
             self.lose(t, "identity_changed")
             self._suspect = None
-        elif self.identity is None:
-            self.identity = identity
         drop: float | None = None
-        if signal is not None and math.isfinite(signal):
-            self._recent_signal.append(signal)
-            if self.signal_level is not None and len(self._recent_signal) == _SIGNAL_SAMPLES:
-                drop = self.signal_level - sum(self._recent_signal) / _SIGNAL_SAMPLES
+        if signal is not None and signal == signal:  # not NaN
+            recent = self._recent_signal
+            recent.append(signal)
+            if self.signal_level is not None and len(recent) == _SIGNAL_SAMPLES:
+                drop = self.signal_level - sum(recent) / _SIGNAL_SAMPLES
         dp: float | None = None
-        if self.pointing is not None:
-            dp = _wrap180(pointing - self.pointing)
+        base = self.pointing
+        if base is not None:
+            dp = (pointing - base + 180.0) % 360.0 - 180.0
+        in_line = (dp is None or -lim.pointing_jump_deg <= dp <= lim.pointing_jump_deg) and (
+            drop is None or drop <= lim.signal_drop
+        )  # every rule but steady and compass_step needs one of these beyond its limit
+        if in_line and self.blocked is None:
+            self._in_line(signal)  # the common case, without walking the table
+            return None
         dc: float | None = None
-        if self._fast and self.compass is not None and self._anchor is not None:
-            dc = _wrap180(self._anchor + self._fast_sum / len(self._fast) - self.compass)
-        dpos: float | None = None
-        if self.position is not None and position is not None:
-            dy = (position[0] - self.position[0]) * 111_132.0
-            dx = _wrap180(position[1] - self.position[1]) * position[2]
-            dpos = math.hypot(dx, dy)
+        if not in_line:
+            fm = self._fast_mean(t, arc, samples[0][0] if samples else None)
+            dc = fm[0] if fm is not None else None
         change = Change(
             compass_deg=dc,
             pointing_deg=dp,
-            position_m=dpos,
             signal_drop=drop,
             compass_limit=max(lim.compass_jump_deg, lim.pointing_jump_deg),
             pointing_limit=lim.pointing_jump_deg,
@@ -461,14 +516,10 @@ class Evidence:
         rule = classify(change)
         if rule.action == "none" or rule.action == "recorrect":
             # in line (a compass step is the fast compass test's business)
-            self._suspect = None
-            loss = self.loss
-            if loss is not None and loss.lift == "sample":
-                self.loss = None
             if self.blocked is not None and not self.fresh:
+                self._suspect = None
                 return RULES_BY_KEY["repointed"], change  # still waiting for a fresh lock
-            if signal is not None and math.isfinite(signal):
-                self._win_signals.append(signal)
+            self._in_line(signal)
             return None
         if rule.action == "reject" and dp is not None:
             s = self._suspect
@@ -481,6 +532,14 @@ class Evidence:
                 return None
             self._suspect = None
         return rule, change
+
+    def _in_line(self, signal: float | None) -> None:
+        self._suspect = None
+        loss = self.loss
+        if loss is not None and loss.lift == "sample":
+            self.loss = None
+        if signal is not None and signal == signal:
+            self._win_signals.append(signal)
 
     def block(self, t: float, text: str) -> None:
         """A re-pointing was rejected: the verified state ends; a fresh acquisition needed."""
@@ -498,20 +557,23 @@ class Evidence:
         compass_se: float,
         noise: float,
         spread: float,
-        lat: float,
-        lon: float,
     ) -> None:
         """A window gave a result: it is the site's baseline now. The pointing baseline is
         kept once set (a re-pointing must not move it), the compass one follows."""
         if self.pointing is None:
             self.pointing = pointing
-        if self.position is None:
-            self.position = (lat, lon)
         self.compass = compass
         self._compass_sd = compass_se
         self._noise = noise
         self._spread = spread
+        self._noise2 = noise * noise
+        self._compass_se2 = compass_se * compass_se
+        floor = self.limits.compass_jump_deg
+        if len(self._diffs) < 5 and spread > floor:
+            floor = spread  # until the site's scatter is known: beyond every sample of it
+        self._floor2 = floor * floor
         self._jumped = False
+        self.next_t = -math.inf  # the fast compass test runs from the next sample
         self.blocked = None
         self.fresh = False
         self._signals.extend(self._win_signals)
@@ -534,6 +596,7 @@ class Evidence:
         self.detail = detail
 
     def text(self) -> str:
+        """The reason in words, ``detail`` as it is (the engine formats its keys)."""
         return reason_text(self.reason, self.since_t, self.detail)
 
 
