@@ -393,3 +393,16 @@ def test_the_simulators_fault_scenarios_never_apply_a_wrong_correction(
         assert first.t - t0 <= TTA_S, (name, t0)
         checked += 1
     assert checked >= 1
+
+
+def test_a_lock_lost_and_re_acquired_on_another_satellite_is_caught_by_the_pointing() -> None:
+    """The lock drops for 10 s and the ACU re-acquires a neighbour at a similar elevation,
+    still reporting Koreasat 5: the held correction is never verified again, nothing is
+    applied from the neighbour, and the alarm names the jump."""
+    log = _log(21, lock_drops=[(FAULT_AT, FAULT_AT + 10.0)], swaps=[(FAULT_AT + 2.0, 114.5)])
+    run = run_engine(log)
+    t_loss = _first_acu_at(log, FAULT_AT)
+    assert _a_ends_by(run, t_loss) <= TTA_S
+    assert _applied_after(run, t_loss) == []
+    assert {o.mode for o in run.outputs if o.t > t_loss + TTA_S} == {"E"}
+    assert "pointing_jump" in run.alarms()
