@@ -102,6 +102,7 @@
     setText(byId('ro-correction'), signed(h.correction_deg));
     setText(byId('ro-unc'), finite(h.uncertainty_deg) ? '±' + h.uncertainty_deg.toFixed(2) + '°' : '—');
     setText(byId('ro-age'), age(ageNow()));
+    setText(byId('ro-reason'), h.reason_text || '');
     setText(byId('ov-now-correction'), signed(h.correction_deg));
     var mode = MODE_WORDS[h.mode] ? h.mode : 'V';
     var badge = byId('ro-mode');
