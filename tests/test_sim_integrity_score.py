@@ -94,6 +94,7 @@ def test_a_wrong_verified_heading_a_wrong_correction_and_a_late_alert_are_each_c
     assert r.stationary_outputs == 170
     assert r.verified_outputs == 145
     assert r.availability == pytest.approx(145 / 170)
+    assert r.sound_outputs == 125  # verified less the 20 beyond their bound
     s = summarise("hand", [r])
     text = "; ".join(s.misses())
     assert "MISSED HMI: 21 in 1 of 1 seeds" in text
