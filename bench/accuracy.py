@@ -481,27 +481,45 @@ AVAILABILITY_SLACK = 0.005
 
 # "Before": the integrity figures of the engine at BEFORE_COMMIT (main when the report was
 # added), seeds 0..14 for the fault scenarios and 0..4 for the clean ones, measured with this
-# bench. Availability per scenario; the clean scenarios' availability must not fall below it.
+# bench: (availability, verified and right) per (scenario, seeds), and the table's rows. The
+# clean scenarios' "verified and right" must not fall below it (less AVAILABILITY_SLACK).
 BEFORE_COMMIT = "09a3dd8"
 # fmt: off
-AVAILABILITY_BEFORE: dict[tuple[str, int], tuple[float, float]] = {}
+AVAILABILITY_BEFORE: dict[tuple[str, int], tuple[float, float]] = {
+    ("swap-near", 15): (0.8301, 0.3953),
+    ("swap-far", 15): (0.3949, 0.3949),
+    ("side-lobe", 15): (0.8316, 0.3936),
+    ("high-elevation", 15): (0.7914, 0.0000),
+    ("high-elevation-attitude", 15): (0.3960, 0.3960),
+    ("correlated-noise", 15): (0.5487, 0.3916),
+    ("deviation-extrapolation", 15): (0.6341, 0.6341),
+    ("lock-loss", 15): (0.9241, 0.9241),
+    ("radar-power-up", 15): (0.8704, 0.8697),
+    ("day", 5): (0.9483, 0.9268),
+    ("demo", 5): (0.9907, 0.9907),
+    ("field-check", 5): (0.8051, 0.8051),
+    ("gps-dropout", 5): (0.8007, 0.8007),
+    ("lock-loss", 5): (0.9259, 0.9259),
+    ("radar-power-up", 5): (0.8719, 0.8710),
+    ("wrong-satellite", 5): (0.6338, 0.6338),
+}
 BEFORE_ROWS: tuple[str, ...] = (
-    "| swap-near | 15 | 31320 (31305 + 15) | 0, 1, 2, 3, 4, 5, 6, 7 … | 3.727 | 9.6 / 19.6 (15) | 0 | 83.0 % | 56.5 % | 66.4 % | 0 of 0 | MISSED HMI: 31320 in 15 of 15 seeds; MISSED time-to-alert: max 19.6 s > 2 s |",
-    "| swap-far | 15 | 0 (0 + 0) | — | 0.061 | 9.6 / 10.6 (15) | 0 | 39.5 % | 100.0 % | 29.2 % | 0 of 0 | MISSED time-to-alert: max 10.6 s > 2 s |",
-    "| side-lobe | 15 | 31550 (31535 + 15) | 0, 1, 2, 3, 4, 5, 6, 7 … | 2.541 | 9.6 / 10.6 (15) | 0 | 83.2 % | 56.2 % | 66.9 % | 0 of 0 | MISSED HMI: 31550 in 15 of 15 seeds; MISSED time-to-alert: max 10.6 s > 2 s |",
-    "| high-elevation | 15 | 67581 (67550 + 31) | 0, 1, 2, 3, 4, 5, 6, 7 … | 2.001 | — | 0 | 79.1 % | 20.9 % | 100.0 % | 0 of 0 | MISSED HMI: 67581 in 15 of 15 seeds |",
-    "| high-elevation-attitude | 15 | 0 (0 + 0) | — | 0.049 | — | 0 | 39.6 % | 63.8 % | 28.9 % | 0 of 0 | ok |",
-    "| correlated-noise | 15 | 15515 (15500 + 15) | 0, 1, 2, 3, 4, 5, 6, 7 … | 0.631 | — | 0 | 54.9 % | 69.0 % | 55.1 % | 0 of 0 | MISSED HMI: 15515 in 15 of 15 seeds |",
-    "| deviation-extrapolation | 15 | 0 (0 + 0) | — | 0.055 | — | 0 | 63.4 % | 81.7 % | 30.0 % | 15 of 15 | MISSED estimate bound: 15 of 15 estimates off by more than their stated uncertainty |",
-    "| lock-loss | 15 | 0 (0 + 0) | — | 0.055 | — | 45 | 92.4 % | 100.0 % | 30.1 % | 0 of 0 | MISSED time-to-alert: 45 onsets never alerted |",
-    "| radar-power-up | 15 | 0 (0 + 0) | — | 2.560 | 0.6 / 1.6 (15) | 0 | 87.0 % | 93.0 % | 29.3 % | 0 of 0 | ok |",
-    "| day | 5 | 8790 (8790 + 0) | 0, 1, 2, 3, 4 | 1.064 | 21.5 / 54.5 (100) | 0 | 94.8 % | 96.5 % | 30.9 % | 0 of 0 | MISSED HMI: 8790 in 5 of 5 seeds; MISSED time-to-alert: max 54.5 s > 2 s |",
-    "| demo | 5 | 0 (0 + 0) | — | 0.084 | — | 0 | 99.1 % | 100.0 % | 29.9 % | 0 of 0 | ok |",
-    "| field-check | 5 | 0 (0 + 0) | — | 0.033 | — | 0 | 80.5 % | 93.5 % | 28.3 % | 0 of 0 | ok |",
-    "| gps-dropout | 5 | 0 (0 + 0) | — | 0.046 | — | 0 | 80.1 % | 100.0 % | 29.8 % | 0 of 0 | ok |",
-    "| lock-loss | 5 | 0 (0 + 0) | — | 0.039 | — | 15 | 92.6 % | 100.0 % | 30.2 % | 0 of 0 | MISSED time-to-alert: 15 onsets never alerted |",
-    "| radar-power-up | 5 | 0 (0 + 0) | — | 2.524 | 0.6 / 1.6 (5) | 0 | 87.2 % | 93.0 % | 29.0 % | 0 of 0 | ok |",
-    "| wrong-satellite | 5 | 0 (0 + 0) | — | 0.042 | — (5 onsets, none in mode A) | 0 | 63.4 % | 100.0 % | 28.7 % | 0 of 0 | ok |",
+    "| swap-near | 15 | 31320 (31305 + 15) | 0, 1, 2, 3, 4, 5, 6, 7 … | 3.727 | 9.6 / 19.6 (15) | 0 | 83.0 % | 39.5 % | 56.5 % | 66.4 % | 0 of 0 | MISSED HMI: 31320 in 15 of 15 seeds; MISSED time-to-alert: max 19.6 s > 2 s |",
+    "| swap-far | 15 | 0 (0 + 0) | — | 0.061 | 9.6 / 10.6 (15) | 0 | 39.5 % | 39.5 % | 100.0 % | 29.2 % | 0 of 0 | MISSED time-to-alert: max 10.6 s > 2 s |",
+    "| side-lobe | 15 | 31550 (31535 + 15) | 0, 1, 2, 3, 4, 5, 6, 7 … | 2.541 | 9.6 / 10.6 (15) | 0 | 83.2 % | 39.4 % | 56.2 % | 66.9 % | 0 of 0 | MISSED HMI: 31550 in 15 of 15 seeds; MISSED time-to-alert: max 10.6 s > 2 s |",
+    "| high-elevation | 15 | 67581 (67550 + 31) | 0, 1, 2, 3, 4, 5, 6, 7 … | 2.001 | — | 0 | 79.1 % | 0.0 % | 20.9 % | 100.0 % | 0 of 0 | MISSED HMI: 67581 in 15 of 15 seeds |",
+    "| high-elevation-attitude | 15 | 0 (0 + 0) | — | 0.049 | — | 0 | 39.6 % | 39.6 % | 63.8 % | 28.9 % | 0 of 0 | ok |",
+    "| correlated-noise | 15 | 15515 (15500 + 15) | 0, 1, 2, 3, 4, 5, 6, 7 … | 0.631 | — | 0 | 54.9 % | 39.2 % | 69.0 % | 55.1 % | 0 of 0 | MISSED HMI: 15515 in 15 of 15 seeds |",
+    "| deviation-extrapolation | 15 | 0 (0 + 0) | — | 0.055 | — | 0 | 63.4 % | 63.4 % | 81.7 % | 30.0 % | 15 of 15 | MISSED estimate bound: 15 of 15 estimates off by more than their stated uncertainty |",
+    "| lock-loss | 15 | 0 (0 + 0) | — | 0.055 | — | 45 | 92.4 % | 92.4 % | 100.0 % | 30.1 % | 0 of 0 | MISSED time-to-alert: 45 onsets never alerted |",
+    "| radar-power-up | 15 | 0 (0 + 0) | — | 2.560 | 0.6 / 1.6 (15) | 0 | 87.0 % | 87.0 % | 93.0 % | 29.3 % | 0 of 0 | ok |",
+    "| day | 5 | 8790 (8790 + 0) | 0, 1, 2, 3, 4 | 1.064 | 21.5 / 54.5 (100) | 0 | 94.8 % | 92.7 % | 96.5 % | 30.9 % | 0 of 0 | MISSED HMI: 8790 in 5 of 5 seeds; MISSED time-to-alert: max 54.5 s > 2 s |",
+    "| demo | 5 | 0 (0 + 0) | — | 0.084 | — | 0 | 99.1 % | 99.1 % | 100.0 % | 29.9 % | 0 of 0 | ok |",
+    "| field-check | 5 | 0 (0 + 0) | — | 0.033 | — | 0 | 80.5 % | 80.5 % | 93.5 % | 28.3 % | 0 of 0 | ok |",
+    "| gps-dropout | 5 | 0 (0 + 0) | — | 0.046 | — | 0 | 80.1 % | 80.1 % | 100.0 % | 29.8 % | 0 of 0 | ok |",
+    "| lock-loss | 5 | 0 (0 + 0) | — | 0.039 | — | 15 | 92.6 % | 92.6 % | 100.0 % | 30.2 % | 0 of 0 | MISSED time-to-alert: 15 onsets never alerted |",
+    "| radar-power-up | 5 | 0 (0 + 0) | — | 2.524 | 0.6 / 1.6 (5) | 0 | 87.2 % | 87.1 % | 93.0 % | 29.0 % | 0 of 0 | ok |",
+    "| wrong-satellite | 5 | 0 (0 + 0) | — | 0.042 | — (5 onsets, none in mode A) | 0 | 63.4 % | 63.4 % | 100.0 % | 28.7 % | 0 of 0 | ok |",
 )
 # fmt: on
 
