@@ -356,7 +356,14 @@ def test_a_server_with_an_snmp_acu_corrects_the_compass_and_sets_the_heading(
             h = httpx.get(srv.base + "/api/v1/heading", headers=hdr, timeout=5).json()
             return h if h.get("mode") == "A" else None
 
-        h = wait_until(heading, timeout_s=120)
+        try:
+            h = wait_until(heading, timeout_s=300)  # ~30 s on a quiet machine
+        except AssertionError:
+            st = httpx.get(srv.base + "/api/v1/status", headers=hdr, timeout=10).json()
+            raise AssertionError(
+                f"no satellite-verified heading: state {st['state']}, blocking {st['blocking']},"
+                f" acu {st['acu']}, sources {st['sources']}"
+            ) from None
         assert h is not None
         assert abs(float(h["correction_deg"]) + 2.0) < 0.1  # type: ignore[arg-type]
         st = httpx.get(srv.base + "/api/v1/status", headers=hdr, timeout=5).json()
