@@ -1,45 +1,62 @@
-"""Authentication primitives: passwords, roles and scopes, sessions, CSRF, login rate limiting.
+"""Authentication primitives: passwords, user names, roles and scopes, sessions, CSRF, and the
+sign-in throttle and hashing budget.
 
-Everything here is synchronous and free of web-framework imports; the API and console routes
-call these functions and decide what an HTTP response looks like.
+Everything here is free of web-framework imports; the API and console routes call these
+functions and decide what an HTTP response looks like.
 
 - Passwords: argon2id via argon2-cffi's `PasswordHasher` (its defaults, RFC 9106 "low memory":
-  t=3, m=64 MiB, p=4). `verify_password` never raises on a bad or malformed hash.
+  t=3, m=64 MiB, p=4). `verify_password` never raises on a bad or malformed hash. The policy
+  (in the spirit of NIST SP 800-63B): 12 to 1024 characters, not on the shipped list of common
+  passwords (app/common-passwords.txt), not the user name, no composition rules.
+- User names are NFKC-normalised and unique under `fold_name` (case, accents and lookalike
+  letters and digits folded), so `admin`, `Admin`, `admín` and `adm1n` are one name.
 - Roles `viewer < operator < admin` (people) and scopes `read < operate < admin` (API tokens)
   sit on one ladder: `allows(have, need)` compares their levels, so `allows("operator",
   "operate")` and `allows("operate", "operator")` are both true.
-- Sessions: an itsdangerous `URLSafeTimedSerializer` cookie carrying the user name, a random
-  session nonce, the CSRF token and the issue time, signed with a secret generated once and
-  kept in the store (`session_secret`). The cookie is signed, not encrypted: it holds no secret
-  beyond the CSRF token, which is the double-submit value the page echoes anyway.
-- `LoginRateLimiter`: in memory, per remote address and per user name; 5 failures in 5 minutes
-  blocks that key for 5 minutes, doubling on each further block up to an hour.
+- Sessions live in the store (table `sessions`): the cookie carries a random 256-bit id, the
+  store keeps its SHA-256 with the user, the issue and expiry times, and the time and reason it
+  ended (logout, password change, disable, role change). The CSRF token is an HMAC of the
+  session's digest under a secret kept in the store.
+- `LoginThrottle`: per (folded name, address), in memory. The attempt is reserved before the
+  password is checked (one check at a time per key); the first `FREE_FAILURES` failures cost
+  nothing, then each further failure makes the key wait 1, 2, 4, ... up to 60 s. Nothing locks
+  an account; a success, 15 quiet minutes, `satcompass user unlock` or the console clear it.
+- `VerifyBudget`: every password check (known name or not) goes through one small executor, at
+  most `rate_per_s` a second (a token bucket, also per address) with a bounded queue; what does
+  not fit is refused at once with a retry time, so a flood cannot take the CPU or the memory
+  the heading needs.
 """
 
 from __future__ import annotations
 
+import asyncio
 import hashlib
 import hmac
-import math
 import secrets
+import threading
 import time
-from collections import deque
+import unicodedata
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Final
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+from typing import TYPE_CHECKING, Final, TypeVar
 
 from argon2 import PasswordHasher
 from argon2.exceptions import InvalidHashError, VerificationError, VerifyMismatchError
-from itsdangerous import BadSignature, TimestampSigner, URLSafeTimedSerializer
 
 if TYPE_CHECKING:  # the store imports this module; no import cycle at run time
     from app.store import Store, User
 
+T = TypeVar("T")
+
 # --------------------------------------------------------------------------------------------
 # passwords
 
-MIN_PASSWORD_LENGTH: Final = 8
+MIN_PASSWORD_LENGTH: Final = 12
 MAX_PASSWORD_LENGTH: Final = 1024
+COMMON_PASSWORDS_FILE: Final = Path(__file__).with_name("common-passwords.txt")
 
 _HASHER: Final = PasswordHasher()
 # A fixed hash to verify against when the user does not exist, so that "no such user" costs
@@ -51,8 +68,21 @@ class PasswordPolicyError(ValueError):
     """The password is not acceptable; the message says why, in one line."""
 
 
-def check_password_policy(password: str) -> None:
-    """Raise `PasswordPolicyError` unless 8 <= len <= 1024 and there is no line break or NUL."""
+@lru_cache(maxsize=1)
+def common_passwords() -> frozenset[str]:
+    """The shipped list of common passwords (case-folded), read once."""
+    text = COMMON_PASSWORDS_FILE.read_text(encoding="utf-8")
+    return frozenset(
+        line.strip().casefold()
+        for line in text.splitlines()
+        if line.strip() and not line.startswith("#")
+    )
+
+
+def check_password_policy(password: str, name: str | None = None) -> None:
+    """Raise `PasswordPolicyError` unless the password has 12 to 1024 characters, no line
+    break or NUL, is not on the common-password list, and is not the user name (any case).
+    No composition rules (NIST SP 800-63B): length and the list are what count."""
     if not password:
         raise PasswordPolicyError("password is empty")
     if len(password) < MIN_PASSWORD_LENGTH:
@@ -63,13 +93,61 @@ def check_password_policy(password: str) -> None:
         raise PasswordPolicyError(f"password is too long (at most {MAX_PASSWORD_LENGTH})")
     if any(c in password for c in "\r\n\x00"):
         raise PasswordPolicyError("password contains a line break or NUL character")
+    folded = password.casefold()
+    if folded in common_passwords() or len(set(folded)) <= 2:
+        raise PasswordPolicyError("password is too common (it is on the list guessers try first)")
+    if name and fold_name(password) == fold_name(name):
+        raise PasswordPolicyError("password must not be the user name")
 
 
-def hash_password(password: str, *, check_policy: bool = True) -> str:
+# --------------------------------------------------------------------------------------------
+# user names
+
+MAX_NAME_LENGTH: Final = 64
+
+# Letters and digits that pass for others at a glance (after NFKC, case folding and accent
+# stripping): digits for letters, and the Cyrillic and Greek letters that look Latin.
+_CONFUSABLE: Final = str.maketrans(
+    {
+        "0": "o", "1": "l", "i": "l", "|": "l", "!": "l", "3": "e", "4": "a", "@": "a",
+        "5": "s", "$": "s", "7": "t", "8": "b", "9": "g",
+        "а": "a", "в": "b", "е": "e", "ё": "e", "к": "k", "м": "m", "н": "h", "о": "o",
+        "р": "p", "с": "c", "т": "t", "у": "y", "х": "x", "і": "l", "ї": "l", "ј": "j",
+        "ѕ": "s", "ԁ": "d", "ӏ": "l", "ԛ": "q", "ԝ": "w",
+        "α": "a", "β": "b", "ε": "e", "η": "n", "ι": "l", "κ": "k", "ν": "v", "ο": "o",
+        "ρ": "p", "τ": "t", "υ": "u", "χ": "x", "ω": "w",
+        "ı": "l", "ł": "l", "ø": "o", "đ": "d", "ß": "ss",
+    }
+)  # fmt: skip
+
+
+def normalise_name(name: str) -> str:
+    """A user name as it is kept: NFKC. Raises ValueError for an empty name, one with spaces
+    or control characters, or one longer than 64 characters."""
+    n = unicodedata.normalize("NFKC", name)
+    if not n:
+        raise ValueError("user name is empty")
+    if any(ch.isspace() or not ch.isprintable() for ch in n):
+        raise ValueError(f"user name {name!r}: no spaces or control characters")
+    if len(n) > MAX_NAME_LENGTH:
+        raise ValueError(f"user name is longer than {MAX_NAME_LENGTH} characters")
+    return n
+
+
+def fold_name(name: str) -> str:
+    """The key two names must not share: NFKC, case folded, accents dropped, lookalikes
+    mapped (``admin``, ``Admin``, ``admín``, ``adm1n`` and Cyrillic ``аdmin`` all fold alike)."""
+    n = unicodedata.normalize("NFKD", unicodedata.normalize("NFKC", name).casefold())
+    n = "".join(ch for ch in n if not unicodedata.combining(ch))
+    n = n.translate(_CONFUSABLE)
+    return n.replace("rn", "m").replace("vv", "w")
+
+
+def hash_password(password: str, *, check_policy: bool = True, name: str | None = None) -> str:
     """argon2id PHC string for `password` (checks the policy first unless told not to: an
     upgrade of an existing hash must not fail on a policy made after it)."""
     if check_policy:
-        check_password_policy(password)
+        check_password_policy(password, name)
     return _HASHER.hash(password)
 
 
@@ -167,7 +245,7 @@ def bootstrap_admin(store: Store, env: Mapping[str, str]) -> str | None:
         return None
     given = env.get(ADMIN_PASSWORD_ENV)
     password = given if given else generate_password()
-    check_password_policy(password)
+    check_password_policy(password, ADMIN_USER)
     try:
         store.add_user(ADMIN_USER, "admin", password, by="bootstrap")
     except StoreError as e:
@@ -182,36 +260,29 @@ def bootstrap_admin(store: Store, env: Mapping[str, str]) -> str | None:
 
 SESSION_SECRET_NAME: Final = "session"
 SESSION_MAX_AGE_S: Final = 12 * 3600
-_SESSION_SALT: Final = "satcompass.session.v1"
-_CSRF_CONTEXT: Final = b"satcompass.csrf.v1"
+# An open stream (SSE, WebSocket) asks the store this often whether its session still lives.
+SESSION_RECHECK_S: Final = 2.0
+MAX_SESSION_COOKIE_LENGTH: Final = 128
+_CSRF_CONTEXT: Final = b"satcompass.csrf.v2"
 
 
 def session_secret(store: Store) -> str:
-    """The session signing key: generated once (384 random bits) and kept in the store."""
+    """The CSRF key: generated once (384 random bits) and kept in the store."""
     return store.get_or_create_secret(SESSION_SECRET_NAME, lambda: secrets.token_urlsafe(48))
 
 
 @dataclass(frozen=True, slots=True)
 class Session:
     user: str
-    nonce: str
+    nonce: str  # the SHA-256 of the cookie's session id: what the store keys the session on
     csrf: str
     issued_at: float
+    expires_at: float = 0.0
 
 
-class _ClockedSigner(TimestampSigner):
-    def __init__(self, *args: Any, clock: Callable[[], float] = time.time, **kwargs: Any) -> None:
-        super().__init__(*args, **kwargs)
-        self._clock = clock
-
-    def get_timestamp(self) -> int:
-        return int(self._clock())
-
-
-def _serializer(secret: str, clock: Callable[[], float]) -> URLSafeTimedSerializer:
-    return URLSafeTimedSerializer(
-        secret, salt=_SESSION_SALT, signer=_ClockedSigner, signer_kwargs={"clock": clock}
-    )
+def session_digest(session_id: str) -> str:
+    """SHA-256 hex of a session id (a fast hash is right: the id is 256 random bits)."""
+    return hashlib.sha256(session_id.encode("utf-8")).hexdigest()
 
 
 def derive_csrf(secret: str, user: str, nonce: str) -> str:
@@ -231,159 +302,313 @@ def verify_csrf(secret: str, session: Session, submitted: str | None) -> bool:
 
 
 def new_session(
-    secret: str, user: str, *, clock: Callable[[], float] = time.time
-) -> tuple[str, Session]:
-    """A fresh session for `user`: (cookie value, session). A new nonce at every login."""
-    nonce = secrets.token_urlsafe(18)
-    session = Session(user, nonce, derive_csrf(secret, user, nonce), float(clock()))
-    payload = {"u": session.user, "n": session.nonce, "c": session.csrf, "i": session.issued_at}
-    return _serializer(secret, clock).dumps(payload), session
-
-
-def read_session(
-    secret: str,
-    cookie: str | None,
-    *,
-    max_age_s: float = SESSION_MAX_AGE_S,
-    clock: Callable[[], float] = time.time,
-) -> Session | None:
-    """The session in a cookie, or None when absent, tampered with, malformed or too old."""
-    if not cookie:
-        return None
-    try:
-        data = _serializer(secret, clock).loads(cookie, max_age=math.ceil(max_age_s))
-    except (BadSignature, ValueError, TypeError):
-        return None
-    if not isinstance(data, dict):
-        return None
-    user, nonce, csrf, issued = data.get("u"), data.get("n"), data.get("c"), data.get("i")
-    if not (isinstance(user, str) and isinstance(nonce, str) and isinstance(csrf, str)):
-        return None
-    if not isinstance(issued, int | float) or isinstance(issued, bool):
-        return None
-    if not clock() - float(issued) <= max_age_s:
-        return None
-    return Session(user, nonce, csrf, float(issued))
-
-
-def session_user(
     store: Store,
     secret: str,
-    cookie: str | None,
+    user: str,
     *,
+    remote: str | None = None,
     max_age_s: float = SESSION_MAX_AGE_S,
-    clock: Callable[[], float] = time.time,
-) -> tuple[User, Session] | None:
-    """The signed-in user behind a cookie: valid signature and age, the user exists, is not
-    disabled, and the session was issued after the user's last password change."""
-    session = read_session(secret, cookie, max_age_s=max_age_s, clock=clock)
-    if session is None:
+) -> tuple[str, Session]:
+    """A fresh session for `user`, kept in the store: (cookie value, session)."""
+    session_id = secrets.token_urlsafe(32)
+    digest = session_digest(session_id)
+    rec = store.create_session(user, digest, max_age_s=max_age_s, remote=remote)
+    csrf = derive_csrf(secret, rec.user, digest)
+    return session_id, Session(rec.user, digest, csrf, rec.created_at, rec.expires_at)
+
+
+def session_user(store: Store, secret: str, cookie: str | None) -> tuple[User, Session] | None:
+    """The signed-in user behind a cookie: the session exists in the store, has not ended or
+    expired, and its user exists and is enabled."""
+    if not cookie or len(cookie) > MAX_SESSION_COOKIE_LENGTH:
         return None
-    user = store.get_user(session.user)
-    if user is None or user.disabled or session.issued_at < user.password_changed_at:
+    digest = session_digest(cookie)
+    found = store.live_session(digest)
+    if found is None:
         return None
-    return user, session
+    user, rec = found
+    return user, Session(
+        user.name, digest, derive_csrf(secret, user.name, digest), rec.created_at, rec.expires_at
+    )
+
+
+def session_alive(store: Store, session: Session) -> bool:
+    """Whether a session seen earlier still lives (asked by open streams)."""
+    return store.live_session(session.nonce) is not None
 
 
 # --------------------------------------------------------------------------------------------
-# login rate limiting
+# sign-in throttle (per name and address) and the hashing budget (global)
+
+FREE_FAILURES: Final = 3
+BACKOFF_BASE_S: Final = 1.0
+BACKOFF_MAX_S: Final = 60.0
+THROTTLE_FORGET_S: Final = 900.0
 
 
 @dataclass(slots=True)
-class _Key:
-    failures: deque[float] = field(default_factory=deque)
-    strikes: int = 0
-    blocked_until: float = 0.0
-    last_seen: float = 0.0
+class _Attempts:
+    name: str
+    remote: str
+    failures: int = 0
+    not_before: float = 0.0
+    busy: bool = False
+    last: float = 0.0
+    first_failure_at: float = 0.0  # wall clock, for the admin's list
 
 
-class LoginRateLimiter:
-    """Failed-login limiter per remote address and per user name (in memory, one process).
+@dataclass(frozen=True, slots=True)
+class Block:
+    """One (name, address) the throttle is slowing down: what the admin page lists."""
 
-    `max_failures` failures of one key within `window_s` block it for `lockout_s`; every
-    further block doubles, up to `max_lockout_s`. A key quiet for `max_lockout_s` after its
-    last block starts again from the base lockout. A success clears the user name's record,
-    not the address's (so logging in to one's own account does not reset a guessing run
-    against others). Not thread-safe by itself: call it from the event loop.
+    name: str
+    remote: str
+    failures: int
+    wait_s: float
+    since: float  # wall-clock time of the first failure of the run
+
+
+ThrottleKey = tuple[str, str]
+
+
+class LoginThrottle:
+    """Sign-in attempts per (folded user name, remote address), in memory, event-loop only.
+
+    `reserve` is atomic (no await inside): it refuses while another check of the same key is
+    running or its backoff has not passed, else marks the key busy and returns it; `finish`
+    records the verdict. The first `free_failures` failures cost nothing; failure n beyond
+    them makes the key wait `base_s * 2**(n-1)` seconds, at most `max_s`. A success, or
+    `forget_s` without an attempt, clears the key. It never refuses for longer than `max_s`,
+    so nobody can lock another person out; guessing is slowed to one try a minute per key,
+    and the global `VerifyBudget` bounds all keys together.
     """
 
     def __init__(
         self,
         *,
-        max_failures: int = 5,
-        window_s: float = 300.0,
-        lockout_s: float = 300.0,
-        max_lockout_s: float = 3600.0,
+        free_failures: int = FREE_FAILURES,
+        base_s: float = BACKOFF_BASE_S,
+        max_s: float = BACKOFF_MAX_S,
+        forget_s: float = THROTTLE_FORGET_S,
         max_keys: int = 10_000,
         clock: Callable[[], float] = time.monotonic,
+        wall: Callable[[], float] = time.time,
     ) -> None:
-        if max_failures < 1 or window_s <= 0 or lockout_s <= 0 or max_lockout_s < lockout_s:
-            raise ValueError("rate limiter: bad limits")
-        self.max_failures = max_failures
-        self.window_s = window_s
-        self.lockout_s = lockout_s
-        self.max_lockout_s = max_lockout_s
+        if free_failures < 0 or base_s <= 0 or max_s < base_s or forget_s <= max_s:
+            raise ValueError("login throttle: bad limits")
+        self.free_failures = free_failures
+        self.base_s = base_s
+        self.max_s = max_s
+        self.forget_s = forget_s
         self.max_keys = max_keys
         self._clock = clock
-        self._keys: dict[tuple[str, str], _Key] = {}
+        self._wall = wall
+        self._keys: dict[ThrottleKey, _Attempts] = {}
 
-    @staticmethod
-    def _ids(remote: str | None, user: str | None) -> list[tuple[str, str]]:
-        ids = []
-        if remote:
-            ids.append(("addr", remote))
-        if user:
-            ids.append(("user", user.casefold()))
-        return ids
+    def delay_after(self, failures: int) -> float:
+        """Seconds a key waits after its `failures`-th failure in a row."""
+        beyond = failures - self.free_failures
+        if beyond <= 0:
+            return 0.0
+        return float(min(self.base_s * 2.0 ** min(beyond - 1, 30), self.max_s))
 
-    def retry_after(self, remote: str | None, user: str | None) -> float:
-        """Seconds until an attempt from `remote` for `user` is allowed; 0.0 when allowed now."""
+    def reserve(self, name: str, remote: str | None) -> tuple[ThrottleKey | None, float]:
+        """(key, 0.0) when an attempt may go ahead now (the key is then busy until `finish`),
+        else (None, seconds to wait)."""
         now = self._clock()
-        wait = 0.0
-        for k in self._ids(remote, user):
-            entry = self._keys.get(k)
-            if entry is not None:
-                wait = max(wait, entry.blocked_until - now)
-        return wait
+        key = (fold_name(name), remote or "")
+        e = self._keys.get(key)
+        if e is not None and not e.busy and now - e.last >= self.forget_s:
+            del self._keys[key]
+            e = None
+        if e is None:
+            self._prune(now)
+            e = self._keys[key] = _Attempts(name, remote or "")
+        if e.busy:
+            return None, max(1.0, e.not_before - now)
+        if now < e.not_before:
+            return None, e.not_before - now
+        e.busy = True
+        e.last = now
+        return key, 0.0
 
-    def record_failure(self, remote: str | None, user: str | None) -> float:
-        """Count one failed attempt; returns the new `retry_after`."""
+    def finish(self, key: ThrottleKey, ok: bool | None) -> float:
+        """Record the verdict of a reserved attempt (None: it was never checked, e.g. the
+        budget refused it). Returns the key's wait before its next attempt."""
+        e = self._keys.get(key)
+        if e is None:
+            return 0.0
+        e.busy = False
+        if ok is None:
+            return max(0.0, e.not_before - self._clock())
+        if ok:
+            del self._keys[key]
+            return 0.0
         now = self._clock()
-        self._prune(now)
-        for k in self._ids(remote, user):
-            entry = self._keys.get(k)
-            if entry is None:
-                entry = self._keys[k] = _Key()
-            elif now - max(entry.last_seen, entry.blocked_until) >= self.max_lockout_s:
-                entry.strikes = 0  # quiet long enough after its block: back to the base lockout
-            entry.last_seen = now
-            while entry.failures and entry.failures[0] <= now - self.window_s:
-                entry.failures.popleft()
-            entry.failures.append(now)
-            if len(entry.failures) >= self.max_failures:
-                penalty = min(self.lockout_s * 2.0 ** min(entry.strikes, 30), self.max_lockout_s)
-                entry.strikes += 1
-                entry.blocked_until = max(entry.blocked_until, now + penalty)
-                entry.failures.clear()
-        return self.retry_after(remote, user)
+        if e.failures == 0:
+            e.first_failure_at = self._wall()
+        e.failures += 1
+        e.last = now
+        e.not_before = now + self.delay_after(e.failures)
+        return self.delay_after(e.failures)
 
-    def record_success(self, remote: str | None, user: str | None) -> None:
-        """A successful login: forget the user name's failures."""
-        if user:
-            self._keys.pop(("user", user.casefold()), None)
+    def blocks(self) -> list[Block]:
+        """Keys being slowed down now (beyond their free failures), longest run first."""
+        now = self._clock()
+        out = [
+            Block(e.name, e.remote, e.failures, max(0.0, e.not_before - now), e.first_failure_at)
+            for e in self._keys.values()
+            if e.failures > self.free_failures and now - e.last < self.forget_s
+        ]
+        return sorted(out, key=lambda b: (-b.failures, b.name, b.remote))
+
+    def unlock(self, name: str, remote: str | None = None, *, before: float | None = None) -> int:
+        """Forget the failures of `name` (from every address, or only `remote`; only runs that
+        began at or before the wall-clock time `before`, if given); how many keys cleared."""
+        folded = fold_name(name)
+        gone = [
+            k
+            for k, e in self._keys.items()
+            if k[0] == folded
+            and (remote is None or k[1] == remote)
+            and (before is None or e.first_failure_at <= before)
+            and not e.busy
+        ]
+        for k in gone:
+            del self._keys[k]
+        return len(gone)
 
     def _prune(self, now: float) -> None:
-        """Bound memory: at `max_keys`, forget keys neither blocked nor failing lately, then
-        (if still full) the least recently seen half."""
+        """Bound memory: at `max_keys`, forget idle keys with no failures in backoff, then (if
+        still full) the least recently seen half."""
         if len(self._keys) < self.max_keys:
             return
         for k in [
             k
             for k, e in self._keys.items()
-            if e.blocked_until <= now and e.last_seen <= now - self.window_s
+            if not e.busy and (e.failures <= self.free_failures or now - e.last >= self.forget_s)
         ]:
             del self._keys[k]
         if len(self._keys) >= self.max_keys:
-            oldest = sorted(self._keys, key=lambda k: self._keys[k].last_seen)
-            for k in oldest[: len(oldest) // 2]:
+            idle = sorted(
+                (k for k, e in self._keys.items() if not e.busy), key=lambda k: self._keys[k].last
+            )
+            for k in idle[: len(idle) // 2]:
                 del self._keys[k]
+
+
+class Busy(Exception):
+    """The hashing budget is spent: try again after `retry_after_s`."""
+
+    def __init__(self, retry_after_s: float, why: str) -> None:
+        super().__init__(why)
+        self.retry_after_s = retry_after_s
+        self.why = why
+
+
+@dataclass(slots=True)
+class _Bucket:
+    tokens: float
+    at: float
+
+
+VERIFY_RATE_PER_S: Final = 5.0
+VERIFY_BURST: Final = 10
+VERIFY_PER_ADDRESS_RATE_PER_S: Final = 2.0
+VERIFY_PER_ADDRESS_BURST: Final = 4
+VERIFY_WORKERS: Final = 2
+VERIFY_QUEUE: Final = 8
+
+
+class VerifyBudget:
+    """Every password verification runs here: in its own `workers` threads (never the event
+    loop, never the thread pool the other routes use), at most `rate_per_s` a second overall
+    and `per_address_rate_per_s` per address (token buckets of `burst` / `per_address_burst`),
+    with at most `queue` waiting behind the running ones. Over any limit, `run` raises `Busy`
+    at once (no waiting in line)."""
+
+    def __init__(
+        self,
+        *,
+        rate_per_s: float = VERIFY_RATE_PER_S,
+        burst: int = VERIFY_BURST,
+        per_address_rate_per_s: float = VERIFY_PER_ADDRESS_RATE_PER_S,
+        per_address_burst: int = VERIFY_PER_ADDRESS_BURST,
+        workers: int = VERIFY_WORKERS,
+        queue: int = VERIFY_QUEUE,
+        max_addresses: int = 10_000,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        if min(rate_per_s, per_address_rate_per_s) <= 0 or min(burst, per_address_burst) < 1:
+            raise ValueError("verify budget: bad rates")
+        if workers < 1 or queue < 0:
+            raise ValueError("verify budget: bad workers or queue")
+        self.rate_per_s = rate_per_s
+        self.burst = burst
+        self.per_address_rate_per_s = per_address_rate_per_s
+        self.per_address_burst = per_address_burst
+        self.workers = workers
+        self.queue = queue
+        self.max_addresses = max_addresses
+        self._clock = clock
+        self._global = _Bucket(float(burst), clock())
+        self._per_address: dict[str, _Bucket] = {}
+        self._executor = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="verify")
+        self._lock = threading.Lock()
+        self._pending = 0  # submitted and not yet finished (running or queued)
+        self.refused = 0
+        self.verified = 0
+
+    @property
+    def pending(self) -> int:
+        with self._lock:
+            return self._pending
+
+    @staticmethod
+    def _fill(b: _Bucket, rate: float, cap: int, now: float) -> None:
+        b.tokens = min(float(cap), b.tokens + (now - b.at) * rate)
+        b.at = now
+
+    def _take(self, remote: str) -> None:
+        now = self._clock()
+        self._fill(self._global, self.rate_per_s, self.burst, now)
+        mine = self._per_address.get(remote)
+        if mine is None:
+            if len(self._per_address) >= self.max_addresses:
+                full = [a for a, b in self._per_address.items() if now - b.at > 60.0]
+                for a in full or list(self._per_address)[: self.max_addresses // 2]:
+                    del self._per_address[a]
+            mine = self._per_address[remote] = _Bucket(float(self.per_address_burst), now)
+        self._fill(mine, self.per_address_rate_per_s, self.per_address_burst, now)
+        if mine.tokens < 1.0:
+            raise Busy((1.0 - mine.tokens) / self.per_address_rate_per_s, "address")
+        if self._global.tokens < 1.0:
+            raise Busy((1.0 - self._global.tokens) / self.rate_per_s, "global")
+        mine.tokens -= 1.0
+        self._global.tokens -= 1.0
+
+    async def run(self, remote: str | None, fn: Callable[[], T]) -> T:
+        """`fn()` in the budget's threads, or `Busy` at once when over a limit."""
+        with self._lock:
+            full = self._pending >= self.workers + self.queue
+        try:
+            if full:
+                raise Busy(1.0, "queue")
+            self._take(remote or "")
+        except Busy:
+            self.refused += 1
+            raise
+        with self._lock:
+            self._pending += 1
+        job = self._executor.submit(fn)
+        job.add_done_callback(self._done)  # also when cancelled before it ran
+        result = await asyncio.wrap_future(job)
+        self.verified += 1
+        return result
+
+    def _done(self, _job: object) -> None:
+        with self._lock:
+            self._pending -= 1
+
+    def close(self) -> None:
+        self._executor.shutdown(wait=False, cancel_futures=True)

@@ -195,7 +195,7 @@ def _add_user(sub: Any) -> None:
         "add",
         help="add a user",
         description="Add a user; the password is read from stdin "
-        "(one line, at least 8 characters).",
+        "(one line, at least 12 characters, not a common password).",
     )
     a.add_argument("name")
     a.add_argument("--role", required=True, choices=["viewer", "operator", "admin"])
@@ -210,7 +210,12 @@ def _add_user(sub: Any) -> None:
     d.add_argument("name")
     e = us.add_parser("enable", help="enable a disabled user")
     e.add_argument("name")
-    for leaf in (a, ls, pw, r, d, e):
+    un = us.add_parser(
+        "unlock",
+        help="lift the sign-in throttle of a user name (a running server applies it within 1 s)",
+    )
+    un.add_argument("name")
+    for leaf in (a, ls, pw, r, d, e, un):
         _db_arg(leaf)
     p.set_defaults(func=_cmd_user)
 
@@ -246,6 +251,9 @@ def _cmd_user(args: argparse.Namespace) -> int:
         elif args.user_command == "disable":
             u = store.disable_user(args.name, by=by)
             print(f"user {u.name} disabled")
+        elif args.user_command == "unlock":
+            store.record_unlock(args.name, by=by)
+            print(f"sign-in throttle of {args.name} lifted")
         else:
             u = store.enable_user(args.name, by=by)
             print(f"user {u.name} enabled")

@@ -9,6 +9,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
+import time
 from collections.abc import AsyncIterator
 from datetime import datetime
 from typing import Annotated, Any, Literal
@@ -17,6 +18,7 @@ from fastapi import APIRouter, Depends, Path, Query, Request, WebSocket, WebSock
 from fastapi.responses import JSONResponse, PlainTextResponse
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 from sse_starlette.sse import EventSourceResponse
+from starlette.concurrency import run_in_threadpool
 
 from app import auth
 from app.api.security import (
@@ -25,6 +27,9 @@ from app.api.security import (
     Need,
     Principal,
     remote_of,
+    same_origin,
+    session_guard,
+    while_alive,
 )
 from app.broadcast import encoded, ws_text
 
@@ -278,7 +283,7 @@ async def sim_satellite(request: Request, body: SatelliteBody, p: Operate) -> di
 
 
 @router.get("/stream", summary="Server-Sent Events: heading (≤10 Hz), status, proposals, alarms")
-async def stream(request: Request, _: Read) -> EventSourceResponse:
+async def stream(request: Request, p: Read) -> EventSourceResponse:
     runtime = _rt(request)
 
     async def events() -> AsyncIterator[dict[str, str]]:
@@ -288,8 +293,10 @@ async def stream(request: Request, _: Read) -> EventSourceResponse:
                     break
                 yield {"event": event, "data": encoded(data)}  # made once for every client
 
+    alive = session_guard(request, p)  # a session's stream ends within seconds of its end
+    items = events() if alive is None else while_alive(events(), alive)
     return EventSourceResponse(
-        events(), ping=int(STREAM_KEEPALIVE_S), send_timeout=STREAM_SEND_TIMEOUT_S
+        items, ping=int(STREAM_KEEPALIVE_S), send_timeout=STREAM_SEND_TIMEOUT_S
     )
 
 
@@ -306,23 +313,33 @@ async def websocket(ws: WebSocket) -> None:
     if header.lower().startswith("bearer "):
         token = header[7:].strip()
     allowed = False
+    session: auth.Session | None = None
     if token:
         t = store.verify_token(token)
         allowed = t is not None and auth.allows(t.scope, "read")
     else:
         cookie = ws.cookies.get(SESSION_COOKIE)
-        allowed = (
-            bool(cookie) and auth.session_user(store, runtime.session_secret, cookie) is not None
-        )
+        if cookie and not same_origin(ws.headers):  # cross-site WebSocket hijacking
+            await ws.close(code=1008, reason="cross-origin")
+            return
+        who = auth.session_user(store, runtime.session_secret, cookie) if cookie else None
+        if who is not None:
+            allowed, session = True, who[1]
     if not allowed:
         await ws.close(code=1008, reason="unauthorized")
         return
     await ws.accept()
+    recheck_at = time.monotonic() + auth.SESSION_RECHECK_S
     async with runtime.subscribe() as sub:
         receiver = asyncio.create_task(_drain(ws))
         try:
             while not receiver.done():
-                item = await sub.next(within_s=STREAM_KEEPALIVE_S)
+                item = await sub.next(within_s=auth.SESSION_RECHECK_S)
+                if session is not None and time.monotonic() >= recheck_at:
+                    if not await run_in_threadpool(auth.session_alive, store, session):
+                        await ws.close(code=1008, reason="session ended")
+                        break
+                    recheck_at = time.monotonic() + auth.SESSION_RECHECK_S
                 if item is None:
                     if sub.closed:
                         break

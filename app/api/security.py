@@ -9,9 +9,13 @@ may do what they ask. Shared by the API and the console routes.
 
 from __future__ import annotations
 
+import asyncio
+import contextlib
 import time
+from collections.abc import AsyncIterator, Callable, Mapping
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any, Literal, TypeVar
+from urllib.parse import urlsplit
 
 from fastapi import HTTPException, Request
 from starlette.concurrency import run_in_threadpool
@@ -22,6 +26,8 @@ SESSION_COOKIE = "satcompass_session"
 CSRF_HEADER = "X-CSRF-Token"
 CSRF_FIELD = "csrf_token"
 SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
+
+T = TypeVar("T")
 
 
 @dataclass(frozen=True, slots=True)
@@ -151,3 +157,122 @@ class Need:
 
     async def __call__(self, request: Request) -> Principal:
         return await authorize(request, self.level)
+
+
+# --------------------------------------------------------------------------------------------
+# origins (login CSRF, cookie-authenticated WebSockets)
+
+
+def same_origin(headers: Mapping[str, str]) -> bool:
+    """False when the browser says the request comes from another site: an ``Origin`` whose
+    host and port differ from ``Host`` (or ``null``), or, without Origin,
+    ``Sec-Fetch-Site: cross-site``. No Origin at all (curl, scripts) passes."""
+    origin = headers.get("origin")
+    if origin is None:
+        return headers.get("sec-fetch-site", "").lower() != "cross-site"
+    if origin.strip().lower() == "null":
+        return False
+    host = headers.get("host", "").strip().lower()
+    try:
+        parts = urlsplit(origin.strip())
+        netloc = parts.netloc.lower()
+    except ValueError:
+        return False
+    if parts.scheme not in ("http", "https") or not netloc:
+        return False
+    default = {"http": ":80", "https": ":443"}[parts.scheme]
+    return netloc == host or netloc + default == host or netloc == host + default
+
+
+# --------------------------------------------------------------------------------------------
+# sign-in: the throttle and the hashing budget live on the app, one of each per process
+
+UNLOCK_POLL_S = 1.0
+
+
+def login_throttle(app: Any) -> auth.LoginThrottle:
+    st = app.state
+    t = getattr(st, "login_throttle", None)
+    if not isinstance(t, auth.LoginThrottle):
+        t = st.login_throttle = auth.LoginThrottle()
+    return t
+
+
+def verify_budget(app: Any) -> auth.VerifyBudget:
+    st = app.state
+    b = getattr(st, "verify_budget", None)
+    if not isinstance(b, auth.VerifyBudget):
+        b = st.verify_budget = auth.VerifyBudget()
+    return b
+
+
+async def sync_unlocks(app: Any, *, force: bool = False) -> bool:
+    """Apply the unlock requests written to the store (by `satcompass user unlock` or another
+    process) since the last look, at most once a second unless forced. True when one applied."""
+    st = app.state
+    now = time.monotonic()
+    if not force and now - getattr(st, "unlocks_polled_at", -1e9) < UNLOCK_POLL_S:
+        return False
+    st.unlocks_polled_at = now
+    store = st.runtime.store
+    throttle = login_throttle(app)
+    lifted = False
+    while True:
+        rows = await run_in_threadpool(store.unlocks_after, getattr(st, "unlocks_seen_id", 0))
+        for rid, folded, at in rows:
+            st.unlocks_seen_id = rid
+            lifted = throttle.unlock(folded, before=at) > 0 or lifted
+        if len(rows) < 1000:
+            return lifted
+
+
+# --------------------------------------------------------------------------------------------
+# open streams end when their session does
+
+
+async def while_alive(
+    items: AsyncIterator[T],
+    alive: Callable[[], bool],
+    *,
+    every_s: float = auth.SESSION_RECHECK_S,
+) -> AsyncIterator[T]:
+    """Pass `items` through, asking `alive()` (in a thread: it reads the store) every
+    `every_s` seconds, also while no item comes; stop as soon as it says no."""
+    it = items.__aiter__()
+    pending: asyncio.Future[T] | None = None
+    next_check = time.monotonic() + every_s
+    try:
+        while True:
+            if pending is None:
+                pending = asyncio.ensure_future(it.__anext__())
+            timeout = max(0.0, next_check - time.monotonic())
+            done, _ = await asyncio.wait({pending}, timeout=timeout)
+            if pending in done:
+                fut, pending = pending, None
+                try:
+                    item = fut.result()
+                except StopAsyncIteration:
+                    return
+                yield item
+            if time.monotonic() >= next_check:
+                if not await run_in_threadpool(alive):
+                    return
+                next_check = time.monotonic() + every_s
+    finally:
+        if pending is not None:
+            pending.cancel()
+            with contextlib.suppress(BaseException):
+                await pending
+        aclose = getattr(it, "aclose", None)
+        if aclose is not None:
+            with contextlib.suppress(Exception):
+                await aclose()
+
+
+def session_guard(request: Request, p: Principal | None) -> Callable[[], bool] | None:
+    """For a session caller, the check an open stream repeats; None for a token caller."""
+    if p is None or p.via != "session" or p.session is None:
+        return None
+    store = request.app.state.runtime.store
+    session = p.session
+    return lambda: auth.session_alive(store, session)

@@ -188,6 +188,25 @@ def to_user(r: sqlite3.Row) -> User:
     )
 
 
+@dataclass(frozen=True, slots=True)
+class SessionRecord:
+    """A console session as the store keeps it (the cookie's id itself is never stored)."""
+
+    id: int
+    user: str
+    created_at: float
+    expires_at: float
+    remote: str | None
+    ended_at: float | None
+    ended_why: str | None
+
+
+def to_session(r: sqlite3.Row, user: str) -> SessionRecord:
+    return SessionRecord(
+        r["id"], user, r["created_at"], r["expires_at"], r["remote"], r["ended_at"], r["ended_why"]
+    )
+
+
 def to_token(r: sqlite3.Row) -> Token:
     return Token(
         r["id"],

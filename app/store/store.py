@@ -34,6 +34,7 @@ import secrets
 import sqlite3
 import threading
 import time
+import unicodedata
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager, suppress
 from dataclasses import replace
@@ -49,6 +50,7 @@ from app.store.rows import (
     AuditEntry,
     DeviationSample,
     Proposal,
+    SessionRecord,
     Setting,
     Survey,
     SurveyReading,
@@ -62,6 +64,7 @@ from app.store.rows import (
     to_audit,
     to_proposal,
     to_sample,
+    to_session,
     to_survey,
     to_survey_reading,
     to_token,
@@ -826,24 +829,31 @@ class Store:
     # ---------------------------------------------------------------- users
 
     def add_user(self, name: str, role: str, password: str, *, by: str) -> User:
-        """Create a user (argon2id hash). `conflict` if the name exists (case-insensitive);
-        `invalid` for a bad role or a password the policy refuses."""
+        """Create a user (argon2id hash). The name is kept NFKC-normalised; `conflict` if it
+        folds like an existing one (case, accents, lookalikes: see `auth.fold_name`);
+        `invalid` for a bad name or role or a password the policy refuses."""
         _need("name", name)
         _need("by", by)
-        if name != name.strip() or any(ch.isspace() or not ch.isprintable() for ch in name):
-            raise StoreError(f"user name {name!r}: no spaces or control characters", "invalid")
-        if len(name) > 64:
-            raise StoreError("user name is longer than 64 characters", "invalid")
+        try:
+            name = auth.normalise_name(name)
+        except ValueError as e:
+            raise StoreError(str(e), "invalid") from None
         if role not in auth.ROLES:
             raise StoreError(f"role={role!r}: not one of {auth.ROLES}", "invalid")
         try:
-            password_hash = auth.hash_password(password)
+            password_hash = auth.hash_password(password, name=name)
         except auth.PasswordPolicyError as e:
             raise StoreError(str(e), "invalid") from None
         now = self._clock()
+        folded = auth.fold_name(name)
         with self._tx("add user") as c:
-            if c.execute("SELECT 1 FROM users WHERE name = ?", (name,)).fetchone():
-                raise StoreError(f"user {name!r} already exists", "conflict")
+            for (other,) in c.execute("SELECT name FROM users").fetchall():
+                if other.casefold() == name.casefold():
+                    raise StoreError(f"user {name!r} already exists", "conflict")
+                if auth.fold_name(other) == folded:
+                    raise StoreError(
+                        f"user name {name!r} looks like the existing user {other!r}", "conflict"
+                    )
             new_id = c.execute(
                 "INSERT INTO users (name, role, password_hash, created_at, created_by,"
                 " password_changed_at) VALUES (?, ?, ?, ?, ?, ?)",
@@ -894,6 +904,8 @@ class Store:
                 self._keep_an_admin(c, r)
             c.execute("UPDATE users SET role = ? WHERE id = ?", (role, r["id"]))
             self._audit(c, by, "user.role", r["name"], {"from": r["role"], "to": role})
+            if role != r["role"]:
+                self._end_user_sessions(c, r["id"], "role changed")
             r = c.execute("SELECT * FROM users WHERE id = ?", (r["id"],)).fetchone()
         return to_user(r)
 
@@ -909,6 +921,7 @@ class Store:
                     (self._clock(), r["id"]),
                 )
                 self._audit(c, by, "user.disable", r["name"])
+            self._end_user_sessions(c, r["id"], "user disabled")
             r = c.execute("SELECT * FROM users WHERE id = ?", (r["id"],)).fetchone()
         return to_user(r)
 
@@ -928,7 +941,7 @@ class Store:
         """Replace a user's password; sessions issued before now stop being valid."""
         _need("by", by)
         try:
-            password_hash = auth.hash_password(password)
+            password_hash = auth.hash_password(password, name=name)
         except auth.PasswordPolicyError as e:
             raise StoreError(str(e), "invalid") from None
         with self._tx("set password") as c:
@@ -938,6 +951,7 @@ class Store:
                 (password_hash, self._clock(), r["id"]),
             )
             self._audit(c, by, "user.password", r["name"])
+            self._end_user_sessions(c, r["id"], "password changed")
             r = c.execute("SELECT * FROM users WHERE id = ?", (r["id"],)).fetchone()
         return to_user(r)
 
@@ -948,6 +962,7 @@ class Store:
         if len(password) > auth.MAX_PASSWORD_LENGTH:  # no hashing of megabytes on request
             auth.burn_verify_time("x")
             return None
+        name = unicodedata.normalize("NFKC", name)
         with self._read("verify password") as c:
             r = c.execute("SELECT * FROM users WHERE name = ?", (name,)).fetchone()
         if r is None:
@@ -964,6 +979,103 @@ class Store:
                 )
                 self._audit(c, "store", "user.rehash", r["name"])
         return to_user(r)
+
+    # ---------------------------------------------------------------- sessions
+
+    def create_session(
+        self, name: str, sid_sha256: str, *, max_age_s: float, remote: str | None
+    ) -> SessionRecord:
+        """Keep a new session of user `name` (enabled), valid for `max_age_s` from now."""
+        _need("sid_sha256", sid_sha256)
+        now = self._clock()
+        with self._tx("create session") as c:
+            u = self._user_for_change(c, name)
+            if u["disabled"]:
+                raise StoreError(f"user {u['name']!r} is disabled", "conflict")
+            new_id = c.execute(
+                "INSERT INTO sessions (sid_sha256, user_id, created_at, expires_at, remote)"
+                " VALUES (?, ?, ?, ?, ?)",
+                (sid_sha256, u["id"], now, now + max_age_s, remote),
+            ).lastrowid
+            r = c.execute("SELECT * FROM sessions WHERE id = ?", (new_id,)).fetchone()
+        return to_session(r, u["name"])
+
+    def live_session(self, sid_sha256: str) -> tuple[User, SessionRecord] | None:
+        """The user and session for a session digest, when the session has not ended or
+        expired and the user is enabled; else None."""
+        with self._read("live session") as c:
+            r = c.execute(
+                "SELECT s.*, u.id AS u_id FROM sessions s JOIN users u ON u.id = s.user_id"
+                " WHERE s.sid_sha256 = ? AND s.ended_at IS NULL AND u.disabled = 0",
+                (sid_sha256,),
+            ).fetchone()
+            if r is None or not self._clock() < r["expires_at"]:
+                return None
+            u = c.execute("SELECT * FROM users WHERE id = ?", (r["u_id"],)).fetchone()
+        user = to_user(u)
+        return user, to_session(r, user.name)
+
+    def end_session(self, sid_sha256: str, *, why: str, by: str) -> bool:
+        """End one session (logout); False when it was not live."""
+        with self._tx("end session") as c:
+            n = c.execute(
+                "UPDATE sessions SET ended_at = ?, ended_why = ? "
+                "WHERE sid_sha256 = ? AND ended_at IS NULL",
+                (self._clock(), why, sid_sha256),
+            ).rowcount
+            if n:
+                self._audit(c, by, "session.end", by, {"why": why})
+        return bool(n)
+
+    def end_user_sessions(self, name: str, *, why: str, by: str) -> int:
+        """End every live session of `name`; how many ended."""
+        with self._tx("end sessions") as c:
+            r = self._user_for_change(c, name)
+            n = self._end_user_sessions(c, r["id"], why)
+            if n:
+                self._audit(c, by, "session.end", r["name"], {"why": why, "count": n})
+        return n
+
+    def _end_user_sessions(self, c: sqlite3.Connection, user_id: int, why: str) -> int:
+        return int(
+            c.execute(
+                "UPDATE sessions SET ended_at = ?, ended_why = ? "
+                "WHERE user_id = ? AND ended_at IS NULL",
+                (self._clock(), why, user_id),
+            ).rowcount
+        )
+
+    def count_live_sessions(self, name: str) -> int:
+        with self._read("count sessions") as c:
+            return int(
+                c.execute(
+                    "SELECT COUNT(*) FROM sessions s JOIN users u ON u.id = s.user_id"
+                    " WHERE u.name = ? AND s.ended_at IS NULL AND s.expires_at > ?",
+                    (name, self._clock()),
+                ).fetchone()[0]
+            )
+
+    def record_unlock(self, name: str, *, by: str) -> int:
+        """Ask the server to lift the sign-in throttle of `name` (every address): the row id."""
+        _need("name", name)
+        _need("by", by)
+        with self._tx("unlock user") as c:
+            new_id = c.execute(
+                "INSERT INTO login_unlocks (name_fold, at, by) VALUES (?, ?, ?)",
+                (auth.fold_name(name), self._clock(), by),
+            ).lastrowid
+            self._audit(c, by, "user.unlock", name)
+        return int(new_id or 0)
+
+    def unlocks_after(self, after_id: int) -> list[tuple[int, str, float]]:
+        """(id, folded name, time) of the unlock requests after `after_id`, oldest first (at
+        most 1000: ask again from the last id for more)."""
+        with self._read("list unlocks") as c:
+            rows = c.execute(
+                "SELECT id, name_fold, at FROM login_unlocks WHERE id > ? ORDER BY id LIMIT 1000",
+                (after_id,),
+            ).fetchall()
+        return [(int(r[0]), str(r[1]), float(r[2])) for r in rows]
 
     # ---------------------------------------------------------------- tokens
 

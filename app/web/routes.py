@@ -25,6 +25,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import csv
+import functools
 import hashlib
 import io
 import json
@@ -59,8 +60,13 @@ from app.api.security import (
     SESSION_COOKIE,
     ApiError,
     Principal,
+    login_throttle,
     principal_of,
     remote_of,
+    same_origin,
+    sync_unlocks,
+    verify_budget,
+    while_alive,
 )
 from app.web import plots, rose, views
 from app.web.security import SecurityHeadersMiddleware
@@ -349,15 +355,6 @@ def set_prefs(
     return resp
 
 
-def _limiter(request: Request) -> auth.LoginRateLimiter:
-    st = request.app.state
-    lim = getattr(st, "login_limiter", None)
-    if not isinstance(lim, auth.LoginRateLimiter):
-        lim = auth.LoginRateLimiter()
-        st.login_limiter = lim
-    return lim
-
-
 @router.get("/login")
 def login_page(request: Request, next: str | None = None) -> Response:
     me = _me(request)
@@ -366,34 +363,59 @@ def login_page(request: Request, next: str | None = None) -> Response:
     return _page(request, "login.html", None, "login", next=_safe_next(next), error=None, name="")
 
 
+def _login_refused(
+    request: Request, status: int, error: str, *, nxt: str, name: str, retry_s: float = 0.0
+) -> Response:
+    resp = _page(
+        request, "login.html", None, "login", status_code=status, next=nxt, error=error, name=name
+    )
+    if retry_s > 0:
+        resp.headers["Retry-After"] = str(max(1, math.ceil(retry_s)))
+    return resp
+
+
 @router.post("/login")
 async def login_post(request: Request) -> Response:
+    if not same_origin(request.headers):  # login CSRF: a form posted from another site
+        return _login_refused(
+            request, 403, "This sign-in form came from another site.", nxt="/", name=""
+        )
     form = await request.form()
     name, password = _field(form, "name"), form.get("password")
     nxt = _safe_next(_field(form, "next"))
     password = password if isinstance(password, str) else ""
-    remote = remote_of(request)
-    limiter = _limiter(request)
-    wait = limiter.retry_after(remote, name)
-    rt = _rt(request)
-    user = None
-    if wait <= 0 and name and password:
-        user = await run_in_threadpool(rt.store.verify_password, name, password)
-        if user is None:
-            wait = limiter.record_failure(remote, name)
-        else:
-            limiter.record_success(remote, name)
-    if user is None:
-        if wait > 0:
-            error = f"Too many failed sign-ins. Try again in {math.ceil(wait / 60)} min."
-        elif not name or not password:
-            error = "Enter your user name and password."
-        else:
-            error = "Wrong user name or password."
-        return _page(
-            request, "login.html", None, "login", status_code=401, next=nxt, error=error, name=name
+    if not name or not password:
+        return _login_refused(
+            request, 401, "Enter your user name and password.", nxt=nxt, name=name
         )
-    cookie, _session = auth.new_session(rt.session_secret, user.name)
+    remote = remote_of(request)
+    throttle = login_throttle(request.app)
+    key, wait = throttle.reserve(name, remote)
+    if key is None and await sync_unlocks(request.app):
+        key, wait = throttle.reserve(name, remote)
+    if key is None:
+        msg = (
+            f"Too many failed sign-ins for {name} from this computer. "
+            f"Try again in {max(1, math.ceil(wait))} s."
+        )
+        return _login_refused(request, 429, msg, nxt=nxt, name=name, retry_s=wait)
+    rt = _rt(request)
+    verdict: bool | None = None
+    try:
+        user = await verify_budget(request.app).run(
+            remote, functools.partial(rt.store.verify_password, name, password)
+        )
+        verdict = user is not None
+    except auth.Busy as b:
+        msg = f"The server is busy checking sign-ins. Try again in {max(1, math.ceil(b.retry_after_s))} s."
+        return _login_refused(request, 503, msg, nxt=nxt, name=name, retry_s=b.retry_after_s)
+    finally:
+        throttle.finish(key, verdict)
+    if user is None:
+        return _login_refused(request, 401, "Wrong user name or password.", nxt=nxt, name=name)
+    cookie, _session = await run_in_threadpool(
+        functools.partial(auth.new_session, rt.store, rt.session_secret, user.name, remote=remote)
+    )
     resp = RedirectResponse(nxt, status_code=303)
     resp.set_cookie(
         SESSION_COOKIE,
@@ -409,11 +431,17 @@ async def login_post(request: Request) -> Response:
 @router.post("/logout")
 async def logout(request: Request) -> Response:
     try:
-        await _acting(request, "viewer")
+        me, _ = await _acting(request, "viewer")
     except _Refused as r:
         if r.response.status_code == 401:
             return RedirectResponse("/login", status_code=303)
         return r.response
+    if me.session is not None:
+        await run_in_threadpool(
+            functools.partial(
+                _rt(request).store.end_session, me.session.nonce, why="logout", by=me.name
+            )
+        )
     resp = RedirectResponse("/login", status_code=303)
     resp.delete_cookie(SESSION_COOKIE, path="/", httponly=True, samesite="strict")
     return resp
@@ -527,11 +555,22 @@ async def live_stream(request: Request) -> Response:
                             yield ev
 
     return EventSourceResponse(
-        events(),
+        _while_signed_in(request, me, events()),
         ping=STREAM_PING_S,
         send_timeout=STREAM_SEND_TIMEOUT_S,
         headers={"Cache-Control": "no-store"},
     )
+
+
+def _while_signed_in(
+    request: Request, me: Me, items: AsyncIterator[ServerSentEvent]
+) -> AsyncIterator[ServerSentEvent]:
+    """A console stream that ends within seconds of its session ending (logout, password,
+    role or disable)."""
+    if me.session is None:
+        return items
+    store, session = _rt(request).store, me.session
+    return while_alive(items, lambda: auth.session_alive(store, session))
 
 
 def _json(data: Any) -> str:
@@ -1211,7 +1250,7 @@ async def devices_stream(request: Request) -> Response:
             await asyncio.gather(*tasks, return_exceptions=True)
 
     return EventSourceResponse(
-        events(),
+        _while_signed_in(request, me, events()),
         ping=STREAM_PING_S,
         send_timeout=STREAM_SEND_TIMEOUT_S,
         headers={"Cache-Control": "no-store"},
@@ -1348,6 +1387,7 @@ def _users_page(
         status_code=status_code,
         users=store.list_users(),
         roles=auth.ROLES,
+        blocks=login_throttle(request.app).blocks(),
         error=error,
         message=message,
         generated=generated,
@@ -1418,6 +1458,12 @@ async def users_change(request: Request, name: str, what: str) -> Response:
                 generated = (name, password)
             await run_in_threadpool(store.set_password, name, password, by=me.name)
             message = f"Password of {name} changed."
+        elif what == "unlock":
+            remote = _field(form, "remote") or None
+            lifted = login_throttle(request.app).unlock(name, remote)
+            if remote is None:  # and in any other process serving this database
+                await run_in_threadpool(functools.partial(store.record_unlock, name, by=me.name))
+            message = f"Sign-in block of {name} lifted ({lifted} address(es))."
         else:
             return _refusal(request, 404, f"No user action {what!r}.")
     except StoreError as e:

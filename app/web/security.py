@@ -3,6 +3,8 @@
 The console has no inline script and no inline style (htmx's own indicator styles are turned
 off with ``<meta name="htmx-config">``), so the policy allows only this origin. A pure ASGI
 middleware, so it also covers streams, static files and error pages without buffering them.
+Every answer under ``/api/`` also gets ``Cache-Control: no-store`` unless it sets its own (API
+data is live and may be private: no browser or proxy cache keeps it).
 """
 
 from __future__ import annotations
@@ -45,11 +47,15 @@ class SecurityHeadersMiddleware:
             await self.app(scope, receive, send)
             return
 
+        api = str(scope.get("path", "")).startswith("/api/")
+
         async def send_with_headers(message: Message) -> None:
             if message["type"] == "http.response.start":
                 headers = list(message.get("headers", []))
                 present = {k.lower() for k, _ in headers}
                 headers.extend((k, v) for k, v in SECURITY_HEADERS if k not in present)
+                if api and b"cache-control" not in present:
+                    headers.append((b"cache-control", b"no-store"))
                 message = {**message, "headers": headers}
             await send(message)
 
