@@ -101,6 +101,33 @@ def check_password_policy(password: str, name: str | None = None) -> None:
 
 
 # --------------------------------------------------------------------------------------------
+# free text that goes into the audit (reasons)
+
+MAX_REASON_LENGTH: Final = 500
+# bidirectional overrides and isolates: they reorder what an auditor reads
+_BIDI_CONTROLS: Final = frozenset(
+    "\u061c\u200e\u200f\u202a\u202b\u202c\u202d\u202e\u2066\u2067\u2068\u2069"
+)
+
+
+def text_problem(
+    text: str, *, what: str = "reason", max_length: int = MAX_REASON_LENGTH
+) -> str | None:
+    """Why `text` may not go into the audit trail, or None: longer than `max_length`, or a
+    control character (NUL, ESC, CR, LF, TAB, ...), a line or paragraph separator, a
+    bidirectional override, a surrogate or an unassigned code point."""
+    if len(text) > max_length:
+        return f"{what} is longer than {max_length} characters ({len(text)})"
+    for ch in text:
+        cat = unicodedata.category(ch)
+        if cat in ("Cc", "Cs", "Co", "Cn", "Zl", "Zp") or ch in _BIDI_CONTROLS:
+            return (
+                f"{what} contains a control character (U+{ord(ch):04X}); use one line of plain text"
+            )
+    return None
+
+
+# --------------------------------------------------------------------------------------------
 # user names
 
 MAX_NAME_LENGTH: Final = 64

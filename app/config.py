@@ -488,3 +488,55 @@ def _message(err: Any) -> str:
         if len(shown) <= 40 and not isinstance(err["input"], dict | list):
             msg = f"{msg} (got {shown})"
     return msg.splitlines()[0]
+
+
+# --------------------------------------------------------------------------------------------
+# bounds of the engine settings an admin may change at run time (PUT /api/v1/settings and the
+# console's settings page; docs/configuration.md lists them). The config file's [engine]
+# table is checked only by EngineConfig (the file is the operator's own, and a replay may need
+# values no shelter would use); a change over the network must also stay inside these ranges.
+
+SETTING_RANGES: dict[str, tuple[float, float]] = {
+    "window_samples": (2, 1000),
+    "window_tolerance_deg": (0.01, 10.0),
+    "results_required": (1, 100),
+    "result_tolerance_deg": (0.01, 10.0),
+    "fix_max_age_s": (0.1, 600.0),
+    "max_sog_kn": (0.01, 50.0),
+    "max_drift_m": (0.1, 10_000.0),
+    "max_compass_spread_deg": (0.01, 90.0),
+    "settle_s": (0.0, 3600.0),
+    "max_elevation_error_deg": (0.01, 90.0),
+    "max_correction_deg": (0.1, 180.0),
+    "follow_threshold_deg": (0.01, 45.0),
+    "refine_threshold_deg": (0.001, 45.0),
+    "compass_step_deg": (0.01, 45.0),
+    "max_pointing_spikes": (0, 100),
+    "result_step_deg": (0.01, 45.0),
+    "max_correction_age_s": (1.0, 604_800.0),
+    "compass_timeout_s": (0.1, 600.0),
+    "acu_gap_s": (0.1, 600.0),
+    "variation_hold_s": (1.0, 86_400.0),
+    "pointing_uncertainty_deg": (0.001, 45.0),
+    "stale_uncertainty_deg": (0.01, 90.0),
+    "uncorrected_uncertainty_deg": (0.01, 180.0),
+    "override_uncertainty_deg": (0.01, 90.0),
+    "deviation_max_age_days": (1.0, 3650.0),
+    "deviation_min_samples": (5, 10_000),
+    "deviation_min_quadrants": (1, 4),
+    "deviation_max_condition": (1.0, 1_000_000.0),
+    "deviation_max_rms_deg": (0.01, 45.0),
+    "attitude_max_age_s": (0.1, 600.0),
+}
+
+
+def setting_range_problem(key: str, value: object) -> str | None:
+    """Why a run-time change of engine setting `key` to `value` is refused, or None. Keys
+    without a range (flags, text) are left to EngineConfig."""
+    bounds = SETTING_RANGES.get(key)
+    if bounds is None or isinstance(value, bool) or not isinstance(value, int | float):
+        return None
+    low, high = bounds
+    if not low <= value <= high:
+        return f"{key} {value!r}: must be between {low:g} and {high:g}"
+    return None

@@ -53,7 +53,7 @@ from typing import Any, TypeVar
 
 from app import auth, geodesy, satellites
 from app.broadcast import Hub, Subscription
-from app.config import Config, OutputConfig
+from app.config import Config, OutputConfig, setting_range_problem
 from app.devices import Received, Source, build_sources
 from app.engine import (
     Accept,
@@ -797,6 +797,8 @@ class Runtime:
         reason = reason.strip() if isinstance(reason, str) else ""
         if not reason:
             raise Invalid("a reason is required", field="reason")
+        if why := auth.text_problem(reason):
+            raise Invalid(why, field="reason")
         store = self.store
 
         def job() -> tuple[Any, int, tuple[list[DeviationSample], DeviationCurve]]:
@@ -1155,6 +1157,8 @@ class Runtime:
         reason: str | None = None,
         role: str | None = None,
     ) -> dict[str, Any]:
+        if reason is not None and (why := auth.text_problem(reason)):
+            raise Invalid(why, field="reason")
         try:
             events = self.engine.operator(self._clock(), action)
         except ActionError as e:
@@ -1247,6 +1251,9 @@ class Runtime:
                 raise Invalid(str(e), field="satellite") from None
         new_cfg = None
         if "thresholds" in changes:
+            for key, value in changes["thresholds"].items():
+                if why := setting_range_problem(key, value):
+                    raise Invalid(why, field=f"thresholds.{key}")
             merged = dict(self._settings_overrides.get("thresholds", {}))
             merged.update(changes["thresholds"])
             values = dict(self.config.engine) | merged
@@ -1317,7 +1324,9 @@ class Runtime:
 
     # ------------------------------------------------------------------------ metrics
 
-    def metrics_text(self) -> str:
+    def metrics_text(self, *, full: bool = True) -> str:
+        """Prometheus text. Without `full` (an anonymous scrape) only the process's own
+        counters: nothing that names a source or an output, and not the heading's mode."""
         lines: list[str] = []
 
         def metric(name: str, kind: str, help_: str, samples: list[tuple[str, float]]) -> None:
@@ -1330,7 +1339,7 @@ class Runtime:
             inner = ",".join(f'{k}="{_esc(v)}"' for k, v in kv.items())
             return "{" + inner + "}"
 
-        health = [(s.name, s.health()) for s in self.sources]
+        health = [(s.name, s.health()) for s in self.sources] if full else []
         metric("source_up", "gauge", "1 when the source's link is up",
                [(lbl(source=n), 1.0 if h.get("state") == "up" else 0.0) for n, h in health])  # fmt: skip
         metric("source_rate_per_second", "gauge", "sentences per second (sliding)",
@@ -1360,6 +1369,8 @@ class Runtime:
                [("", float(self.hub.dropped_clients))])  # fmt: skip
         metric("store_failures_total", "counter", "failed store writes",
                [("", float(self._writer.failures))])  # fmt: skip
+        if not full:
+            return "\n".join(lines) + "\n"
         metric("output_sentences_total", "counter", "sentences sent, per output",
                [(lbl(output=o.name), float(o.health.sent_sentences)) for o in self.outputs])  # fmt: skip
         mode = self.heading()["mode"]

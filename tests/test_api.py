@@ -327,8 +327,8 @@ def test_websocket_needs_credentials_and_streams(server: Server, tokens: dict[st
     asyncio.run(scenario())
 
 
-def test_metrics_are_prometheus_text(server: Server) -> None:
-    r = httpx.get(server.base + "/api/v1/metrics")
+def test_metrics_are_prometheus_text(server: Server, tokens: dict[str, str]) -> None:
+    r = httpx.get(server.base + "/api/v1/metrics", headers=bearer(tokens["read"]))
     assert r.headers["content-type"].startswith("text/plain")
     text = r.text
     for name in ("satcompass_source_up", "satcompass_engine_sentences_total",

@@ -315,3 +315,176 @@ def test_api_answers_are_not_cached(server: Server) -> None:
     for path in ("/api/v1/heading", "/api/v1/status", "/api/v1/corrections", "/api/v1/healthz"):
         r = httpx.get(server.base + path, headers={"Authorization": f"Bearer {token}"})
         assert r.status_code == 200 and r.headers["cache-control"] == "no-store", path
+
+
+# --------------------------------------------------------------------------------------------
+# input: numbers, times, ids, reasons, settings, metrics
+
+HUGE = str(2**70)
+
+
+@pytest.fixture(scope="module")
+def admin(server: Server) -> Console:
+    return sign_in(server.base, "admin", ADMIN_PASSWORD)
+
+
+@pytest.fixture(scope="module")
+def operate(server: Server) -> dict[str, str]:
+    return {"Authorization": f"Bearer {server.token('operate', 'input-checks')}"}
+
+
+@pytest.mark.parametrize("text", ["1_0", "１８０", "٣", "1e2", "inf", "nan", "0x10", "1.2.3"])
+def test_the_console_takes_only_ascii_decimal_numbers(admin: Console, text: str) -> None:
+    r = admin.client.post(
+        "/console/override",
+        data={"value_deg": text, "reason": "typed", "csrf_token": admin.csrf},
+    )
+    assert r.status_code == 422, r.text
+    assert "not a number" in r.text
+
+
+@pytest.mark.parametrize("text", ["2,5", "-1.5", "+3", "12"])
+def test_the_console_still_takes_a_decimal_comma_and_a_sign(admin: Console, text: str) -> None:
+    r = admin.client.post(
+        "/console/override",
+        data={"value_deg": text, "reason": "typed", "csrf_token": admin.csrf},
+    )
+    assert r.status_code == 200 and "Manual correction" in r.text  # the confirmation step
+
+
+@pytest.mark.parametrize("value", [True, "1", None, [1]])
+def test_api_angles_are_json_numbers_only(
+    server: Server, operate: dict[str, str], value: object
+) -> None:
+    r = httpx.post(
+        server.base + "/api/v1/corrections/override",
+        json={"value_deg": value, "reason": "strict"},
+        headers=operate,
+    )
+    assert r.status_code == 422 and r.json()["field"] == "value_deg", r.text
+
+
+def test_an_integer_angle_is_still_a_number(server: Server, operate: dict[str, str]) -> None:
+    # valid value, invalid reason: the value passed validation, the reason named
+    r = httpx.post(
+        server.base + "/api/v1/corrections/override",
+        json={"value_deg": 1, "reason": "bad\x00reason"},
+        headers=operate,
+    )
+    assert r.status_code == 422 and r.json()["field"] == "reason", r.text
+
+
+@pytest.mark.parametrize(
+    ("query", "field"),
+    [
+        ("since=0001-01-01T00:00:00", "since"),
+        ("since=0001-01-01T00:00:00%2B14:00", "since"),
+        ("until=10000-01-01T00:00:00", "until"),
+        ("until=9999-12-31T23:59:59-12:00", "until"),
+        (f"offset={HUGE}", "offset"),
+    ],
+)
+def test_extreme_times_and_offsets_in_the_api_are_422(
+    server: Server, operate: dict[str, str], query: str, field: str
+) -> None:
+    for path in ("/api/v1/corrections", "/api/v1/actions"):
+        r = httpx.get(f"{server.base}{path}?{query}", headers=operate)
+        assert r.status_code == 422 and r.json()["field"] == field, (path, r.text)
+
+
+@pytest.mark.parametrize("when", ["0001-01-01T00:00:00+05:00", "10000-01-01T00:00:00"])
+def test_extreme_bearing_times_are_422(server: Server, operate: dict[str, str], when: str) -> None:
+    r = httpx.post(
+        server.base + "/api/v1/bearing",
+        json={"relative_deg": 10.0, "time": when},
+        headers=operate,
+    )
+    assert r.status_code == 422 and r.json()["field"] == "time", r.text
+
+
+def test_extreme_ids_pages_and_times_on_console_routes_are_not_500(admin: Console) -> None:
+    c, csrf = admin.client, {"csrf_token": admin.csrf}
+    for method, path in [
+        ("POST", f"/console/proposals/{HUGE}/accept"),
+        ("POST", f"/console/proposals/{HUGE}/reject"),
+        ("POST", f"/tokens/{HUGE}/revoke"),
+        ("GET", f"/survey/{HUGE}"),
+        ("GET", f"/verify/{HUGE}"),
+        ("GET", f"/survey/{HUGE}.csv"),
+    ]:
+        r = c.request(method, path, data=csrf if method == "POST" else None)
+        assert r.status_code in (404, 422), (path, r.status_code)
+    for query in (
+        f"page={HUGE}",
+        "page=１２",
+        "page=" + "9" * 5000,
+        "since=0001-01-01T00:00%2B05:00",
+        "until=9999-12-31T23:59-12:00",
+    ):
+        r = c.get(f"/history?{query}")
+        assert r.status_code == 200, (query, r.status_code)
+
+
+@pytest.mark.parametrize(
+    "reason", ["x" * 501, "nul\x00here", "esc\x1b[31mred", "two\r\nlines", "tab\there", "rlo\u202e"]
+)
+def test_reasons_have_one_limit_and_no_control_characters(
+    server: Server, admin: Console, operate: dict[str, str], reason: str
+) -> None:
+    api = httpx.post(
+        server.base + "/api/v1/corrections/override",
+        json={"value_deg": 1.0, "reason": reason},
+        headers=operate,
+    )
+    assert api.status_code == 422 and api.json()["field"] == "reason", api.text
+    clear = httpx.post(
+        server.base + "/api/v1/corrections/clear", json={"reason": reason}, headers=operate
+    )
+    assert clear.status_code == 422 and clear.json()["field"] == "reason", clear.text
+    for path, data in [
+        ("/console/override", {"value_deg": "1.0", "reason": reason, "confirm": "yes"}),
+        ("/console/clear", {"reason": reason, "confirm": "yes"}),
+    ]:
+        r = admin.client.post(path, data={**data, "csrf_token": admin.csrf})
+        assert r.status_code == 422, (path, r.status_code)
+        assert "reason" in r.text.lower()
+
+
+def test_absurd_settings_are_refused_with_the_setting_named(server: Server, admin: Console) -> None:
+    h = {"Authorization": f"Bearer {server.token('admin', 'settings-bounds')}"}
+    for key, value in [
+        ("window_samples", 1_000_000_000),
+        ("window_tolerance_deg", 0),
+        ("result_tolerance_deg", -0.3),
+        ("max_correction_age_s", 10**12),
+    ]:
+        r = httpx.put(
+            server.base + "/api/v1/settings", json={"thresholds": {key: value}}, headers=h
+        )
+        assert r.status_code == 422, r.text
+        assert r.json()["field"] == f"thresholds.{key}" and "between" in r.json()["detail"]
+    r = admin.client.post(
+        "/settings",
+        data={"threshold.window_samples": "1000000000", "csrf_token": admin.csrf},
+    )
+    assert r.status_code == 422 and "between 2 and 1000" in r.text
+    assert (
+        httpx.get(server.base + "/api/v1/settings", headers=h).json()["thresholds"][
+            "window_samples"
+        ]
+        == 10
+    )
+
+
+def test_anonymous_metrics_name_no_source_and_no_mode(server: Server) -> None:
+    anonymous = httpx.get(server.base + "/api/v1/metrics")
+    assert anonymous.status_code == 200
+    text = anonymous.text
+    assert "satcompass_engine_sentences_total" in text
+    assert "sim-compass" not in text and "satcompass_heading_mode" not in text
+    assert 'source="' not in text and 'output="' not in text
+    token = server.token("read", "metrics-read")
+    full = httpx.get(server.base + "/api/v1/metrics", headers={"Authorization": f"Bearer {token}"})
+    assert 'source="sim-compass"' in full.text and "satcompass_heading_mode" in full.text
+    bad = httpx.get(server.base + "/api/v1/metrics", headers={"Authorization": "Bearer nope"})
+    assert bad.status_code == 401

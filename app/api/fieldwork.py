@@ -18,7 +18,7 @@ from fastapi import APIRouter, Depends, Path, Query, Request
 from fastapi.responses import Response
 from pydantic import BaseModel, ConfigDict, Field
 
-from app.api.security import ApiError, Need, Principal, remote_of
+from app.api.security import ApiError, Need, Principal, When, remote_of
 from app.fieldwork import (
     BATCH_MAX,
     DEFAULT_AVERAGE_S,
@@ -88,12 +88,13 @@ def csv_download(text: str, name: str) -> Response:
 
 
 class _Body(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    # strict: a number is a JSON number (not `true`, not "1"); 422 names the field
+    model_config = ConfigDict(extra="forbid", strict=True)
 
 
 class BearingBody(_Body):
     relative_deg: Relative
-    time: datetime | None = Field(
+    time: When | None = Field(
         default=None,
         description="ISO 8601 (UTC without a zone): use the heading at that time, from the "
         "last 60 s; absent: the heading sent now",
@@ -139,7 +140,7 @@ class VerificationBody(_Body):
 
 class EntryBody(_Body):
     relative_deg: Relative
-    time: datetime | None = Field(default=None, description="as for /bearing")
+    time: When | None = Field(default=None, description="as for /bearing")
     average_s: float = Field(
         default=DEFAULT_AVERAGE_S,
         ge=0.0,

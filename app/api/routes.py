@@ -11,7 +11,6 @@ import contextlib
 import math
 import time
 from collections.abc import AsyncIterator
-from datetime import datetime
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Depends, Path, Query, Request, WebSocket, WebSocketDisconnect
@@ -26,6 +25,8 @@ from app.api.security import (
     ApiError,
     Need,
     Principal,
+    When,
+    principal_of,
     remote_of,
     same_origin,
     session_guard,
@@ -57,18 +58,25 @@ def _rt(request: Request) -> Any:
 
 
 class _Body(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    # strict: a number is a JSON number (not `true`, not "1"); 422 names the field
+    model_config = ConfigDict(extra="forbid", strict=True)
+
+
+def _plain_reason(v: str) -> str:
+    if why := auth.text_problem(v):
+        raise ValueError(why)
+    return v.strip()
 
 
 class RejectBody(_Body):
-    reason: str = Field(min_length=1, max_length=500)
+    reason: str = Field(min_length=1, max_length=auth.MAX_REASON_LENGTH)
 
     @field_validator("reason")
     @classmethod
     def _not_blank(cls, v: str) -> str:
         if not v.strip():
             raise ValueError("reason must not be blank")
-        return v.strip()
+        return _plain_reason(v)
 
 
 class OverrideBody(RejectBody):
@@ -83,7 +91,12 @@ class OverrideBody(RejectBody):
 
 
 class ClearBody(_Body):
-    reason: str | None = Field(default=None, max_length=500)
+    reason: str | None = Field(default=None, max_length=auth.MAX_REASON_LENGTH)
+
+    @field_validator("reason")
+    @classmethod
+    def _plain(cls, v: str | None) -> str | None:
+        return None if v is None else _plain_reason(v)
 
 
 class SettingsBody(_Body):
@@ -127,8 +140,8 @@ def list_corrections(
     _: Read,
     limit: Annotated[int, Query(ge=1, le=1000)] = 50,
     offset: Offset = 0,
-    since: datetime | None = None,
-    until: datetime | None = None,
+    since: When | None = None,
+    until: When | None = None,
     status: Literal["proposed", "applied", "rejected", "superseded"] | None = None,
 ) -> dict[str, Any]:
     result: dict[str, Any] = _rt(request).corrections(
@@ -155,8 +168,8 @@ def list_actions(
     _: Read,
     limit: Annotated[int, Query(ge=1, le=1000)] = 50,
     offset: Offset = 0,
-    since: datetime | None = None,
-    until: datetime | None = None,
+    since: When | None = None,
+    until: When | None = None,
 ) -> dict[str, Any]:
     result: dict[str, Any] = _rt(request).actions(
         limit=limit,
@@ -378,6 +391,12 @@ async def readyz(request: Request) -> JSONResponse:
 
 @router.get("/metrics", summary="Prometheus text exposition", response_class=PlainTextResponse)
 async def metrics(request: Request) -> PlainTextResponse:
+    """Anonymous: the process's counters only (engine, streams, store). With a `read` token or
+    a session: also the sources, the outputs and the heading's mode."""
+    full = False
+    if "authorization" in request.headers or SESSION_COOKIE in request.cookies:
+        p = await run_in_threadpool(principal_of, request)  # a bad token is a 401
+        full = p is not None and p.can("read")
     return PlainTextResponse(
-        _rt(request).metrics_text(), media_type="text/plain; version=0.0.4; charset=utf-8"
+        _rt(request).metrics_text(full=full), media_type="text/plain; version=0.0.4; charset=utf-8"
     )

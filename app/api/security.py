@@ -14,10 +14,12 @@ import contextlib
 import time
 from collections.abc import AsyncIterator, Callable, Mapping
 from dataclasses import dataclass
-from typing import Any, Literal, TypeVar
+from datetime import UTC, datetime
+from typing import Annotated, Any, Literal, TypeVar
 from urllib.parse import urlsplit
 
-from fastapi import HTTPException, Request
+from fastapi import HTTPException, Path, Request
+from pydantic import AfterValidator, Field
 from starlette.concurrency import run_in_threadpool
 
 from app import auth
@@ -28,6 +30,33 @@ CSRF_FIELD = "csrf_token"
 SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
 
 T = TypeVar("T")
+
+# --------------------------------------------------------------------------------------------
+# bounded inputs: what reaches SQLite or datetime arithmetic must fit them
+
+# ids in paths (SQLite integers are 64-bit; 2**53 keeps them exact as JSON numbers too)
+MAX_ID = 2**53
+RowId = Annotated[int, Path(ge=1, le=MAX_ID)]
+
+EARLIEST_TIME = datetime(1970, 1, 1, tzinfo=UTC)
+LATEST_TIME = datetime(9999, 1, 1, tzinfo=UTC)
+
+
+def bounded_time(v: datetime) -> datetime:
+    """A time between 1970-01-01 and 9999-01-01 UTC (a time without a zone is UTC); anything
+    else is refused (422 naming the field) before arithmetic on it can overflow."""
+    aware = v if v.tzinfo is not None else v.replace(tzinfo=UTC)
+    try:
+        ok = EARLIEST_TIME <= aware <= LATEST_TIME
+    except (OverflowError, ValueError):
+        ok = False
+    if not ok:
+        raise ValueError("must be between 1970-01-01 and 9999-01-01 (UTC)")
+    return v
+
+
+# (not strict even in a strict body: a time comes as an ISO 8601 string)
+When = Annotated[datetime, Field(strict=False), AfterValidator(bounded_time)]
 
 
 @dataclass(frozen=True, slots=True)

@@ -29,6 +29,7 @@ from starlette.datastructures import FormData
 
 from app import geodesy
 from app.api.fieldwork import csv_download
+from app.api.security import RowId
 from app.fieldwork import DEFAULT_DURATION_S, DEFAULT_STATES, DEFAULT_THRESHOLD_DEG
 from app.web import views
 from app.web.routes import (
@@ -96,14 +97,14 @@ def parse_angle(
     text: str, *, low: float, high: float, what: str
 ) -> tuple[float | None, str | None]:
     """Degrees typed by an operator (``57.3``, ``57,3°``, ``1019 mil``) in [low, high)."""
-    s = text.strip().lower().replace("°", "").replace(",", ".")
+    s = text.strip().lower().replace("°", "")
     if not s:
         return None, f"Enter the {what}."
     scale = 1.0
     if s.endswith("mil"):
         s, scale = s[:-3].strip(), 1.0 / MILS_PER_DEG
     try:
-        value = float(s) * scale
+        value = views.decimal(s) * scale
     except ValueError:
         return None, f"“{text.strip()}” is not a number of degrees."
     if not math.isfinite(value) or not low <= value < high:
@@ -115,7 +116,7 @@ def _number(text: str, what: str) -> tuple[float | None, str | None]:
     if not text:
         return None, None
     try:
-        value = float(text.replace(",", "."))
+        value = views.decimal(text)
     except ValueError:
         return None, f"“{text}” is not a number ({what})."
     if not math.isfinite(value):
@@ -384,7 +385,7 @@ async def surveys_csv(request: Request) -> Response:
 
 
 @router.get("/survey/{survey_id}.csv")
-async def survey_csv(request: Request, survey_id: int) -> Response:
+async def survey_csv(request: Request, survey_id: RowId) -> Response:
     return await _item_csv(request, SURVEY, survey_id)
 
 
@@ -414,17 +415,17 @@ def _survey_panel(
 
 
 @router.get("/survey/{survey_id}")
-async def survey_page(request: Request, survey_id: int) -> Response:
+async def survey_page(request: Request, survey_id: RowId) -> Response:
     return await _item_page(request, SURVEY, survey_id)
 
 
 @router.get("/survey/{survey_id}/panel")
-async def survey_panel(request: Request, survey_id: int) -> Response:
+async def survey_panel(request: Request, survey_id: RowId) -> Response:
     return await _item_panel(request, SURVEY, survey_id)
 
 
 @router.post("/survey/{survey_id}/record")
-async def survey_record(request: Request, survey_id: int) -> Response:
+async def survey_record(request: Request, survey_id: RowId) -> Response:
     acting = await _operating(request)
     if isinstance(acting, Response):
         return acting
@@ -451,7 +452,7 @@ def _survey_confirm(survey_id: int, current: dict[str, Any]) -> tuple[str, list[
 
 
 @router.post("/survey/{survey_id}/finish")
-async def survey_finish(request: Request, survey_id: int) -> Response:
+async def survey_finish(request: Request, survey_id: RowId) -> Response:
     return await _finish(request, SURVEY, survey_id)
 
 
@@ -568,22 +569,22 @@ def _verification_panel(
 
 
 @router.get("/verify/{verification_id}.csv")
-async def verification_csv(request: Request, verification_id: int) -> Response:
+async def verification_csv(request: Request, verification_id: RowId) -> Response:
     return await _item_csv(request, VERIFY, verification_id)
 
 
 @router.get("/verify/{verification_id}")
-async def verification_page(request: Request, verification_id: int) -> Response:
+async def verification_page(request: Request, verification_id: RowId) -> Response:
     return await _item_page(request, VERIFY, verification_id)
 
 
 @router.get("/verify/{verification_id}/panel")
-async def verification_panel(request: Request, verification_id: int) -> Response:
+async def verification_panel(request: Request, verification_id: RowId) -> Response:
     return await _item_panel(request, VERIFY, verification_id)
 
 
 @router.post("/verify/{verification_id}/entries")
-async def verification_entry(request: Request, verification_id: int) -> Response:
+async def verification_entry(request: Request, verification_id: RowId) -> Response:
     acting = await _operating(request)
     if isinstance(acting, Response):
         return acting
@@ -628,7 +629,9 @@ async def verification_entry(request: Request, verification_id: int) -> Response
 
 
 @router.post("/verify/{verification_id}/entries/{entry_id}/exclude")
-async def verification_exclude(request: Request, verification_id: int, entry_id: int) -> Response:
+async def verification_exclude(
+    request: Request, verification_id: RowId, entry_id: RowId
+) -> Response:
     acting = await _operating(request)
     if isinstance(acting, Response):
         return acting
@@ -662,7 +665,7 @@ def _verification_confirm(verification_id: int, current: dict[str, Any]) -> tupl
 
 
 @router.post("/verify/{verification_id}/finish")
-async def verification_finish(request: Request, verification_id: int) -> Response:
+async def verification_finish(request: Request, verification_id: RowId) -> Response:
     return await _finish(request, VERIFY, verification_id)
 
 

@@ -60,6 +60,8 @@ from app.api.security import (
     SESSION_COOKIE,
     ApiError,
     Principal,
+    RowId,
+    bounded_time,
     login_throttle,
     principal_of,
     remote_of,
@@ -68,6 +70,7 @@ from app.api.security import (
     verify_budget,
     while_alive,
 )
+from app.config import setting_range_problem
 from app.web import plots, rose, views
 from app.web.security import SecurityHeadersMiddleware
 
@@ -78,6 +81,7 @@ STATIC_DIR: Final = ROOT / "static"
 PALETTES: Final = ("day", "dusk", "night")
 UNITS: Final = ("deg", "mil")
 PAGE_SIZE: Final = 25
+MAX_PAGE: Final = 10_000_000 // PAGE_SIZE  # the API's largest offset
 PLOT_LIMIT: Final = 1000
 CSV_CHUNK: Final = 500
 MONITOR_LINES: Final = 40
@@ -670,7 +674,7 @@ async def override_fragment(request: Request) -> Response:
 
 
 @router.post("/console/proposals/{proposal_id}/accept")
-async def accept(request: Request, proposal_id: int) -> Response:
+async def accept(request: Request, proposal_id: RowId) -> Response:
     try:
         me, form = await _acting(request, "operator")
     except _Refused as r:
@@ -712,15 +716,18 @@ async def accept(request: Request, proposal_id: int) -> Response:
 
 
 @router.post("/console/proposals/{proposal_id}/reject")
-async def reject(request: Request, proposal_id: int) -> Response:
+async def reject(request: Request, proposal_id: RowId) -> Response:
     try:
         me, form = await _acting(request, "operator")
     except _Refused as r:
         return r.response
     reason = _field(form, "reason")
-    if not reason:
+    if not reason or auth.text_problem(reason):
         return _proposal_response(
-            request, me, error="Give a reason for rejecting the correction.", status_code=422
+            request,
+            me,
+            error=auth.text_problem(reason) or "Give a reason for rejecting the correction.",
+            status_code=422,
         )
     rt = _rt(request)
     _, err, code = await _runtime_call(
@@ -775,6 +782,8 @@ async def override(request: Request) -> Response:
         errors["value_deg"] = value_error
     if not reason:
         errors["reason"] = "Give a reason for the manual correction."
+    elif why := auth.text_problem(reason):
+        errors["reason"] = why[:1].upper() + why[1:] + "."
     if errors:
         return _override_response(
             request, me, error=errors, value=text, reason=reason, status_code=422
@@ -818,6 +827,8 @@ async def clear(request: Request) -> Response:
     rt = _rt(request)
     _, units = _prefs(request)
     reason = _field(form, "reason") or None
+    if reason is not None and (why := auth.text_problem(reason)):
+        return _override_response(request, me, error={"reason": why}, status_code=422)
     if _field(form, "confirm") != "yes":
         return _confirm_response(
             request,
@@ -887,7 +898,7 @@ async def sim_control(request: Request, what: str) -> Response:
         heading: float | None = None
         if text:
             try:
-                heading = float(text.replace(",", "."))
+                heading = views.decimal(text)
             except ValueError:
                 heading = math.nan
             if not math.isfinite(heading) or not 0.0 <= heading < 360.0:
@@ -933,16 +944,17 @@ def _sim_response(
 
 
 def _parse_when(text: str | None) -> tuple[float | None, str]:
-    """``2026-12-12T05:30`` (UTC, as a datetime-local field sends it) -> UNIX seconds."""
-    if not text:
+    """``2026-12-12T05:30`` (UTC, as a datetime-local field sends it) -> UNIX seconds; a time
+    that does not parse, or lies outside 1970..9999, is no filter."""
+    if not text or len(text) > 64:
         return None, ""
     try:
-        dt = datetime.fromisoformat(text.strip().replace("Z", "+00:00"))
-    except ValueError:
+        dt = bounded_time(datetime.fromisoformat(text.strip().replace("Z", "+00:00")))
+        if dt.tzinfo is None:
+            dt = dt.replace(tzinfo=UTC)
+        return dt.timestamp(), dt.astimezone(UTC).strftime("%Y-%m-%dT%H:%M")
+    except (ValueError, OverflowError):
         return None, ""
-    if dt.tzinfo is None:
-        dt = dt.replace(tzinfo=UTC)
-    return dt.timestamp(), dt.astimezone(UTC).strftime("%Y-%m-%dT%H:%M")
 
 
 @dataclass(frozen=True, slots=True)
@@ -976,10 +988,10 @@ def _history_query(request: Request) -> HistoryQuery:
         status = None
     since, since_text = _parse_when(q.get("since"))
     until, until_text = _parse_when(q.get("until"))
-    try:
-        page = max(1, int(q.get("page", "1")))
-    except ValueError:
-        page = 1
+    text = q.get("page", "1")
+    # ASCII digits only, and a page SQLite can offset to (beyond the last page shows none)
+    ok = text.isascii() and text.isdigit() and len(text) <= 9
+    page = min(max(1, int(text)), MAX_PAGE) if ok else 1
     return HistoryQuery(kind, status, since, until, since_text, until_text, page)
 
 
@@ -1332,14 +1344,17 @@ async def settings_post(request: Request) -> Response:
         if not text:
             continue
         try:
-            num = float(text.replace(",", "."))
+            num = views.decimal(text)
         except ValueError:
-            errors[name] = f"“{text}” is not a number."
+            errors[name] = f"“{text}” is not a number (digits, one decimal point or comma)."
             continue
         if not math.isfinite(num):
             errors[name] = "Must be a finite number."
             continue
         value: float = int(num) if isinstance(old, int) and num.is_integer() else num
+        if why := setting_range_problem(key, value):
+            errors[name] = why[:1].upper() + why[1:] + "."
+            continue
         if value != old:
             thresholds[key] = value
     if thresholds:
@@ -1535,7 +1550,7 @@ async def tokens_add(request: Request) -> Response:
 
 
 @router.post("/tokens/{token_id}/revoke")
-async def tokens_revoke(request: Request, token_id: int) -> Response:
+async def tokens_revoke(request: Request, token_id: RowId) -> Response:
     try:
         me, _ = await _acting(request, "admin")
     except _Refused as r:

@@ -7,6 +7,7 @@ number formats, and they never raise on a missing or odd field: the console show
 from __future__ import annotations
 
 import math
+import re
 from datetime import UTC, datetime
 from typing import Any, Final
 
@@ -184,13 +185,27 @@ def percent(part: Any, whole: Any) -> int:
     return max(0, min(100, round(100 * p / w)))
 
 
+# What an operator may type as a number: ASCII digits, one optional sign, one optional decimal
+# point or comma. Not what Python's float() also takes: `1_0`, `1e2`, `inf`, fullwidth or
+# Arabic-Indic digits.
+_DECIMAL: Final = re.compile(r"[+-]?(?:[0-9]+(?:[.,][0-9]*)?|[.,][0-9]+)")
+
+
+def decimal(text: str) -> float:
+    """An ASCII decimal number (``12``, ``-1.5``, ``2,5``) as a float; ValueError otherwise."""
+    s = text.strip()
+    if len(s) > 40 or not _DECIMAL.fullmatch(s):
+        raise ValueError(f"not a decimal number: {text!r}")
+    return float(s.replace(",", "."))
+
+
 def parse_heading_value(text: str) -> tuple[float | None, str | None]:
     """An operator-typed correction in (-180, 180] -> (value, None) or (None, message)."""
-    s = text.strip().replace("°", "").replace(",", ".")
+    s = text.strip().replace("°", "")
     if not s:
         return None, "Enter a correction in degrees, e.g. 2.5 or -1.2."
     try:
-        value = float(s)
+        value = decimal(s)
     except ValueError:
         return None, f"“{text.strip()}” is not a number of degrees."
     if not math.isfinite(value):
