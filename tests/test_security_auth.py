@@ -488,3 +488,18 @@ def test_anonymous_metrics_name_no_source_and_no_mode(server: Server) -> None:
     assert 'source="sim-compass"' in full.text and "satcompass_heading_mode" in full.text
     bad = httpx.get(server.base + "/api/v1/metrics", headers={"Authorization": "Bearer nope"})
     assert bad.status_code == 401
+
+
+def test_every_run_time_range_holds_its_default_and_is_documented() -> None:
+    from dataclasses import fields
+
+    from app.config import SETTING_RANGES
+    from app.engine.core import EngineConfig
+
+    defaults = EngineConfig()
+    names = {f.name for f in fields(EngineConfig)}
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "configuration.md").read_text()
+    for key, (low, high) in SETTING_RANGES.items():
+        assert key in names, key
+        assert low <= getattr(defaults, key) <= high, key
+        assert f"| `{key}` |" in doc, key
