@@ -30,8 +30,10 @@ functions and decide what an HTTP response looks like.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import hashlib
 import hmac
+import os
 import secrets
 import threading
 import time
@@ -545,14 +547,29 @@ VERIFY_PER_ADDRESS_RATE_PER_S: Final = 2.0
 VERIFY_PER_ADDRESS_BURST: Final = 4
 VERIFY_WORKERS: Final = 2
 VERIFY_QUEUE: Final = 8
+VERIFY_WAIT_S: Final = 10.0
+
+
+HASHING_NICE: Final = 10
+
+
+def _lowest_priority() -> None:
+    """Run this thread (and the threads argon2 starts from it, which inherit it) at nice 10:
+    against the event loop and the outputs (nice 0) hashing gets about a tenth of a contended
+    core, so a flood of sign-ins cannot starve the heading, while a sign-in on a busy machine
+    still takes seconds, not minutes (nice 19 starved it). Linux keeps a nice value per
+    thread; elsewhere this does nothing."""
+    with contextlib.suppress(AttributeError, OSError):
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), HASHING_NICE)
 
 
 class VerifyBudget:
-    """Every password verification runs here: in its own `workers` threads (never the event
-    loop, never the thread pool the other routes use), at most `rate_per_s` a second overall
-    and `per_address_rate_per_s` per address (token buckets of `burst` / `per_address_burst`),
+    """Every password verification runs here: in its own `workers` threads at a low CPU
+    priority (never the event loop, never the thread pool the other routes use), at most
+    `rate_per_s` a second overall and `per_address_rate_per_s` per address (token buckets of `burst` / `per_address_burst`),
     with at most `queue` waiting behind the running ones. Over any limit, `run` raises `Busy`
-    at once (no waiting in line)."""
+    at once (no waiting in line); a verification without a verdict after `wait_s` (the
+    machine too busy to give the low-priority threads a turn) raises `Busy` then."""
 
     def __init__(
         self,
@@ -563,6 +580,7 @@ class VerifyBudget:
         per_address_burst: int = VERIFY_PER_ADDRESS_BURST,
         workers: int = VERIFY_WORKERS,
         queue: int = VERIFY_QUEUE,
+        wait_s: float = VERIFY_WAIT_S,
         max_addresses: int = 10_000,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
@@ -576,11 +594,14 @@ class VerifyBudget:
         self.per_address_burst = per_address_burst
         self.workers = workers
         self.queue = queue
+        self.wait_s = wait_s
         self.max_addresses = max_addresses
         self._clock = clock
         self._global = _Bucket(float(burst), clock())
         self._per_address: dict[str, _Bucket] = {}
-        self._executor = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="verify")
+        self._executor = ThreadPoolExecutor(
+            max_workers=workers, thread_name_prefix="verify", initializer=_lowest_priority
+        )
         self._lock = threading.Lock()
         self._pending = 0  # submitted and not yet finished (running or queued)
         self.refused = 0
@@ -614,6 +635,25 @@ class VerifyBudget:
         mine.tokens -= 1.0
         self._global.tokens -= 1.0
 
+    def busy_for(self, remote: str | None) -> float:
+        """Seconds until `run` could take a verification from `remote` (0.0: it could now);
+        takes nothing. Lets a caller refuse before it even reads the request body."""
+        with self._lock:
+            if self._pending >= self.workers + self.queue:
+                return 1.0
+        now = self._clock()
+        g = min(float(self.burst), self._global.tokens + (now - self._global.at) * self.rate_per_s)
+        wait = 0.0 if g >= 1.0 else (1.0 - g) / self.rate_per_s
+        mine = self._per_address.get(remote or "")
+        if mine is not None:
+            m = min(
+                float(self.per_address_burst),
+                mine.tokens + (now - mine.at) * self.per_address_rate_per_s,
+            )
+            if m < 1.0:
+                wait = max(wait, (1.0 - m) / self.per_address_rate_per_s)
+        return wait
+
     async def run(self, remote: str | None, fn: Callable[[], T]) -> T:
         """`fn()` in the budget's threads, or `Busy` at once when over a limit."""
         with self._lock:
@@ -629,7 +669,14 @@ class VerifyBudget:
             self._pending += 1
         job = self._executor.submit(fn)
         job.add_done_callback(self._done)  # also when cancelled before it ran
-        result = await asyncio.wrap_future(job)
+        try:
+            result = await asyncio.wait_for(asyncio.shield(asyncio.wrap_future(job)), self.wait_s)
+        except TimeoutError:
+            # starved (the hashing threads run at a low priority): answer now; a job not
+            # yet started is dropped, a running one finishes and keeps its queue place till then
+            job.cancel()
+            self.refused += 1
+            raise Busy(1.0, "slow") from None
         self.verified += 1
         return result
 

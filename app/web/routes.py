@@ -378,12 +378,42 @@ def _login_refused(
     return resp
 
 
+@functools.lru_cache(maxsize=8)
+def _busy_page(palette: str, seconds: int) -> bytes:
+    """The "busy" sign-in page, rendered once per palette and wait: under a flood it is most
+    of what the server answers, so it must cost next to nothing."""
+    error = f"The server is busy checking sign-ins. Try again in {seconds} s."
+    return (
+        ENV.get_template("login.html")
+        .render(me=None, active="login", palette=palette, units="deg", simulate=False,
+                path="/login", next="/", error=error, name="")
+        .encode("utf-8")
+    )  # fmt: skip
+
+
+def _login_busy(request: Request, retry_s: float) -> Response:
+    seconds = min(60, max(1, math.ceil(retry_s)))
+    palette, _ = _prefs(request)
+    return Response(
+        _busy_page(palette, seconds),
+        status_code=503,
+        media_type="text/html",
+        headers={"Retry-After": str(seconds), "Cache-Control": "no-store"},
+    )
+
+
 @router.post("/login")
 async def login_post(request: Request) -> Response:
     if not same_origin(request.headers):  # login CSRF: a form posted from another site
         return _login_refused(
             request, 403, "This sign-in form came from another site.", nxt="/", name=""
         )
+    remote = remote_of(request)
+    budget = verify_budget(request.app)
+    busy = budget.busy_for(remote)
+    if busy > 0:  # refused before the form is parsed (the body is read: keep-alive holds)
+        await request.body()
+        return _login_busy(request, busy)
     form = await request.form()
     name, password = _field(form, "name"), form.get("password")
     nxt = _safe_next(_field(form, "next"))
@@ -392,7 +422,6 @@ async def login_post(request: Request) -> Response:
         return _login_refused(
             request, 401, "Enter your user name and password.", nxt=nxt, name=name
         )
-    remote = remote_of(request)
     throttle = login_throttle(request.app)
     key, wait = throttle.reserve(name, remote)
     if key is None and await sync_unlocks(request.app):
@@ -406,13 +435,10 @@ async def login_post(request: Request) -> Response:
     rt = _rt(request)
     verdict: bool | None = None
     try:
-        user = await verify_budget(request.app).run(
-            remote, functools.partial(rt.store.verify_password, name, password)
-        )
+        user = await budget.run(remote, functools.partial(rt.store.verify_password, name, password))
         verdict = user is not None
     except auth.Busy as b:
-        msg = f"The server is busy checking sign-ins. Try again in {max(1, math.ceil(b.retry_after_s))} s."
-        return _login_refused(request, 503, msg, nxt=nxt, name=name, retry_s=b.retry_after_s)
+        return _login_busy(request, b.retry_after_s)
     finally:
         throttle.finish(key, verdict)
     if user is None:
