@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from app.store import MIGRATIONS_DIR, Store, StoreError
+from app.store import MIGRATIONS_DIR, Store, StoreError, load_migrations
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -264,7 +264,7 @@ def test_schema_3_closes_every_old_alarm_but_the_newest_of_its_kind(tmp_path: Pa
     conn.execute("UPDATE alarms SET acknowledged_by = 'kim', acknowledged_at = 9 WHERE id = 4")
     conn.close()
     with Store(db) as s:
-        assert s.schema_version() == 3
+        assert s.schema_version() == len(load_migrations()) >= 3
         # no_fix 1 and 2 closed as replaced by 4 (acknowledged); compass_disturbed 3 stays open
         assert [a.id for a in s.open_alarms()] == [3]
         assert s.list_alarms(kind="no_fix")[-1].cleared_by == "store"

@@ -9,14 +9,15 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
+import time
 from collections.abc import AsyncIterator
-from datetime import datetime
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Depends, Path, Query, Request, WebSocket, WebSocketDisconnect
 from fastapi.responses import JSONResponse, PlainTextResponse
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 from sse_starlette.sse import EventSourceResponse
+from starlette.concurrency import run_in_threadpool
 
 from app import auth
 from app.api.security import (
@@ -24,7 +25,12 @@ from app.api.security import (
     ApiError,
     Need,
     Principal,
+    When,
+    principal_of,
     remote_of,
+    same_origin,
+    session_guard,
+    while_alive,
 )
 from app.broadcast import encoded, ws_text
 
@@ -52,18 +58,25 @@ def _rt(request: Request) -> Any:
 
 
 class _Body(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    # strict: a number is a JSON number (not `true`, not "1"); 422 names the field
+    model_config = ConfigDict(extra="forbid", strict=True)
+
+
+def _plain_reason(v: str) -> str:
+    if why := auth.text_problem(v):
+        raise ValueError(why)
+    return v.strip()
 
 
 class RejectBody(_Body):
-    reason: str = Field(min_length=1, max_length=500)
+    reason: str = Field(min_length=1, max_length=auth.MAX_REASON_LENGTH)
 
     @field_validator("reason")
     @classmethod
     def _not_blank(cls, v: str) -> str:
         if not v.strip():
             raise ValueError("reason must not be blank")
-        return v.strip()
+        return _plain_reason(v)
 
 
 class OverrideBody(RejectBody):
@@ -78,7 +91,12 @@ class OverrideBody(RejectBody):
 
 
 class ClearBody(_Body):
-    reason: str | None = Field(default=None, max_length=500)
+    reason: str | None = Field(default=None, max_length=auth.MAX_REASON_LENGTH)
+
+    @field_validator("reason")
+    @classmethod
+    def _plain(cls, v: str | None) -> str | None:
+        return None if v is None else _plain_reason(v)
 
 
 class SettingsBody(_Body):
@@ -122,8 +140,8 @@ def list_corrections(
     _: Read,
     limit: Annotated[int, Query(ge=1, le=1000)] = 50,
     offset: Offset = 0,
-    since: datetime | None = None,
-    until: datetime | None = None,
+    since: When | None = None,
+    until: When | None = None,
     status: Literal["proposed", "applied", "rejected", "superseded"] | None = None,
 ) -> dict[str, Any]:
     result: dict[str, Any] = _rt(request).corrections(
@@ -150,8 +168,8 @@ def list_actions(
     _: Read,
     limit: Annotated[int, Query(ge=1, le=1000)] = 50,
     offset: Offset = 0,
-    since: datetime | None = None,
-    until: datetime | None = None,
+    since: When | None = None,
+    until: When | None = None,
 ) -> dict[str, Any]:
     result: dict[str, Any] = _rt(request).actions(
         limit=limit,
@@ -278,7 +296,7 @@ async def sim_satellite(request: Request, body: SatelliteBody, p: Operate) -> di
 
 
 @router.get("/stream", summary="Server-Sent Events: heading (≤10 Hz), status, proposals, alarms")
-async def stream(request: Request, _: Read) -> EventSourceResponse:
+async def stream(request: Request, p: Read) -> EventSourceResponse:
     runtime = _rt(request)
 
     async def events() -> AsyncIterator[dict[str, str]]:
@@ -288,8 +306,10 @@ async def stream(request: Request, _: Read) -> EventSourceResponse:
                     break
                 yield {"event": event, "data": encoded(data)}  # made once for every client
 
+    alive = session_guard(request, p)  # a session's stream ends within seconds of its end
+    items = events() if alive is None else while_alive(events(), alive)
     return EventSourceResponse(
-        events(), ping=int(STREAM_KEEPALIVE_S), send_timeout=STREAM_SEND_TIMEOUT_S
+        items, ping=int(STREAM_KEEPALIVE_S), send_timeout=STREAM_SEND_TIMEOUT_S
     )
 
 
@@ -306,23 +326,33 @@ async def websocket(ws: WebSocket) -> None:
     if header.lower().startswith("bearer "):
         token = header[7:].strip()
     allowed = False
+    session: auth.Session | None = None
     if token:
         t = store.verify_token(token)
         allowed = t is not None and auth.allows(t.scope, "read")
     else:
         cookie = ws.cookies.get(SESSION_COOKIE)
-        allowed = (
-            bool(cookie) and auth.session_user(store, runtime.session_secret, cookie) is not None
-        )
+        if cookie and not same_origin(ws.headers):  # cross-site WebSocket hijacking
+            await ws.close(code=1008, reason="cross-origin")
+            return
+        who = auth.session_user(store, runtime.session_secret, cookie) if cookie else None
+        if who is not None:
+            allowed, session = True, who[1]
     if not allowed:
         await ws.close(code=1008, reason="unauthorized")
         return
     await ws.accept()
+    recheck_at = time.monotonic() + auth.SESSION_RECHECK_S
     async with runtime.subscribe() as sub:
         receiver = asyncio.create_task(_drain(ws))
         try:
             while not receiver.done():
-                item = await sub.next(within_s=STREAM_KEEPALIVE_S)
+                item = await sub.next(within_s=auth.SESSION_RECHECK_S)
+                if session is not None and time.monotonic() >= recheck_at:
+                    if not await run_in_threadpool(auth.session_alive, store, session):
+                        await ws.close(code=1008, reason="session ended")
+                        break
+                    recheck_at = time.monotonic() + auth.SESSION_RECHECK_S
                 if item is None:
                     if sub.closed:
                         break
@@ -361,6 +391,12 @@ async def readyz(request: Request) -> JSONResponse:
 
 @router.get("/metrics", summary="Prometheus text exposition", response_class=PlainTextResponse)
 async def metrics(request: Request) -> PlainTextResponse:
+    """Anonymous: the process's counters only (engine, streams, store). With a `read` token or
+    a session: also the sources, the outputs and the heading's mode."""
+    full = False
+    if "authorization" in request.headers or SESSION_COOKIE in request.cookies:
+        p = await run_in_threadpool(principal_of, request)  # a bad token is a 401
+        full = p is not None and p.can("read")
     return PlainTextResponse(
-        _rt(request).metrics_text(), media_type="text/plain; version=0.0.4; charset=utf-8"
+        _rt(request).metrics_text(full=full), media_type="text/plain; version=0.0.4; charset=utf-8"
     )

@@ -25,6 +25,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import csv
+import functools
 import hashlib
 import io
 import json
@@ -59,9 +60,17 @@ from app.api.security import (
     SESSION_COOKIE,
     ApiError,
     Principal,
+    RowId,
+    bounded_time,
+    login_throttle,
     principal_of,
     remote_of,
+    same_origin,
+    sync_unlocks,
+    verify_budget,
+    while_alive,
 )
+from app.config import setting_range_problem
 from app.web import plots, rose, views
 from app.web.security import SecurityHeadersMiddleware
 
@@ -72,6 +81,7 @@ STATIC_DIR: Final = ROOT / "static"
 PALETTES: Final = ("day", "dusk", "night")
 UNITS: Final = ("deg", "mil")
 PAGE_SIZE: Final = 25
+MAX_PAGE: Final = 10_000_000 // PAGE_SIZE  # the API's largest offset
 PLOT_LIMIT: Final = 1000
 CSV_CHUNK: Final = 500
 MONITOR_LINES: Final = 40
@@ -352,15 +362,6 @@ def set_prefs(
     return resp
 
 
-def _limiter(request: Request) -> auth.LoginRateLimiter:
-    st = request.app.state
-    lim = getattr(st, "login_limiter", None)
-    if not isinstance(lim, auth.LoginRateLimiter):
-        lim = auth.LoginRateLimiter()
-        st.login_limiter = lim
-    return lim
-
-
 @router.get("/login")
 def login_page(request: Request, next: str | None = None) -> Response:
     me = _me(request)
@@ -369,34 +370,85 @@ def login_page(request: Request, next: str | None = None) -> Response:
     return _page(request, "login.html", None, "login", next=_safe_next(next), error=None, name="")
 
 
+def _login_refused(
+    request: Request, status: int, error: str, *, nxt: str, name: str, retry_s: float = 0.0
+) -> Response:
+    resp = _page(
+        request, "login.html", None, "login", status_code=status, next=nxt, error=error, name=name
+    )
+    if retry_s > 0:
+        resp.headers["Retry-After"] = str(max(1, math.ceil(retry_s)))
+    return resp
+
+
+@functools.lru_cache(maxsize=8)
+def _busy_page(palette: str, seconds: int) -> bytes:
+    """The "busy" sign-in page, rendered once per palette and wait: under a flood it is most
+    of what the server answers, so it must cost next to nothing."""
+    error = f"The server is busy checking sign-ins. Try again in {seconds} s."
+    return (
+        ENV.get_template("login.html")
+        .render(me=None, active="login", palette=palette, units="deg", simulate=False,
+                path="/login", next="/", error=error, name="")
+        .encode("utf-8")
+    )  # fmt: skip
+
+
+def _login_busy(request: Request, retry_s: float) -> Response:
+    seconds = min(60, max(1, math.ceil(retry_s)))
+    palette, _ = _prefs(request)
+    return Response(
+        _busy_page(palette, seconds),
+        status_code=503,
+        media_type="text/html",
+        headers={"Retry-After": str(seconds), "Cache-Control": "no-store"},
+    )
+
+
 @router.post("/login")
 async def login_post(request: Request) -> Response:
+    if not same_origin(request.headers):  # login CSRF: a form posted from another site
+        return _login_refused(
+            request, 403, "This sign-in form came from another site.", nxt="/", name=""
+        )
+    remote = remote_of(request)
+    budget = verify_budget(request.app)
+    busy = budget.busy_for(remote)
+    if busy > 0:  # refused before the form is parsed (the body is read: keep-alive holds)
+        await request.body()
+        return _login_busy(request, busy)
     form = await request.form()
     name, password = _field(form, "name"), form.get("password")
     nxt = _safe_next(_field(form, "next"))
     password = password if isinstance(password, str) else ""
-    remote = remote_of(request)
-    limiter = _limiter(request)
-    wait = limiter.retry_after(remote, name)
-    rt = _rt(request)
-    user = None
-    if wait <= 0 and name and password:
-        user = await run_in_threadpool(rt.store.verify_password, name, password)
-        if user is None:
-            wait = limiter.record_failure(remote, name)
-        else:
-            limiter.record_success(remote, name)
-    if user is None:
-        if wait > 0:
-            error = f"Too many failed sign-ins. Try again in {math.ceil(wait / 60)} min."
-        elif not name or not password:
-            error = "Enter your user name and password."
-        else:
-            error = "Wrong user name or password."
-        return _page(
-            request, "login.html", None, "login", status_code=401, next=nxt, error=error, name=name
+    if not name or not password:
+        return _login_refused(
+            request, 401, "Enter your user name and password.", nxt=nxt, name=name
         )
-    cookie, _session = auth.new_session(rt.session_secret, user.name)
+    throttle = login_throttle(request.app)
+    key, wait = throttle.reserve(name, remote)
+    if key is None and await sync_unlocks(request.app):
+        key, wait = throttle.reserve(name, remote)
+    if key is None:
+        msg = (
+            f"Too many failed sign-ins for {name} from this computer. "
+            f"Try again in {max(1, math.ceil(wait))} s."
+        )
+        return _login_refused(request, 429, msg, nxt=nxt, name=name, retry_s=wait)
+    rt = _rt(request)
+    verdict: bool | None = None
+    try:
+        user = await budget.run(remote, functools.partial(rt.store.verify_password, name, password))
+        verdict = user is not None
+    except auth.Busy as b:
+        return _login_busy(request, b.retry_after_s)
+    finally:
+        throttle.finish(key, verdict)
+    if user is None:
+        return _login_refused(request, 401, "Wrong user name or password.", nxt=nxt, name=name)
+    cookie, _session = await run_in_threadpool(
+        functools.partial(auth.new_session, rt.store, rt.session_secret, user.name, remote=remote)
+    )
     resp = RedirectResponse(nxt, status_code=303)
     resp.set_cookie(
         SESSION_COOKIE,
@@ -412,11 +464,17 @@ async def login_post(request: Request) -> Response:
 @router.post("/logout")
 async def logout(request: Request) -> Response:
     try:
-        await _acting(request, "viewer")
+        me, _ = await _acting(request, "viewer")
     except _Refused as r:
         if r.response.status_code == 401:
             return RedirectResponse("/login", status_code=303)
         return r.response
+    if me.session is not None:
+        await run_in_threadpool(
+            functools.partial(
+                _rt(request).store.end_session, me.session.nonce, why="logout", by=me.name
+            )
+        )
     resp = RedirectResponse("/login", status_code=303)
     resp.delete_cookie(SESSION_COOKIE, path="/", httponly=True, samesite="strict")
     return resp
@@ -530,11 +588,22 @@ async def live_stream(request: Request) -> Response:
                             yield ev
 
     return EventSourceResponse(
-        events(),
+        _while_signed_in(request, me, events()),
         ping=STREAM_PING_S,
         send_timeout=STREAM_SEND_TIMEOUT_S,
         headers={"Cache-Control": "no-store"},
     )
+
+
+def _while_signed_in(
+    request: Request, me: Me, items: AsyncIterator[ServerSentEvent]
+) -> AsyncIterator[ServerSentEvent]:
+    """A console stream that ends within seconds of its session ending (logout, password,
+    role or disable)."""
+    if me.session is None:
+        return items
+    store, session = _rt(request).store, me.session
+    return while_alive(items, lambda: auth.session_alive(store, session))
 
 
 def _json(data: Any) -> str:
@@ -634,7 +703,7 @@ async def override_fragment(request: Request) -> Response:
 
 
 @router.post("/console/proposals/{proposal_id}/accept")
-async def accept(request: Request, proposal_id: int) -> Response:
+async def accept(request: Request, proposal_id: RowId) -> Response:
     try:
         me, form = await _acting(request, "operator")
     except _Refused as r:
@@ -676,15 +745,18 @@ async def accept(request: Request, proposal_id: int) -> Response:
 
 
 @router.post("/console/proposals/{proposal_id}/reject")
-async def reject(request: Request, proposal_id: int) -> Response:
+async def reject(request: Request, proposal_id: RowId) -> Response:
     try:
         me, form = await _acting(request, "operator")
     except _Refused as r:
         return r.response
     reason = _field(form, "reason")
-    if not reason:
+    if not reason or auth.text_problem(reason):
         return _proposal_response(
-            request, me, error="Give a reason for rejecting the correction.", status_code=422
+            request,
+            me,
+            error=auth.text_problem(reason) or "Give a reason for rejecting the correction.",
+            status_code=422,
         )
     rt = _rt(request)
     _, err, code = await _runtime_call(
@@ -739,6 +811,8 @@ async def override(request: Request) -> Response:
         errors["value_deg"] = value_error
     if not reason:
         errors["reason"] = "Give a reason for the manual correction."
+    elif why := auth.text_problem(reason):
+        errors["reason"] = why[:1].upper() + why[1:] + "."
     if errors:
         return _override_response(
             request, me, error=errors, value=text, reason=reason, status_code=422
@@ -782,6 +856,8 @@ async def clear(request: Request) -> Response:
     rt = _rt(request)
     _, units = _prefs(request)
     reason = _field(form, "reason") or None
+    if reason is not None and (why := auth.text_problem(reason)):
+        return _override_response(request, me, error={"reason": why}, status_code=422)
     if _field(form, "confirm") != "yes":
         return _confirm_response(
             request,
@@ -851,7 +927,7 @@ async def sim_control(request: Request, what: str) -> Response:
         heading: float | None = None
         if text:
             try:
-                heading = float(text.replace(",", "."))
+                heading = views.decimal(text)
             except ValueError:
                 heading = math.nan
             if not math.isfinite(heading) or not 0.0 <= heading < 360.0:
@@ -897,16 +973,17 @@ def _sim_response(
 
 
 def _parse_when(text: str | None) -> tuple[float | None, str]:
-    """``2026-12-12T05:30`` (UTC, as a datetime-local field sends it) -> UNIX seconds."""
-    if not text:
+    """``2026-12-12T05:30`` (UTC, as a datetime-local field sends it) -> UNIX seconds; a time
+    that does not parse, or lies outside 1970..9999, is no filter."""
+    if not text or len(text) > 64:
         return None, ""
     try:
-        dt = datetime.fromisoformat(text.strip().replace("Z", "+00:00"))
-    except ValueError:
+        dt = bounded_time(datetime.fromisoformat(text.strip().replace("Z", "+00:00")))
+        if dt.tzinfo is None:
+            dt = dt.replace(tzinfo=UTC)
+        return dt.timestamp(), dt.astimezone(UTC).strftime("%Y-%m-%dT%H:%M")
+    except (ValueError, OverflowError):
         return None, ""
-    if dt.tzinfo is None:
-        dt = dt.replace(tzinfo=UTC)
-    return dt.timestamp(), dt.astimezone(UTC).strftime("%Y-%m-%dT%H:%M")
 
 
 @dataclass(frozen=True, slots=True)
@@ -940,10 +1017,10 @@ def _history_query(request: Request) -> HistoryQuery:
         status = None
     since, since_text = _parse_when(q.get("since"))
     until, until_text = _parse_when(q.get("until"))
-    try:
-        page = max(1, int(q.get("page", "1")))
-    except ValueError:
-        page = 1
+    text = q.get("page", "1")
+    # ASCII digits only, and a page SQLite can offset to (beyond the last page shows none)
+    ok = text.isascii() and text.isdigit() and len(text) <= 9
+    page = min(max(1, int(text)), MAX_PAGE) if ok else 1
     return HistoryQuery(kind, status, since, until, since_text, until_text, page)
 
 
@@ -1214,7 +1291,7 @@ async def devices_stream(request: Request) -> Response:
             await asyncio.gather(*tasks, return_exceptions=True)
 
     return EventSourceResponse(
-        events(),
+        _while_signed_in(request, me, events()),
         ping=STREAM_PING_S,
         send_timeout=STREAM_SEND_TIMEOUT_S,
         headers={"Cache-Control": "no-store"},
@@ -1296,14 +1373,17 @@ async def settings_post(request: Request) -> Response:
         if not text:
             continue
         try:
-            num = float(text.replace(",", "."))
+            num = views.decimal(text)
         except ValueError:
-            errors[name] = f"“{text}” is not a number."
+            errors[name] = f"“{text}” is not a number (digits, one decimal point or comma)."
             continue
         if not math.isfinite(num):
             errors[name] = "Must be a finite number."
             continue
         value: float = int(num) if isinstance(old, int) and num.is_integer() else num
+        if why := setting_range_problem(key, value):
+            errors[name] = why[:1].upper() + why[1:] + "."
+            continue
         if value != old:
             thresholds[key] = value
     if thresholds:
@@ -1351,6 +1431,7 @@ def _users_page(
         status_code=status_code,
         users=store.list_users(),
         roles=auth.ROLES,
+        blocks=login_throttle(request.app).blocks(),
         error=error,
         message=message,
         generated=generated,
@@ -1421,6 +1502,12 @@ async def users_change(request: Request, name: str, what: str) -> Response:
                 generated = (name, password)
             await run_in_threadpool(store.set_password, name, password, by=me.name)
             message = f"Password of {name} changed."
+        elif what == "unlock":
+            remote = _field(form, "remote") or None
+            lifted = login_throttle(request.app).unlock(name, remote)
+            if remote is None:  # and in any other process serving this database
+                await run_in_threadpool(functools.partial(store.record_unlock, name, by=me.name))
+            message = f"Sign-in block of {name} lifted ({lifted} address(es))."
         else:
             return _refusal(request, 404, f"No user action {what!r}.")
     except StoreError as e:
@@ -1492,7 +1579,7 @@ async def tokens_add(request: Request) -> Response:
 
 
 @router.post("/tokens/{token_id}/revoke")
-async def tokens_revoke(request: Request, token_id: int) -> Response:
+async def tokens_revoke(request: Request, token_id: RowId) -> Response:
     try:
         me, _ = await _acting(request, "admin")
     except _Refused as r:
