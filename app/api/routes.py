@@ -315,7 +315,8 @@ async def websocket(ws: WebSocket) -> None:
             bool(cookie) and auth.session_user(store, runtime.session_secret, cookie) is not None
         )
     if not allowed:
-        await ws.close(code=1008, reason="unauthorized")
+        with contextlib.suppress(RuntimeError, WebSocketDisconnect):
+            await ws.close(code=1008, reason="unauthorized")
         return
     await ws.accept()
     async with runtime.subscribe() as sub:
@@ -333,7 +334,7 @@ async def websocket(ws: WebSocket) -> None:
             pass
         finally:
             receiver.cancel()
-    with contextlib.suppress(RuntimeError):
+    with contextlib.suppress(RuntimeError, WebSocketDisconnect):  # the client may be gone
         await ws.close()
 
 
