@@ -116,6 +116,8 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     from app.config import ConfigError, load_config
     from app.server import create_app
 
+    # Everything is checked, and the port bound, before anything is created: a bad start is
+    # one line and exit 2, with no database made and no admin password printed.
     try:
         config = load_config(args.config)
     except ConfigError as e:
@@ -131,13 +133,124 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     port = args.port if args.port is not None else config.server.port
     if not 0 < port < 65536:
         raise UsageError(f"satcompass serve: --port {port}: not a TCP port")
+    db_path = args.db or config.store.db
+    _check_serve(config, db_path)
+    limits = _serve_limits(config)
+    sock = _bind(host, port)
     application = create_app(
-        simulate=args.simulate, config_path=args.config, db_path=args.db, config=config
+        simulate=args.simulate, config_path=args.config, db_path=db_path, config=config
     )
-    # no access log: a line per request (the console's streams, every API poll) costs the
-    # server as much as a cheap request; errors and the server's own messages are still logged
-    uvicorn.run(application, host=host, port=port, log_level="info", access_log=False)
+    from app.guard import protocol_class
+
+    trusted = list(config.server.trusted_proxies)
+    uv_config = uvicorn.Config(
+        application,
+        log_level="info",
+        # no access log: a line per request (the console's streams, every API poll) costs the
+        # server as much as a cheap request; errors and the server's own messages are logged
+        access_log=False,
+        http=protocol_class(limits),
+        # X-Forwarded-For only from the proxies the configuration names (uvicorn's default
+        # believes it from 127.0.0.1: anyone on the PC could forge their address)
+        proxy_headers=bool(trusted),
+        forwarded_allow_ips=trusted or None,
+        timeout_keep_alive=int(limits.keep_alive_s) or 1,
+        # open streams (SSE, WebSocket) are cut after this on shutdown, not waited on
+        timeout_graceful_shutdown=3,
+    )
+    _quiet_logs()
+    uvicorn.Server(uv_config).run(sockets=[sock])
     return 0
+
+
+def _check_serve(config: Any, db_path: str) -> None:
+    """What the runtime would refuse only after creating the database: refused now."""
+    from app import auth, satellites
+    from app.engine.core import EngineConfig
+
+    try:
+        EngineConfig.from_mapping(dict(config.engine))
+    except (ValueError, TypeError) as e:
+        raise UsageError(f"satcompass serve: engine: {e}") from None
+    try:
+        satellites.resolve(str(config.satellite.name))
+    except (ValueError, KeyError, LookupError) as e:
+        raise UsageError(f"satcompass serve: satellite.name: {e}") from None
+    given = os.environ.get(auth.ADMIN_PASSWORD_ENV)
+    if given and not os.path.exists(db_path):  # first start: the admin is made from it
+        try:
+            auth.check_password_policy(given)
+        except ValueError as e:
+            raise UsageError(f"satcompass serve: {auth.ADMIN_PASSWORD_ENV}: {e}") from None
+
+
+def _serve_limits(config: Any) -> Any:
+    """The guard's limits, the connection cap kept well below the descriptor limit (raised to
+    the hard limit first: every connection is a descriptor, and so is every device and file)."""
+    import contextlib
+    import resource
+
+    from app.guard import Limits
+
+    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    if soft != hard:
+        with contextlib.suppress(ValueError, OSError):
+            resource.setrlimit(resource.RLIMIT_NOFILE, (hard, hard))
+            soft = hard
+    s = config.server
+    room = soft - 256  # devices, outputs, the database, the simulator, logs
+    total = s.max_connections
+    if soft != resource.RLIM_INFINITY and total > room // 2:
+        total = max(16, room // 2)
+        print(
+            f"satcompass serve: server.max_connections {s.max_connections} lowered to {total} "
+            f"(file descriptor limit {soft})",
+            file=sys.stderr,
+        )
+    return Limits(
+        header_timeout_s=s.header_timeout_s,
+        body_timeout_s=s.body_timeout_s,
+        keep_alive_s=s.keep_alive_s,
+        max_header_bytes=s.max_header_bytes,
+        max_headers=s.max_headers,
+        max_connections=total,
+        max_connections_per_address=min(s.max_connections_per_address, total),
+    )
+
+
+def _bind(host: str, port: int) -> Any:
+    """The listening socket, bound now (a port in use or a bad host: one line, exit 2)."""
+    import socket
+
+    try:
+        infos = socket.getaddrinfo(
+            host, port, type=socket.SOCK_STREAM, flags=socket.AI_PASSIVE | socket.AI_NUMERICSERV
+        )
+    except (OSError, UnicodeError) as e:
+        raise UsageError(
+            f"satcompass serve: --host {host}: {getattr(e, 'strerror', e) or e}"
+        ) from None
+    family, kind, proto, _, addr = infos[0]
+    sock = socket.socket(family, kind, proto)
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        if family == socket.AF_INET6:
+            sock.setsockopt(socket.IPPROTO_IPV6, socket.IPV6_V6ONLY, 1)
+        sock.bind(addr)
+        sock.set_inheritable(True)
+    except OSError as e:
+        sock.close()
+        raise UsageError(f"satcompass serve: {host}:{port}: {e.strerror or e}") from None
+    return sock
+
+
+def _quiet_logs() -> None:
+    import logging
+
+    from app.guard import RedactTokens
+
+    for name in ("uvicorn.error", "uvicorn.access", "uvicorn"):
+        logging.getLogger(name).addFilter(RedactTokens())
 
 
 # --------------------------------------------------------------------------------------------

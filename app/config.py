@@ -73,6 +73,27 @@ def _check_stopbits(v: float) -> float:
 class ServerConfig(_Model):
     host: str = "127.0.0.1"
     port: Port = 8000
+    # proxies whose X-Forwarded-For / -Proto are believed (addresses or networks); none: the
+    # client address is the socket's, whatever the headers say
+    trusted_proxies: list[str] = []
+    # connection limits (app/guard.py, docs/security.md)
+    header_timeout_s: float = Field(default=10.0, ge=1.0, le=300.0)
+    body_timeout_s: float = Field(default=30.0, ge=1.0, le=3600.0)
+    keep_alive_s: float = Field(default=5.0, ge=1.0, le=300.0)
+    max_header_bytes: int = Field(default=32 * 1024, ge=4096, le=1024 * 1024)
+    max_headers: int = Field(default=100, ge=16, le=1000)
+    max_connections: int = Field(default=1000, ge=16, le=100_000)
+    max_connections_per_address: int = Field(default=200, ge=8, le=100_000)
+
+    @field_validator("trusted_proxies")
+    @classmethod
+    def _proxies(cls, v: list[str]) -> list[str]:
+        for item in v:
+            try:
+                ipaddress.ip_network(item, strict=False)
+            except ValueError:
+                raise ValueError(f"{item!r} is not an IP address or network") from None
+        return v
 
 
 class StoreConfig(_Model):
@@ -429,6 +450,8 @@ def load_config(path: str | os.PathLike[str] | None) -> Config:
             raise ConfigError(f"{os.fspath(path)}: {e.strerror or e}") from None
         except tomllib.TOMLDecodeError as e:
             raise ConfigError(f"{os.fspath(path)}: not valid TOML: {e}") from None
+        except UnicodeDecodeError as e:
+            raise ConfigError(f"{os.fspath(path)}: not UTF-8 (byte {e.start})") from None
     try:
         return Config(**data)
     except ValidationError as e:
