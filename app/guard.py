@@ -148,6 +148,7 @@ class GuardedProtocol(HttpToolsProtocol):
         self._g_timer: asyncio.TimerHandle | None = None
         self._g_in_headers = True
         self._g_header_bytes = 0
+        self._g_parsed = 0
         self._g_headers = 0
         self._g_reject: bytes | None = None
 
@@ -212,6 +213,7 @@ class GuardedProtocol(HttpToolsProtocol):
         """No request in progress: the header deadline runs and the slot may be taken."""
         self._g_in_headers = True
         self._g_header_bytes = 0
+        self._g_parsed = 0
         self._g_headers = 0
         self._g_arm(seconds, reply, what)
         if self._g_address is not None:
@@ -236,11 +238,18 @@ class GuardedProtocol(HttpToolsProtocol):
         self.guard.count("too_large")
         self.guard_close(_431)
 
+    def on_url(self, url: bytes) -> None:
+        self._g_parsed += len(url)
+        super().on_url(url)
+
     def on_header(self, name: bytes, value: bytes) -> None:
+        # the parsed size is checked here too: the end of the headers may come in the same read
         self._g_headers += 1
-        if self._g_headers > self.guard.limits.max_headers:
+        self._g_parsed += len(name) + len(value) + 4
+        lim = self.guard.limits
+        if self._g_headers > lim.max_headers or self._g_parsed > lim.max_header_bytes:
             self._g_reject = _431
-            raise ValueError("too many header lines")  # httptools: a parser error, below
+            raise ValueError("header limits")  # httptools: a parser error, below
         super().on_header(name, value)
 
     def send_400_response(self, msg: str) -> None:

@@ -40,7 +40,7 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
     tmp = tmp_path_factory.mktemp("security-server")
     cfg = tmp / "limits.toml"
     cfg.write_text(TIMEOUTS)
-    with serve(tmp, args=("--config", str(cfg)), start_s=90.0) as s:
+    with serve(tmp, args=("--config", str(cfg))) as s:
         yield s
 
 
@@ -145,14 +145,15 @@ def test_a_browser_sized_request_is_answered(server: Server) -> None:
         b"x-big: " + b"a" * 20_000 + b"\r\n",  # one header beyond max_header_bytes
         b"".join(b"x-%d: 1\r\n" % i for i in range(60)),  # beyond max_headers, small in bytes
         b"x-slow: " + b"a" * 20_000,  # still unfinished, already too big
+        b"x-big: " + b"a" * 20_000 + b"\r\n\r\n",  # complete in the same read
     ],
-    ids=["one-big-header", "too-many-headers", "unfinished-big-header"],
+    ids=["one-big-header", "too-many-headers", "unfinished-big-header", "big-and-complete"],
 )
 def test_headers_beyond_the_limits_are_refused_with_431(server: Server, headers: bytes) -> None:
     s = _connect(server, "127.0.0.5")
     try:
         s.sendall(b"GET /api/v1/healthz HTTP/1.1\r\nhost: x\r\n" + headers)
-        if headers.endswith(b"\r\n"):
+        if headers.endswith(b"\r\n") and not headers.endswith(b"\r\n\r\n"):
             s.sendall(b"\r\n")
         assert _reply(s).startswith(b"HTTP/1.1 431")
     finally:
@@ -221,7 +222,7 @@ def test_a_forged_x_forwarded_for_does_not_reach_the_audit_trail(server: Server)
 def test_a_configured_proxy_is_believed(tmp_path: Path) -> None:
     cfg = tmp_path / "proxy.toml"
     cfg.write_text('[server]\ntrusted_proxies = ["127.0.0.0/8"]\n')
-    with serve(tmp_path, args=("--config", str(cfg)), start_s=90.0) as s:
+    with serve(tmp_path, args=("--config", str(cfg))) as s:
         token = s.token("operate", "via-proxy")
         auth = {"authorization": f"Bearer {token}"}
         r = httpx.post(
