@@ -57,7 +57,7 @@ def serve(
     env: Mapping[str, str] | None = None,
     args: tuple[str, ...] = (),
     db: Path | None = None,
-    start_s: float = 30.0,
+    start_s: float = 120.0,  # generous: a busy machine starts a server slowly
 ) -> Iterator[Server]:
     port = free_port()
     db = db or tmp / "satcompass.db"

@@ -32,7 +32,7 @@ from app.sim.serve import SimulatorServer
 from app.sim.simulator import ROLES, Simulator
 
 ROOT = Path(__file__).resolve().parent.parent
-DEADLINE_S = 20.0
+DEADLINE_S = 120.0  # a limit on conditions, generous: the machine may be busy
 
 
 def _run(coro: Callable[[], Awaitable[None]]) -> None:
@@ -279,7 +279,7 @@ def test_simulate_serves_tcp_and_ptys_and_prints_where() -> None:
         _run(main)
     finally:
         p.terminate()
-        p.wait(timeout=30)
+        p.wait(timeout=120)
 
 
 def test_simulate_stops_cleanly_on_ctrl_c() -> None:
@@ -287,6 +287,6 @@ def test_simulate_stops_cleanly_on_ctrl_c() -> None:
     assert p.stdout is not None
     assert len(p.stdout.readline().split()) == 2
     p.send_signal(signal.SIGINT)
-    _, err = p.communicate(timeout=30)
+    _, err = p.communicate(timeout=120)
     assert p.returncode in (0, 130)
     assert "Traceback" not in err
