@@ -159,6 +159,8 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         timeout_graceful_shutdown=3,
     )
     _quiet_logs()
+    shown = f"[{host}]" if ":" in host else host
+    print(f"satcompass serve: starting on http://{shown}:{port}", file=sys.stderr, flush=True)
     uvicorn.Server(uv_config).run(sockets=[sock])
     return 0
 

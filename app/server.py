@@ -12,8 +12,9 @@ from typing import Any
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse
+from fastapi.responses import JSONResponse, Response
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.requests import ClientDisconnect
 
 from app.api.deviation import router as deviation_api_router
 from app.api.fieldwork import router as fieldwork_api_router
@@ -96,6 +97,12 @@ def create_app(
             },
             status_code=422,
         )
+
+    @application.exception_handler(ClientDisconnect)
+    async def _gone(request: Request, exc: ClientDisconnect) -> Response:
+        # the client went away mid-body (or the guard cut a stalled body off): nobody to answer,
+        # nothing to log as an error
+        return Response(status_code=400)
 
     @application.exception_handler(StarletteHTTPException)
     async def _http(request: Request, exc: StarletteHTTPException) -> JSONResponse:

@@ -109,6 +109,7 @@ def test_a_connection_that_never_sends_a_byte_is_closed_too(server: Server) -> N
 
 
 def test_a_body_that_stops_arriving_is_cut_off_after_the_body_timeout(server: Server) -> None:
+    before = len(server.log.read_bytes())
     s = _connect(server, "127.0.0.3")
     try:
         s.sendall(
@@ -120,6 +121,9 @@ def test_a_body_that_stops_arriving_is_cut_off_after_the_body_timeout(server: Se
         assert time.monotonic() - t0 >= 1.0  # the body deadline (2 s), not the header one
     finally:
         s.close()
+    assert httpx.get(server.base + "/api/v1/healthz", timeout=30).status_code == 200
+    log = server.log.read_bytes()[before:].decode(errors="replace")
+    assert "Traceback" not in log, log[-2000:]  # the route saw a disconnect, quietly
 
 
 def test_an_idle_kept_alive_connection_is_closed(server: Server) -> None:
