@@ -355,3 +355,54 @@ def test_a_websocket_token_never_reaches_the_log_and_abrupt_closes_print_no_trac
     assert token not in log
     assert token[:12] not in log
     assert "Exception in ASGI application" not in log and "Traceback" not in log, log[-3000:]
+
+
+# ------------------------------------------------------------------------------ descriptors
+
+
+def _limits_of(pid: int) -> tuple[int, int]:
+    for line in Path(f"/proc/{pid}/limits").read_text().splitlines():
+        if line.startswith("Max open files"):
+            soft, hard = line.split()[3:5]
+            return int(soft), int(hard)
+    raise AssertionError("no open-files limit")
+
+
+def test_serve_raises_its_descriptor_limit_to_the_hard_limit_and_keeps_the_cap_below_it(
+    tmp_path: Path,
+) -> None:
+    import resource
+
+    _, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    if hard == resource.RLIM_INFINITY or hard < 1024:
+        pytest.skip(f"hard descriptor limit {hard}")
+    port = _free_port()
+    log = tmp_path / "serve.log"
+    with log.open("wb") as out:
+        p = subprocess.Popen(
+            [sys.executable, "-m", "app.cli", "serve", "--host", "127.0.0.1", "--port",
+             str(port), "--db", str(tmp_path / "s.db")],
+            cwd=ROOT, stdout=out, stderr=subprocess.STDOUT,
+            env={**os.environ, "SATCOMPASS_ADMIN_PASSWORD": "fd-limit-password-1"},
+            preexec_fn=lambda: resource.setrlimit(resource.RLIMIT_NOFILE, (512, hard)),
+        )  # fmt: skip
+        try:
+            wait_until(
+                lambda: p.poll() is not None or _limits_of(p.pid)[0] == hard, 120, step_s=0.05
+            )
+            assert p.poll() is None, log.read_text()
+            assert _limits_of(p.pid) == (hard, hard)
+        finally:
+            p.terminate()
+            p.wait(timeout=60)
+    # a limit too low for the default cap: the cap comes down, and says so
+    p2 = subprocess.run(
+        [sys.executable, "-c",
+         "import resource, sys; resource.setrlimit(resource.RLIMIT_NOFILE, (1000, 1000)); "
+         "from app.cli import _serve_limits; from app.config import load_config; "
+         "print(_serve_limits(load_config(None)).max_connections)"],
+        cwd=ROOT, capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert p2.returncode == 0, p2.stderr
+    assert int(p2.stdout) == (1000 - 256) // 2
+    assert "max_connections 1000 lowered to 372" in p2.stderr
