@@ -238,6 +238,11 @@ class GuardedProtocol(HttpToolsProtocol):
         self.guard.count("too_large")
         self.guard_close(_431)
 
+    def on_message_begin(self) -> None:
+        super().on_message_begin()
+        self._g_parsed = 0  # per request (a pipelined one too)
+        self._g_headers = 0
+
     def on_url(self, url: bytes) -> None:
         self._g_parsed += len(url)
         super().on_url(url)
