@@ -167,7 +167,10 @@ class SimulatorServer:
             self._clients[role].discard(writer)
             writer.close()
             with contextlib.suppress(Exception, asyncio.CancelledError):
-                await writer.wait_closed()
+                await asyncio.wait_for(writer.wait_closed(), 1.0)
+            # a client that does not read would hold close() (flushing to it) for ever, and
+            # this task with it: asyncio.run's last cancellation waited on that
+            writer.transport.abort()
             if task is not None:
                 self._tasks.discard(task)
 
