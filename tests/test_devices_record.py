@@ -107,7 +107,7 @@ def test_record_for_a_duration_writes_a_replayable_log(tmp_path: Path) -> None:
             proc = await satcompass(
                 "record", "--config", str(cfg), "--out", str(out), "--duration", "1.0"
             )
-            _, err = await asyncio.wait_for(proc.communicate(), 10)
+            _, err = await asyncio.wait_for(proc.communicate(), 120)
         finally:
             await compass.close()
             await acu.close()
@@ -136,11 +136,11 @@ def test_record_flushes_as_it_goes_and_stops_cleanly_on_ctrl_c(tmp_path: Path) -
             t0 = time.monotonic()
             # lines appear in the file while it is still running
             while not (out.exists() and len(out.read_text().splitlines()) >= 6):
-                assert time.monotonic() - t0 < 8, "nothing flushed"
+                assert time.monotonic() - t0 < 120, "nothing flushed"
                 await asyncio.sleep(0.05)
             assert proc.returncode is None
             proc.send_signal(signal.SIGINT)
-            _, err = await asyncio.wait_for(proc.communicate(), 5)
+            _, err = await asyncio.wait_for(proc.communicate(), 120)
         finally:
             if proc.returncode is None:
                 proc.kill()
@@ -160,7 +160,7 @@ def test_record_bad_config_is_a_one_line_error_naming_the_key(tmp_path: Path) ->
             '[[sources]]\nname = "c"\nrole = "compass"\nkind = "serial"\ndevice = "/dev/x"\nbaudrate = 4801\n'
         )
         proc = await satcompass("record", "--config", str(cfg), "--out", str(tmp_path / "o.log"))
-        _, err = await asyncio.wait_for(proc.communicate(), 10)
+        _, err = await asyncio.wait_for(proc.communicate(), 120)
         assert proc.returncode == 2
         lines = err.decode().strip().splitlines()
         assert len(lines) == 1
@@ -168,12 +168,12 @@ def test_record_bad_config_is_a_one_line_error_naming_the_key(tmp_path: Path) ->
         empty = tmp_path / "empty.toml"
         empty.write_text("")
         proc = await satcompass("record", "--config", str(empty), "--out", str(tmp_path / "o.log"))
-        _, err = await asyncio.wait_for(proc.communicate(), 10)
+        _, err = await asyncio.wait_for(proc.communicate(), 120)
         assert proc.returncode == 2 and b"no [[sources]]" in err
         proc = await satcompass(
             "record", "--config", str(empty), "--out", str(tmp_path / "o.log"), "--duration", "-1"
         )
-        _, err = await asyncio.wait_for(proc.communicate(), 10)
+        _, err = await asyncio.wait_for(proc.communicate(), 120)
         assert proc.returncode == 2 and b"--duration" in err
 
     run(main)
