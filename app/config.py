@@ -38,7 +38,7 @@ Port = Annotated[int, Field(ge=0, le=65535)]
 STANDARD_BAUDRATES = (
     300, 600, 1200, 2400, 4800, 9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600,
 )  # fmt: skip
-WRITABLE_KINDS = ("serial", "tcp", "tcp-server", "udp", "seatel")
+WRITABLE_KINDS = ("serial", "tcp", "tcp-server", "udp", "seatel", "snmp")
 
 
 class ConfigError(Exception):
@@ -125,7 +125,7 @@ class _SourceBase(_Model):
     name: str = Field(pattern=_NAME)
     role: Role
     allow_no_checksum: bool = False
-    max_len: int = Field(82, ge=16, le=4096)
+    max_len: int = Field(256, ge=16, le=4096)  # app.nmea.framing.DEFAULT_MAX_LEN
     no_data_timeout_s: float = Field(10.0, ge=0, le=3600)  # 0 = never recycle a silent link
 
 
@@ -261,6 +261,42 @@ class SeaTelSourceConfig(_SourceBase, _SerialParams):
         return self
 
 
+class SnmpSourceConfig(_SourceBase):
+    """An ACU behind an SNMP agent (app/devices/snmp.py, docs/devices.md "SNMP ACUs")."""
+
+    kind: Literal["snmp"]
+    role: Role = "acu"
+    host: str = Field(min_length=1)
+    port: Port = 161
+    version: Literal["1", "2c"] = "2c"
+    community: str = Field("public", min_length=1, max_length=64)
+    write_community: str | None = Field(None, min_length=1, max_length=64)
+    model: str = Field("playpen", min_length=1)  # a built-in model name, or a .toml path
+    oids: dict[str, str] = Field(default_factory=dict)  # field -> OID, over the model's
+    poll_hz: float = Field(1.0, gt=0, le=10)
+    timeout_s: float = Field(1.0, gt=0, le=10)
+    lock_threshold: float | None = None  # only for a model without a lock OID
+
+    @field_validator("role")
+    @classmethod
+    def _role(cls, v: Role) -> Role:
+        if v != "acu":
+            raise ValueError("an snmp source is an acu")
+        return v
+
+    @model_validator(mode="after")
+    def _model(self) -> SnmpSourceConfig:
+        from app.devices.acu_snmp import ModelError, load_model
+
+        try:
+            m = load_model(self.model).with_oids(self.oids)
+        except ModelError as e:
+            raise ValueError(str(e)) from None
+        if "lock" not in m.fields and self.lock_threshold is None:
+            raise ValueError(f"model {m.name!r} has no lock OID: give lock_threshold")
+        return self
+
+
 SourceConfig = Annotated[
     SerialSourceConfig
     | TcpSourceConfig
@@ -268,10 +304,11 @@ SourceConfig = Annotated[
     | UdpSourceConfig
     | GpsdSourceConfig
     | LogSourceConfig
-    | SeaTelSourceConfig,
+    | SeaTelSourceConfig
+    | SnmpSourceConfig,
     Field(discriminator="kind"),
 ]
-SOURCE_KINDS = ("serial", "tcp", "tcp-server", "udp", "gpsd", "log", "seatel")
+SOURCE_KINDS = ("serial", "tcp", "tcp-server", "udp", "gpsd", "log", "seatel", "snmp")
 
 
 # -------------------------------------------------------------------------------------------------
@@ -341,6 +378,65 @@ class OutputConfig(_Model):
 
 
 # -------------------------------------------------------------------------------------------------
+# the broker (docs/fleet.md)
+
+
+class MqttConfig(_Model):
+    """The MQTT broker this vehicle publishes to (and a fleet view subscribes to)."""
+
+    url: str = Field(pattern=r"^mqtts?://[^\s/:]+(:\d{1,5})?/?$")  # mqtt://host[:1883], mqtts://
+    vehicle: str = Field("vehicle", pattern=_NAME)
+    prefix: str = Field("satcompass", pattern=r"^[A-Za-z0-9_\-]+(/[A-Za-z0-9_\-]+)*$")
+    username: str | None = Field(None, min_length=1, max_length=128)
+    password: str | None = Field(None, min_length=1, max_length=256)
+    ca_file: str | None = None  # TLS: the CA that signed the broker's certificate
+    cert_file: str | None = None  # TLS client certificate (with key_file) instead of a password
+    key_file: str | None = None
+    client_id: str | None = Field(None, min_length=1, max_length=64)
+    keepalive_s: int = Field(30, ge=5, le=600)
+    heading_hz: float = Field(1.0, gt=0, le=10)
+    max_backlog: int = Field(10_000, ge=10, le=1_000_000)  # events kept for a broker that is away
+    offline_after_s: float = Field(10.0, gt=0, le=3600)  # fleet view: silent this long = offline
+
+    @model_validator(mode="after")
+    def _tls(self) -> MqttConfig:
+        if (self.cert_file is None) != (self.key_file is None):
+            raise ValueError("cert_file and key_file go together")
+        if self.username is None and self.password is not None:
+            raise ValueError("a password needs a username")
+        return self
+
+    @property
+    def tls(self) -> bool:
+        return self.url.startswith("mqtts://")
+
+    @property
+    def host(self) -> str:
+        return self.url.split("://", 1)[1].rstrip("/").rsplit(":", 1)[0]
+
+    @property
+    def port(self) -> int:
+        rest = self.url.split("://", 1)[1].rstrip("/")
+        if ":" in rest:
+            return int(rest.rsplit(":", 1)[1])
+        return 8883 if self.tls else 1883
+
+    @field_validator("url")
+    @classmethod
+    def _port(cls, v: str) -> str:
+        rest = v.split("://", 1)[1].rstrip("/")
+        if ":" in rest and not 0 < int(rest.rsplit(":", 1)[1]) <= 65535:
+            raise ValueError(f"{v!r}: the port must be 1..65535")
+        return v
+
+
+class FleetConfig(_Model):
+    """`satcompass fleet`: where its own database lives."""
+
+    db: str = "var/fleet.db"
+
+
+# -------------------------------------------------------------------------------------------------
 # the whole configuration
 
 EngineValue = bool | int | float | str
@@ -362,6 +458,8 @@ class Config(BaseSettings):
     engine: dict[str, EngineValue] = Field(default_factory=dict)
     sources: list[SourceConfig] = Field(default_factory=list)
     outputs: list[OutputConfig] = Field(default_factory=list)
+    mqtt: MqttConfig | None = None  # publish to a broker (docs/fleet.md); None: do not
+    fleet: FleetConfig = Field(default_factory=FleetConfig)
 
     @classmethod
     def settings_customise_sources(
