@@ -339,7 +339,8 @@ async def websocket(ws: WebSocket) -> None:
         if who is not None:
             allowed, session = True, who[1]
     if not allowed:
-        await ws.close(code=1008, reason="unauthorized")
+        with contextlib.suppress(RuntimeError, WebSocketDisconnect):
+            await ws.close(code=1008, reason="unauthorized")
         return
     await ws.accept()
     recheck_at = time.monotonic() + auth.SESSION_RECHECK_S
@@ -363,7 +364,7 @@ async def websocket(ws: WebSocket) -> None:
             pass
         finally:
             receiver.cancel()
-    with contextlib.suppress(RuntimeError):
+    with contextlib.suppress(RuntimeError, WebSocketDisconnect):  # the client may be gone
         await ws.close()
 
 
