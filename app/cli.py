@@ -111,8 +111,6 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     # thread) gains nothing from BLAS threads, and OpenBLAS's idle workers spin after every
     # call: one thread. Set before numpy is first imported; a value from the environment wins.
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-    import uvicorn
-
     from app.config import ConfigError, load_config
     from app.server import create_app
 
@@ -135,13 +133,22 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         raise UsageError(f"satcompass serve: --port {port}: not a TCP port")
     db_path = args.db or config.store.db
     _check_serve(config, db_path)
-    limits = _serve_limits(config)
+    _serve_limits(config)  # refused now, before anything is created
     sock = _bind(host, port)
     application = create_app(
         simulate=args.simulate, config_path=args.config, db_path=db_path, config=config
     )
+    _run_guarded(application, config, host, port, sock, "serve")
+    return 0
+
+
+def _run_guarded(application: Any, config: Any, host: str, port: int, sock: Any, what: str) -> None:
+    """uvicorn on a bound socket, behind app/guard.py's limits (serve and fleet alike)."""
+    import uvicorn
+
     from app.guard import protocol_class
 
+    limits = _serve_limits(config)
     trusted = list(config.server.trusted_proxies)
     uv_config = uvicorn.Config(
         application,
@@ -160,9 +167,8 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     )
     _quiet_logs()
     shown = f"[{host}]" if ":" in host else host
-    print(f"satcompass serve: starting on http://{shown}:{port}", file=sys.stderr, flush=True)
+    print(f"satcompass {what}: starting on http://{shown}:{port}", file=sys.stderr, flush=True)
     uvicorn.Server(uv_config).run(sockets=[sock])
-    return 0
 
 
 def _check_serve(config: Any, db_path: str) -> None:
@@ -269,8 +275,6 @@ def _add_fleet(sub: Any) -> None:
 
 
 def _cmd_fleet(args: argparse.Namespace) -> int:
-    import uvicorn
-
     from app.config import ConfigError, load_config
     from app.fleet.service import create_fleet_app
 
@@ -284,8 +288,10 @@ def _cmd_fleet(args: argparse.Namespace) -> int:
     port = args.port if args.port is not None else config.server.port
     if not 0 < port < 65536:
         raise UsageError(f"satcompass fleet: --port {port}: not a TCP port")
+    _serve_limits(config)
+    sock = _bind(host, port)
     application = create_fleet_app(config, db_path=args.db)
-    uvicorn.run(application, host=host, port=port, log_level="info", access_log=False)
+    _run_guarded(application, config, host, port, sock, "fleet")
     return 0
 
 
