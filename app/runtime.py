@@ -166,27 +166,24 @@ class _Writer:
 
     def submit(self, fn: Callable[[], T]) -> concurrent.futures.Future[T]:
         self.pending += 1
+        return self._pool.submit(self._run, fn)
 
-        def run() -> T:
-            try:
-                result = fn()
-            except Exception as e:
-                self.failures += 1
-                self.last_error = (
-                    str(e) if isinstance(e, StoreError) else f"{type(e).__name__}: {e}"
-                )
-                self.last_error_t = time.time()
-                self.ok_since = None
-                log.error("store: %s", self.last_error)
-                raise
-            else:
-                if self.ok_since is None:
-                    self.ok_since = time.time()
-                return result
-            finally:
-                self.pending -= 1
-
-        return self._pool.submit(run)
+    def _run(self, fn: Callable[[], T]) -> T:
+        try:
+            result = fn()
+        except Exception as e:
+            self.failures += 1
+            self.last_error = str(e) if isinstance(e, StoreError) else f"{type(e).__name__}: {e}"
+            self.last_error_t = time.time()
+            self.ok_since = None
+            log.error("store: %s", self.last_error)
+            raise
+        else:
+            if self.ok_since is None:
+                self.ok_since = time.time()
+            return result
+        finally:
+            self.pending -= 1
 
     def fire(self, fn: Callable[[], object]) -> None:
         """Submit and do not wait; the failure (if any) is counted by ``submit``."""
@@ -199,6 +196,28 @@ class _Writer:
 
     def close(self) -> None:
         self._pool.shutdown(wait=True, cancel_futures=False)
+
+
+class InlineWriter(_Writer):
+    """The writer of a runtime under a simulated clock (``satcompass replay``): each store call
+    runs at once on the caller's thread, in order, and its future is done when ``submit``
+    returns. Failures are counted as by the writer thread."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._pool.shutdown(wait=False)
+
+    def submit(self, fn: Callable[[], T]) -> concurrent.futures.Future[T]:
+        self.pending += 1
+        fut: concurrent.futures.Future[T] = concurrent.futures.Future()
+        try:
+            fut.set_result(self._run(fn))
+        except Exception as e:
+            fut.set_exception(e)
+        return fut
+
+    def close(self) -> None:
+        return None
 
 
 # --------------------------------------------------------------------------------------------
@@ -216,6 +235,9 @@ class Runtime:
         clock: Callable[[], float] = time.time,
         sim_speed: float = 1.0,
         sim_seed: int = 0,
+        scheduler: asyncio.AbstractEventLoop | None = None,
+        writer: _Writer | None = None,
+        output_transport: Callable[[OutputConfig], Transport] | None = None,
     ) -> None:
         self.config = config
         self.db_path = db_path or config.store.db
@@ -227,6 +249,16 @@ class Runtime:
         wall0, mono0 = clock(), time.monotonic()
         self._clock: Callable[[], float] = lambda: wall0 + (time.monotonic() - mono0)
         self._wall0, self._mono0 = wall0, mono0  # _on_received computes _clock() inline
+        # Under a simulated clock (``satcompass replay``, app/replay.py) the scheduler is a
+        # loop-like object driven by the log's time: every timer (engine tick, output ticks,
+        # status, the curve coming back from the writer) goes through ``self._loop``, so the
+        # same wiring runs synchronously; the store writer then runs inline, outputs go where
+        # ``output_transport`` says, and the clock is the scheduler's.
+        self._scheduler = scheduler
+        self._mono_clock: Callable[[], float] = time.monotonic
+        if scheduler is not None:
+            self._clock = self._mono_clock = scheduler.time
+        self._output_transport = output_transport
         self._sim_speed = sim_speed
         self._sim_seed = sim_seed
         self.hub = Hub()
@@ -237,7 +269,7 @@ class Runtime:
         self.outputs: list[Output] = []
         self.simulator: Any = None  # app.sim.simulator.Controls in simulate mode
         self._sim_server: Any = None
-        self._writer = _Writer()
+        self._writer = writer if writer is not None else _Writer()
         self._tasks: list[asyncio.Task[None]] = []
         self._started = False
         self._status_dirty = True
@@ -245,6 +277,7 @@ class Runtime:
         self._status_timer: asyncio.Handle | None = None
         # per output: its timer and the loop time it is due at
         self._output_timers: dict[Output, tuple[asyncio.TimerHandle, float]] = {}
+        self._tick_timer: asyncio.TimerHandle | None = None
         self._engine_errors = 0
         self._engine_last_error: str | None = None
         self._heading: HeadingOutput | None = None
@@ -261,6 +294,8 @@ class Runtime:
         self.fieldwork: Any = None  # app.fieldwork.FieldWork (surveys, verifications, bearings)
         # called with every HeadingOutput after the outputs and the hub (each must be O(1))
         self.heading_listeners: list[Callable[[HeadingOutput], None]] = []
+        # called with every other event, after the runtime handled it (replay's report)
+        self.event_listeners: list[Callable[[Event], None]] = []
 
     # ------------------------------------------------------------------------ life cycle
 
@@ -269,7 +304,10 @@ class Runtime:
             return
         self._started = True
         self.store = Store(self.db_path)  # creates its directory
-        self._admin_password = auth.bootstrap_admin(self.store, self._env)
+        # a replay (a simulated clock) serves nobody: no first user, no password hash to pay
+        self._admin_password = (
+            auth.bootstrap_admin(self.store, self._env) if self._scheduler is None else None
+        )
         if self._admin_password is not None:
             banner = (
                 "\n"
@@ -282,7 +320,7 @@ class Runtime:
         self.session_secret = auth.session_secret(self.store)
         self._settings_overrides = self._load_settings()
         self.engine = self._build_engine()
-        self._loop = asyncio.get_running_loop()
+        self._loop = self._scheduler or asyncio.get_running_loop()
         last = self.store.last_applied_correction()
         if (
             last is not None
@@ -320,7 +358,7 @@ class Runtime:
         self.fieldwork = FieldWork(self)
         for o in self.outputs:
             self._arm_output(o)
-        self._tasks.append(asyncio.create_task(self._ticker(), name="runtime-ticker"))
+        self._arm_ticker()
         log.info(
             "runtime started: %d sources, %d outputs, db %s%s",
             len(self.sources),
@@ -336,6 +374,9 @@ class Runtime:
         for handle, _ in self._output_timers.values():
             handle.cancel()
         self._output_timers.clear()
+        if self._tick_timer is not None:
+            self._tick_timer.cancel()
+            self._tick_timer = None
         if self._status_timer is not None:
             self._status_timer.cancel()
             self._status_timer = None
@@ -438,7 +479,9 @@ class Runtime:
 
     def _build_output(self, oc: OutputConfig, sources: dict[str, Source]) -> Output:
         transport: Transport
-        if oc.to_acu is not None:
+        if self._output_transport is not None:
+            transport = self._output_transport(oc)
+        elif oc.to_acu is not None:
             src = sources[oc.to_acu]
             transport = CallbackTransport(f"to {src.name}", self._writer_to(src))
         elif oc.kind == "udp":
@@ -464,6 +507,7 @@ class Runtime:
             rate_hz=oc.rate_hz,
             passthrough=oc.pass_through,
             decimals=oc.decimals,
+            clock=self._mono_clock,
         )
 
     def _writer_to(self, src: Source) -> Callable[[bytes], None]:
@@ -522,6 +566,25 @@ class Runtime:
                 },
             )
 
+    def feed_at(self, t: float, role: str, result: Any, raw_line: str) -> None:
+        """One sentence at time ``t`` (a simulated clock's: ``satcompass replay``): the engine,
+        then its events handled and GPS sentences passed through, as :meth:`_on_received`
+        does for a live line."""
+        try:
+            events = self.engine.feed(t, role, result)  # type: ignore[arg-type]
+        except Exception as e:  # the engine must not raise; if it does, count and go on
+            self._engine_errors += 1
+            self._engine_last_error = f"{type(e).__name__}: {e}"
+            log.exception("engine failed on %r", raw_line)
+            events = []
+        if events:
+            self._handle(events)
+        if self._passing_through:
+            kind = _PASSTHROUGH_TYPES.get(type(result))
+            if kind is not None:
+                for o in self._passing_through:
+                    o.offer_sentence(kind, raw_line)
+
     def _handle(self, events: list[Event]) -> None:
         for ev in events:
             try:
@@ -547,6 +610,8 @@ class Runtime:
             self._on_heading(ev)
             return
         self._status_changed()
+        for listener in self.event_listeners:
+            listener(ev)
         if isinstance(ev, StateChanged):
             return
         if isinstance(ev, CorrectionProposed):
@@ -834,9 +899,10 @@ class Runtime:
         h = self._heading
         if h is None:
             return
-        st = self.engine.snapshot()
-        if (st.heading_deg, st.mode, st.correction_id) == (h.heading_deg, h.mode, h.correction_id):
+        now_out = self.engine.heading_now()  # not a snapshot: this runs at every tick
+        if (now_out[1], now_out[3], now_out[5]) == (h.heading_deg, h.mode, h.correction_id):
             return
+        st = self.engine.snapshot()
         # a new heading now (not a second one at the last compass sample's time: listeners
         # such as the bearing service's history keep one heading per time)
         now = max(self._clock(), h.t + 1e-3)
@@ -849,22 +915,27 @@ class Runtime:
 
     # ------------------------------------------------------------------------ ticking
 
-    async def _ticker(self) -> None:
-        loop = asyncio.get_running_loop()
-        while True:
-            await asyncio.sleep(ENGINE_TICK_S)
-            now = loop.time()
-            try:
-                self._handle(self.engine.tick(self._clock()))
-                # e.g. the compass fell silent: consumers get V now, not a repeated heading
-                self._refresh_heading()
-            except Exception as e:
-                self._engine_errors += 1
-                self._engine_last_error = f"{type(e).__name__}: {e}"
-                log.exception("engine tick")
-            if now >= self._deviation_refit_at:
-                self._deviation_refit_at = now + DEVIATION_REFIT_S
-                self._refit_deviation()
+    def _arm_ticker(self) -> None:
+        """The engine's clock tick, every ENGINE_TICK_S on the runtime's loop (a timer, so a
+        simulated loop drives it as it drives the outputs)."""
+        if self._loop is not None and self._started:
+            self._tick_timer = self._loop.call_later(ENGINE_TICK_S, self._tick)
+
+    def _tick(self) -> None:
+        assert self._loop is not None
+        now = self._loop.time()
+        try:
+            self._handle(self.engine.tick(self._clock()))
+            # e.g. the compass fell silent: consumers get V now, not a repeated heading
+            self._refresh_heading()
+        except Exception as e:
+            self._engine_errors += 1
+            self._engine_last_error = f"{type(e).__name__}: {e}"
+            log.exception("engine tick")
+        if now >= self._deviation_refit_at:
+            self._deviation_refit_at = now + DEVIATION_REFIT_S
+            self._refit_deviation()
+        self._arm_ticker()
 
     def _arm_output(self, o: Output) -> None:
         """Have ``o.tick()`` called when the output has something due (re-armed after each)."""

@@ -881,6 +881,17 @@ class Engine:
         self._update(t, events)
         return events
 
+    def heading_now(
+        self,
+    ) -> tuple[float | None, float | None, float | None, str, float | None, int | None]:
+        """``(heading_raw_deg, heading_deg, correction_deg, mode, uncertainty_deg,
+        correction_id)`` as :meth:`snapshot` gives them, without building the rest."""
+        corr, mode, unc, cid = self._out
+        raw = self._heading_raw
+        if self._compass_lost or raw is None:
+            return None, None, corr, "V", None, cid
+        return raw, raw if corr is None else _wrap360(raw + corr), corr, mode, unc, cid
+
     def snapshot(self) -> EngineState:
         cfg = self.config
         corr, mode, unc, cid = self._out
