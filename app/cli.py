@@ -462,9 +462,10 @@ def _add_replay(sub: Any) -> None:
         "replay",
         help="run the correction engine over a recorded log, as fast as possible",
         description="Feed a recorded log ('<t> <channel> <sentence>' lines; '-' reads stdin) "
-        "through the codec and the engine without sleeping, and report the corrections and the "
-        "final state. --config takes a TOML file whose [engine] table sets the engine's "
-        "thresholds.",
+        "through the codec and the same wiring as serve (engine, deviation learning, field work, "
+        "outputs to a sink) under the log's clock, without sleeping, and report the corrections "
+        "and the final state; a summary of the lines read and skipped goes to stderr. --config "
+        "takes a TOML file whose [engine] table sets the engine's thresholds.",
     )
     p.add_argument("log", metavar="LOG", help="recorded log file, or - for standard input")
     p.add_argument("--approval", default="auto", choices=["auto", "manual"])
@@ -477,38 +478,45 @@ def _add_replay(sub: Any) -> None:
     p.add_argument("--method", default="look", choices=["look", "geodesic", "vincenty", "sphere"])
     p.add_argument("--config", default=None, metavar="FILE", help="TOML file with [engine]")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument(
+        "--db",
+        default=None,
+        metavar="PATH",
+        help="start from (a copy of) this database: its deviation samples, settings and last "
+        "correction; it is never written (default: an empty store)",
+    )
     p.set_defaults(func=_cmd_replay)
 
 
 def _cmd_replay(args: argparse.Namespace) -> int:
-    from app.replay import load_config, replay
+    from app.replay import DatabaseUnreadable, load_engine_table, replay
     from app.satellites import DEFAULT_SATELLITE, resolve
 
     try:
         satellite = resolve(args.satellite) if args.satellite is not None else DEFAULT_SATELLITE
-        config = load_config(args.config) if args.config is not None else None
+        config = load_engine_table(args.config) if args.config is not None else None
     except ValueError as e:
         raise UsageError(f"satcompass replay: {e}") from None
+    if args.db is not None and not os.path.isfile(args.db):
+        raise UsageError(f"satcompass replay: --db {args.db}: no such database")
+    kw: dict[str, Any] = {
+        "config": config,
+        "satellite": satellite,
+        "method": args.method,
+        "approval": args.approval,
+        "db": args.db,
+    }
     try:
         if args.log == "-":
-            report = replay(
-                sys.stdin,
-                config=config,
-                satellite=satellite,
-                method=args.method,
-                approval=args.approval,
-            )
+            report = replay(sys.stdin, **kw)
         else:
             with open(args.log, encoding="utf-8", errors="replace", newline="") as f:
-                report = replay(
-                    f,
-                    config=config,
-                    satellite=satellite,
-                    method=args.method,
-                    approval=args.approval,
-                )
+                report = replay(f, **kw)
     except OSError as e:
         raise UsageError(f"satcompass replay: {args.log}: {e.strerror or e}") from None
+    except DatabaseUnreadable as e:
+        raise UsageError(f"satcompass replay: --db {e}") from None
+    print(report.summary(), file=sys.stderr)
     if args.json:
         _print_json(report.as_dict())
         return 0

@@ -1,52 +1,156 @@
-"""Replay a recorded log through the codec and the engine, as fast as possible.
+"""Replay a recorded log through the same wiring as ``satcompass serve``, as fast as possible.
 
 ``replay(lines)`` reads ``<t> <channel> <sentence>`` lines (DESIGN.md's recorded-log format),
-parses each sentence, feeds the engine, ticks its clock once per second of log time, and
-returns a :class:`ReplayReport` whose :meth:`~ReplayReport.as_dict` is exactly the JSON object
+parses each sentence and hands it to a :class:`app.runtime.Runtime` built under a simulated
+clock: the engine, the deviation store and its refit, field work, and the outputs (sent to a
+sink) are the runtime's own; only the clock, the timers and the store writer differ:
+
+- the clock is the log's time: :class:`SimLoop` is a loop-like scheduler (``time``,
+  ``call_later``, ``call_soon_threadsafe``) whose time moves to each record's t, running every
+  timer due by then first (the engine's one-second tick, the output ticks, the refitted curve
+  coming back from the writer) in time order;
+- the store writer runs each call at once (:class:`app.runtime.InlineWriter`), so a correction
+  is a deviation sample and the curve is refit before the next record, as the writer thread
+  does in serve a few milliseconds later;
+- the store is a fresh SQLite file in a temporary directory, or a *copy* of ``db`` (an existing
+  database: its deviation samples, settings and last correction, as serve would start from it).
+  The database given is never written.
+
+It returns a :class:`ReplayReport` whose :meth:`~ReplayReport.as_dict` is the JSON object
 ``satcompass replay LOG --json`` prints. No sleeping: a day of log replays in seconds.
 
-Counting: ``sentences`` is every log line that is not blank or a comment (a record or a
-malformed log line); ``rejected`` is the malformed log lines (``parse_log_line``'s errors, and
-records whose t goes backwards, dropped as ``iter_log`` does) plus the sentences the codec
-rejected. Plain records take a fast path (split, channel, plain decimal t); every other line
-goes through :func:`app.nmea.logfile.parse_log_line`, so both read a log the same way. Compass sentences repeat a lot (a parked vehicle's compass says the same few
-values), so their parse results are memoised; parse results are immutable, so this changes
-nothing but the speed.
+Counting: every line of the input is counted once: ``lines`` = the records fed + every line
+skipped, by reason in ``skipped`` (``blank``, ``comment``, ``malformed`` — not three fields —,
+``bad_time``, ``unknown_channel``, ``time_outlier``: see :class:`app.nmea.logfile.TimeLine`).
+``sentences`` is every line that is not blank or a comment; ``rejected`` is the skipped ones
+that are not blank or a comment plus the sentences the codec rejected. A replay never ends
+before its input does.
+
+Plain records take a fast path (split, channel, plain decimal t, the time base in step); every
+other line goes through :func:`app.nmea.logfile.parse_log_line` and the :class:`TimeLine`, so
+both read a log as :func:`~app.nmea.logfile.iter_log` does. Compass sentences repeat a lot (a
+parked vehicle's compass says the same few values), so their parse results are memoised; parse
+results are immutable, so this changes nothing but the speed.
 """
 
 from __future__ import annotations
 
+import asyncio
+import heapq
 import math
 import re
+import sqlite3
+import sys
+import tempfile
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
-from itertools import islice
-from typing import Any
+from pathlib import Path
+from typing import Any, cast
 
 from app.engine import (
     CorrectionApplied,
     CorrectionProposed,
     CorrectionRejected,
-    Engine,
     EngineConfig,
     Event,
     HeadingOutput,
 )
 from app.engine.events import Approval
 from app.geodesy import Method
-from app.nmea.logfile import CHANNELS, LogError, parse_log_line
+from app.nmea.logfile import CHANNELS, SKIPPED_AS, LogError, TimeLine, parse_log_line
 from app.nmea.parse import parse
 from app.nmea.sentences import ParseResult
 from app.satellites import DEFAULT_SATELLITE, Satellite
 
 _MEMO_MAX = 4096  # distinct compass sentences remembered before the memo starts afresh
-_TICK_S = 1.0
-_CHUNK = 256  # lines read and parsed before they are fed
 _CHANNELS = frozenset(CHANNELS)
 # the log format's plain decimal t (as app.nmea.logfile reads it); a t this does not match is
 # left to parse_log_line, so the codec has the last word on every unusual line
 _PLAIN_T = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)")
+# a time base that moves backwards (a confirmed one, TimeLine) continues this long after the
+# last record, so the pipeline's time never goes back
+REBASE_GAP_S = 60.0
+# log time without a record longer than this: the timers due in it fire once at its end
+# (engine ticks over a silence only re-evaluate ages; a day's gap must not cost 86,400 ticks)
+MAX_IDLE_S = 30.0
+SINK_OUTPUT = "replay-sink"
+
+
+# --------------------------------------------------------------------------------------------
+# the simulated clock
+
+
+class _Timer:
+    __slots__ = ("args", "callback", "cancelled", "when")
+
+    def __init__(self, when: float, callback: Callable[..., object], args: tuple[Any, ...]):
+        self.when = when
+        self.callback = callback
+        self.args = args
+        self.cancelled = False
+
+    def cancel(self) -> None:
+        self.cancelled = True
+
+
+class SimLoop:
+    """The part of an event loop the runtime's timers use, on a simulated clock that only
+    :meth:`advance` moves. Callbacks run in time order (then in the order they were made)."""
+
+    def __init__(self, t0: float) -> None:
+        self.now = t0
+        self._heap: list[tuple[float, int, _Timer]] = []
+        self._seq = 0
+
+    def time(self) -> float:
+        return self.now
+
+    def call_later(self, delay: float, callback: Callable[..., object], *args: Any) -> _Timer:
+        return self.call_at(self.now + max(0.0, delay), callback, *args)
+
+    def call_at(self, when: float, callback: Callable[..., object], *args: Any) -> _Timer:
+        timer = _Timer(when, callback, args)
+        self._seq += 1
+        heapq.heappush(self._heap, (when, self._seq, timer))
+        return timer
+
+    def call_soon(self, callback: Callable[..., object], *args: Any) -> _Timer:
+        return self.call_at(self.now, callback, *args)
+
+    call_soon_threadsafe = call_soon
+
+    def advance(self, t: float) -> None:
+        """Run every timer due by ``t`` (each at its time), then stand at ``t``. Across more
+        than MAX_IDLE_S without a call, the timers due in the silence fire once at its end."""
+        heap = self._heap
+        if t - self.now > MAX_IDLE_S:
+            self._run_until(self.now + MAX_IDLE_S)
+            skip_to = t - 1.0
+            moved = []
+            while heap and heap[0][0] < skip_to:
+                moved.append(heapq.heappop(heap))
+            for _, seq, timer in moved:
+                timer.when = skip_to
+                heapq.heappush(heap, (skip_to, seq, timer))
+        self._run_until(t)
+
+    def _run_until(self, t: float) -> None:
+        heap = self._heap
+        pop = heapq.heappop
+        while heap and heap[0][0] <= t:
+            when, _, timer = pop(heap)
+            if timer.cancelled:
+                continue
+            if when > self.now:
+                self.now = when
+            timer.callback(*timer.args)
+        if t > self.now:
+            self.now = t
+
+
+# --------------------------------------------------------------------------------------------
+# the report
 
 
 @dataclass
@@ -56,14 +160,23 @@ class ReplayReport:
     elapsed_s: float = 0.0
     corrections: list[dict[str, Any]] = field(default_factory=list)
     final: dict[str, Any] = field(default_factory=dict)
-    log_errors: dict[str, int] = field(default_factory=dict)  # not in the JSON contract
+    lines: int = 0
+    skipped: dict[str, int] = field(default_factory=dict)
+    outputs: dict[str, Any] = field(default_factory=dict)  # not in the JSON contract
+    deviation: dict[str, Any] = field(default_factory=dict)  # not in the JSON contract
 
     @property
     def rate_per_s(self) -> float:
         return self.sentences / self.elapsed_s if self.elapsed_s > 0.0 else 0.0
 
+    @property
+    def log_errors(self) -> dict[str, int]:
+        """The skipped lines that are not blank or a comment."""
+        return {k: v for k, v in self.skipped.items() if k not in ("blank", "comment")}
+
     def as_dict(self) -> dict[str, Any]:
-        """The ``satcompass replay --json`` object, keys as DESIGN.md fixes them."""
+        """The ``satcompass replay --json`` object: the keys DESIGN.md fixes, then the added
+        ``lines`` and ``skipped``."""
         return {
             "sentences": self.sentences,
             "rejected": self.rejected,
@@ -71,7 +184,14 @@ class ReplayReport:
             "rate_per_s": self.rate_per_s,
             "corrections": self.corrections,
             "final": self.final,
+            "lines": self.lines,
+            "skipped": dict(self.skipped),
         }
+
+    def summary(self) -> str:
+        """One line for stderr: how many lines were read and what was skipped, by reason."""
+        what = ", ".join(f"{k} {v}" for k, v in sorted(self.skipped.items())) or "none"
+        return f"satcompass replay: {self.lines} lines read, {self.sentences} sentences; skipped: {what}"
 
 
 def correction_entry(ev: Event) -> dict[str, Any] | None:
@@ -98,127 +218,274 @@ def correction_entry(ev: Event) -> dict[str, Any] | None:
     }
 
 
+# --------------------------------------------------------------------------------------------
+# reading the log
+
+
+@dataclass
+class _Reader:
+    """The log's records, every other line counted in ``skipped``: the fast path for plain
+    records, parse_log_line and the TimeLine for the rest (as iter_log reads a log)."""
+
+    skipped: dict[str, int]
+    lines: int = 0
+    sentences: int = 0
+
+    def records(self, lines: Iterable[str]) -> Iterator[tuple[float, str, str, bool]]:
+        """(t, channel, sentence, new time base) of every record kept, in order."""
+        skipped = self.skipped
+        channels = _CHANNELS
+        plain_t = _PLAIN_T.fullmatch
+        timeline: TimeLine[tuple[float, str, str]] = TimeLine()
+        step = timeline.max_step_s
+        base = -math.inf  # timeline.base while nothing is held, else -inf (the slow path)
+        n = 0
+        nonblank = 0
+        try:
+            for text in lines:
+                n += 1
+                parts = text.split(None, 2)
+                if len(parts) == 3:
+                    ch = parts[1]
+                    ts = parts[0]
+                    # digits with at most one dot (str.isdecimal is re's \d), else the pattern
+                    if ch in channels and (
+                        ts.replace(".", "", 1).isdecimal() or plain_t(ts) is not None
+                    ):
+                        t = float(ts)
+                        if base <= t <= base + step:  # in step, nothing held: kept at once
+                            base = timeline.base = t
+                            nonblank += 1
+                            yield t, ch, parts[2].rstrip(), False
+                            continue
+                rec = parse_log_line(text)
+                if rec is None:
+                    key = "comment" if parts else "blank"
+                    skipped[key] = skipped.get(key, 0) + 1
+                    continue
+                nonblank += 1
+                if isinstance(rec, LogError):
+                    key = SKIPPED_AS.get(rec.reason, rec.reason)
+                    skipped[key] = skipped.get(key, 0) + 1
+                    continue
+                kept, outliers = timeline.offer(rec.t, (rec.t, rec.channel, rec.sentence))
+                if outliers:
+                    skipped["time_outlier"] = skipped.get("time_outlier", 0) + len(outliers)
+                rebased = timeline.rebased
+                for i, (kt, kch, ks) in enumerate(kept):
+                    yield kt, kch, ks, rebased and i == 0
+                assert timeline.base is not None
+                base = -math.inf if timeline.held else timeline.base
+            _, outliers = timeline.end()
+            if outliers:
+                skipped["time_outlier"] = skipped.get("time_outlier", 0) + len(outliers)
+        finally:
+            self.lines = n
+            self.sentences = nonblank
+
+
+# --------------------------------------------------------------------------------------------
+# the pipeline
+
+
+def _engine_table(config: EngineConfig | Mapping[str, Any] | None) -> dict[str, Any]:
+    if config is None:
+        return {}
+    if isinstance(config, EngineConfig):
+        return dict(config.as_dict())
+    return dict(config)
+
+
+class DatabaseUnreadable(ValueError):
+    """``--db`` names no file, or one that is not an SQLite database."""
+
+
+def _copy_db(src: str, dst: Path) -> None:
+    """A consistent copy of an existing database (SQLite's online backup), read-only on src."""
+    if not Path(src).is_file():
+        raise DatabaseUnreadable(f"{src}: no such database")
+    try:
+        with (
+            sqlite3.connect(f"file:{Path(src).resolve()}?mode=ro", uri=True) as s,
+            sqlite3.connect(dst) as d,
+        ):
+            s.backup(d)
+    except sqlite3.Error as e:
+        raise DatabaseUnreadable(f"{src}: not a satcompass database ({e})") from None
+
+
+class _Sink:
+    """Where the replay's outputs send: bytes and sentences counted, nothing kept."""
+
+    def __init__(self) -> None:
+        self.bytes = 0
+        self.sentences = 0
+
+    def __call__(self, data: bytes) -> None:
+        self.bytes += len(data)
+        self.sentences += data.count(b"\n")
+
+
 def replay(
     lines: Iterable[str],
     *,
-    config: EngineConfig | None = None,
+    config: EngineConfig | Mapping[str, Any] | None = None,
     satellite: Satellite = DEFAULT_SATELLITE,
     method: Method = "look",
     approval: Approval = "auto",
     on_event: Callable[[Event], None] | None = None,
-    engine: Engine | None = None,
+    db: str | None = None,
 ) -> ReplayReport:
-    """Run the log through a fresh engine (or the one given) and report. ``on_event`` sees
-    every event, heading outputs included; without it the engine skips building those."""
-    eng = (
-        engine
-        if engine is not None
-        else Engine(config, satellite, method, approval, emit_headings=on_event is not None)
-    )
+    """Run the log through the serve wiring under the log's clock and report. ``on_event``
+    sees every event the runtime handles, heading outputs included. ``db``: start from a copy
+    of this database instead of an empty one (:class:`DatabaseUnreadable` if it cannot be
+    read)."""
+    from app.config import Config
+    from app.outputs import CallbackTransport
+    from app.runtime import InlineWriter, Runtime
+
     report = ReplayReport()
-    corrections = report.corrections
-    log_errors = report.log_errors
-    memo: dict[str, ParseResult] = {}
-    feed = eng.feed
-    channels = _CHANNELS
-    plain_t = _PLAIN_T.fullmatch
-    next_tick = -math.inf
-    last_t: float | None = None  # of the last record kept
-    n = 0
-    rejected = 0
-    chunk: list[tuple[float, str, ParseResult]] = []
-    it = iter(lines)
+    reader = _Reader(report.skipped)
+    records = reader.records(lines)
     start = time.perf_counter()
-    while True:
-        # Phase 1: read and parse a chunk of lines. Phase 2: feed it to the engine. Running
-        # each phase over a chunk keeps each one's code hot (interleaving them line by line
-        # costs about a fifth more), with memory bounded by the chunk.
-        chunk.clear()
-        for text in islice(it, _CHUNK):
-            parts = text.rstrip().split(None, 2)
-            plain = False
-            if len(parts) == 3 and parts[1] in channels:
-                ts = parts[0]
-                # digits with at most one dot (str.isdecimal is re's \d), else the full pattern
-                if ts.replace(".", "", 1).isdecimal() or plain_t(ts) is not None:
-                    t = float(ts)
-                    plain = math.isfinite(t)
-            if plain:
-                channel, line = parts[1], parts[2]
-            else:  # anything but a plain record is read by the codec's parse_log_line
-                rec = parse_log_line(text)
-                if rec is None:
-                    continue
-                if isinstance(rec, LogError):
-                    n += 1
-                    rejected += 1
-                    log_errors[rec.reason] = log_errors.get(rec.reason, 0) + 1
-                    continue
-                t, channel, line = rec.t, rec.channel, rec.sentence
-            n += 1
-            if last_t is not None and t < last_t:  # as iter_log: the line is dropped
-                rejected += 1
-                log_errors["t_decreasing"] = log_errors.get("t_decreasing", 0) + 1
-                continue
-            last_t = t
-            if channel == "compass":
-                result = memo.get(line)
-                if result is None:
-                    result = parse(line)
-                    if len(memo) >= _MEMO_MAX:
-                        memo.clear()
-                    memo[line] = result
-            else:
-                result = parse(line)
-            chunk.append((t, channel, result))
-        if not chunk:
-            break
-        for t, channel, result in chunk:
-            if t >= next_tick:
-                if next_tick != -math.inf:
-                    _handle(eng.tick(t), corrections, on_event)
-                next_tick = t + _TICK_S
-            events = feed(t, channel, result)  # type: ignore[arg-type]
-            if events:
-                if on_event is not None:
-                    for ev in events:
-                        on_event(ev)
-                if len(events) > 1 or type(events[0]) is not HeadingOutput:
-                    _handle(events, corrections, None)
-    if last_t is not None:
-        _handle(eng.tick(last_t), corrections, on_event)
+    first = next(records, None)
+    with tempfile.TemporaryDirectory(prefix="satcompass-replay-") as tmp:
+        db_path = Path(tmp) / "replay.db"
+        if db is not None:
+            _copy_db(db, db_path)
+        cfg = Config.model_validate(
+            {
+                "engine": _engine_table(config),
+                "satellite": {"name": f"{satellite.lon_deg!r}"}
+                if satellite.name not in _catalog_names()
+                else {"name": satellite.name},
+                "method": method,
+                "approval": approval,
+                "store": {"db": str(db_path)},
+                "outputs": [{"name": SINK_OUTPUT, "kind": "udp", "host": "127.0.0.1", "port": 9}],
+            }
+        )
+        sink = _Sink()
+        loop = SimLoop(first[0] if first is not None else 0.0)
+        rt = Runtime(
+            cfg,
+            db_path=str(db_path),
+            env={"SATCOMPASS_ADMIN_PASSWORD": "replay-has-no-users-Q7"},
+            scheduler=cast(asyncio.AbstractEventLoop, loop),
+            writer=InlineWriter(),
+            output_transport=lambda oc: CallbackTransport(f"replay sink ({oc.name})", sink),
+        )
+        corrections = report.corrections
+        rejected = [0]
+
+        def on_other(ev: Event) -> None:
+            entry = correction_entry(ev)
+            if entry is not None:
+                corrections.append(entry)
+            if on_event is not None:
+                on_event(ev)
+
+        rt.event_listeners.append(on_other)
+        if on_event is not None:
+            rt.heading_listeners.append(cast(Callable[[HeadingOutput], None], on_event))
+
+        async def run() -> None:
+            await rt.start()
+            try:
+                last_t = _drive(rt, loop, first, records) if first is not None else 0.0
+                report.deviation = rt.deviation()
+                report.outputs = {o.name: o.health_dict() for o in rt.outputs}
+                report.final = _final(rt, last_t)
+                rejected[0] = rt.engine.snapshot().counts["rejected"]
+            finally:
+                await rt.stop()
+
+        asyncio.run(run())
     report.elapsed_s = time.perf_counter() - start
-    report.sentences = n
-    snap = eng.snapshot()
-    report.rejected = rejected + snap.counts["rejected"]
-    report.final = {
-        "t": last_t if last_t is not None else 0.0,
+    report.lines = reader.lines
+    report.sentences = reader.sentences
+    errors = sum(report.log_errors.values())
+    report.rejected = errors + rejected[0]
+    report.outputs["sink"] = {"bytes": sink.bytes, "sentences": sink.sentences}
+    return report
+
+
+def _catalog_names() -> set[str]:
+    from app import satellites
+
+    return {s.name for s in satellites.CATALOG}
+
+
+def _drive(
+    rt: Any,
+    loop: SimLoop,
+    first: tuple[float, str, str, bool],
+    records: Iterator[tuple[float, str, str, bool]],
+) -> float:
+    """Feed every record at its time (the timers due before it first); the last one's t."""
+    memo: dict[str, ParseResult] = {}
+    feed = rt.feed_at
+    advance = loop.advance
+    heap = loop._heap
+    offset = 0.0
+    last = -math.inf
+    for t, channel, line, new_base in _chain(first, records):
+        if new_base and t + offset < last:  # a confirmed time base behind: continue after
+            offset = last + REBASE_GAP_S - t
+        t += offset
+        if t > last:
+            last = t
+        if (heap and heap[0][0] <= t) or t - loop.now > MAX_IDLE_S:
+            advance(t)
+        else:
+            loop.now = t
+        if channel == "compass":
+            result = memo.get(line)
+            if result is None:
+                result = parse(line)
+                if len(memo) >= _MEMO_MAX:
+                    memo.clear()
+                memo[line] = result
+        else:
+            result = parse(line)
+        feed(t, channel, result, line)
+    advance(last)
+    rt._tick()  # the last tick, at the end of the log (as the old replay did)
+    return last
+
+
+def _chain(
+    first: tuple[float, str, str, bool], rest: Iterator[tuple[float, str, str, bool]]
+) -> Iterator[tuple[float, str, str, bool]]:
+    yield first
+    yield from rest
+
+
+def _final(rt: Any, last_t: float) -> dict[str, Any]:
+    snap = rt.engine.snapshot()
+    return {
+        "t": last_t,
         "heading_raw_deg": snap.heading_raw_deg,
         "heading_deg": snap.heading_deg,
         "correction_deg": snap.correction_deg,
         "mode": snap.mode,
         "state": snap.step,
     }
-    return report
 
 
-def _handle(
-    events: list[Event],
-    corrections: list[dict[str, Any]],
-    on_event: Callable[[Event], None] | None,
-) -> None:
-    for ev in events:
-        if on_event is not None:
-            on_event(ev)
-        entry = correction_entry(ev)
-        if entry is not None:
-            corrections.append(entry)
+def print_summary(report: ReplayReport) -> None:
+    print(report.summary(), file=sys.stderr)
 
 
 def load_config(path: str) -> EngineConfig:
     """EngineConfig from the ``[engine]`` table of a TOML file (other tables are ignored).
     ValueError with a one-line message for an unreadable file, bad TOML, an unknown key or a
     bad value."""
+    return EngineConfig.from_mapping(load_engine_table(path))
+
+
+def load_engine_table(path: str) -> dict[str, Any]:
+    """The ``[engine]`` table of a TOML file, checked as :func:`load_config` checks it."""
     import tomllib
 
     try:
@@ -232,6 +499,7 @@ def load_config(path: str) -> EngineConfig:
     if not isinstance(table, dict):
         raise ValueError(f"config {path}: [engine] must be a table")
     try:
-        return EngineConfig.from_mapping(table)
+        EngineConfig.from_mapping(table)
     except (TypeError, ValueError) as e:
         raise ValueError(f"config {path}: [engine] {e}") from None
+    return dict(table)

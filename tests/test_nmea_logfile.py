@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 from collections import Counter
 
 import pytest
@@ -10,6 +11,8 @@ from hypothesis import strategies as st
 
 from app.nmea.logfile import (
     CHANNELS,
+    CONFIRM_RECORDS,
+    MAX_STEP_S,
     LogError,
     LogRecord,
     format_log_line,
@@ -66,12 +69,13 @@ def test_iter_log_numbers_lines_skips_comments_and_flags_time_going_back() -> No
         f"10.0 compass {HDG}",
         "",
         f"10.1 gps {HDG}",
-        f"9.9 acu {HDG}",  # back in time: an error, not fatal
+        f"9.9 acu {HDG}",  # back in time: an outlier (the next record is in step), not fatal
         "10.1 radar x",
         f"10.1 acu {HDG}",  # equal t is fine; compared with the last kept record (10.1)
         f"10.2 compass {HDG}",
     ]
-    out = list(iter_log(log))
+    skipped: dict[str, int] = {}
+    out = list(iter_log(log, skipped))
     assert [(type(r).__name__, r.lineno) for r in out] == [
         ("LogRecord", 2),
         ("LogRecord", 4),
@@ -81,15 +85,67 @@ def test_iter_log_numbers_lines_skips_comments_and_flags_time_going_back() -> No
         ("LogRecord", 8),
     ]
     errors = Counter(r.reason for r in out if isinstance(r, LogError))
-    assert errors == {"t_decreasing": 1, "bad_channel": 1}
-    assert out[2] == LogError("t_decreasing", "t 9.9 is below the previous 10.1", f"9.9 acu {HDG}")
+    assert errors == {"time_outlier": 1, "bad_channel": 1}
+    assert out[2] == LogError(
+        "time_outlier",
+        "t 9.9 is out of step with the log's time base and not confirmed",
+        f"9.9 acu {HDG}",
+    )
+    assert skipped == {"comment": 1, "blank": 1}
 
 
 def test_one_wild_timestamp_costs_one_line() -> None:
     log = [f"1.0 gps {HDG}", f"9e9 gps {HDG}", f"99999999999 gps {HDG}", f"2.0 gps {HDG}"]
     out = list(iter_log(log))
-    # 9e9 is not a plain decimal; the huge but valid t is kept, and then 2.0 goes back in time
-    assert [getattr(r, "reason", "ok") for r in out] == ["ok", "bad_time", "ok", "t_decreasing"]
+    # 9e9 is not a plain decimal; the huge t is an outlier: 2.0 goes on from 1.0
+    assert [getattr(r, "reason", "ok") for r in out] == ["ok", "bad_time", "time_outlier", "ok"]
+
+
+def _records(t0: float, n: int, step: float = 0.1) -> list[str]:
+    return [f"{t0 + i * step:.1f} compass {HDG}" for i in range(n)]
+
+
+def test_a_timestamp_a_day_ahead_is_one_outlier_and_the_rest_of_the_log_is_kept() -> None:
+    day = 86_400.0
+    log = [*_records(1000.0, 50), f"{1005.0 + day} gps {HDG}", *_records(1005.0, 500)]
+    out = list(iter_log(log))
+    assert len(out) == len(log)
+    assert [r.lineno for r in out if isinstance(r, LogError)] == [51]
+    assert out[50].reason == "time_outlier"  # type: ignore[union-attr]
+    kept = [r for r in out if isinstance(r, LogRecord)]
+    assert len(kept) == 550 and kept[-1].t == pytest.approx(1054.9)
+    assert not any(r.new_base for r in kept)
+
+
+@pytest.mark.parametrize("second_day", [86_400.0, -86_400.0], ids=["next day", "day before"])
+def test_a_log_concatenated_from_two_days_moves_the_time_base(second_day: float) -> None:
+    """CONFIRM_RECORDS records in step with the first of the second day confirm it: every line
+    of both days is kept, and the first of the second day says that the time base moved."""
+    first = _records(5000.0, 100)
+    second = _records(5000.0 + second_day, 100)
+    out = list(iter_log(["# day 1", *first, "# day 2", *second]))
+    assert all(isinstance(r, LogRecord) for r in out) and len(out) == 200
+    assert [r.lineno for r in out] == sorted(r.lineno for r in out)
+    rebased = [r for r in out if isinstance(r, LogRecord) and r.new_base]
+    assert [r.lineno for r in rebased] == [103]  # the first record of day 2
+
+
+def test_a_jump_confirmed_by_fewer_records_than_needed_is_outliers() -> None:
+    # the candidate and CONFIRM_RECORDS - 1 records in step with it: one short of a new base
+    wild = [f"{9000.0 + i} gps {HDG}" for i in range(CONFIRM_RECORDS)]
+    log = _records(100.0, 5) + wild + _records(100.5, 5)
+    out = list(iter_log(log))
+    reasons = [getattr(r, "reason", "ok") for r in out]
+    assert reasons == ["ok"] * 5 + ["time_outlier"] * CONFIRM_RECORDS + ["ok"] * 5
+    # at the end of the log, a jump not yet confirmed is outliers too
+    out = list(iter_log(_records(100.0, 5) + wild))
+    assert [getattr(r, "reason", "ok") for r in out][5:] == ["time_outlier"] * CONFIRM_RECORDS
+
+
+def test_a_gap_within_max_step_is_no_outlier() -> None:
+    log = [f"0 gps {HDG}", f"{MAX_STEP_S} gps {HDG}", f"{2 * MAX_STEP_S + 0.5} gps {HDG}"]
+    out = list(iter_log(log))
+    assert [getattr(r, "reason", "ok") for r in out] == ["ok", "ok", "time_outlier"]
 
 
 def test_format_log_line() -> None:
@@ -125,3 +181,27 @@ def test_format_then_parse_gives_back_exactly_the_same_record(
 def test_any_text_never_raises(lines: list[str]) -> None:
     for r in iter_log(lines):
         assert isinstance(r, (LogRecord, LogError))
+
+
+_TIMES = st.one_of(
+    st.integers(0, 30).map(str),
+    st.integers(-(10**9), 10**9).map(str),
+    st.sampled_from(["nan", "x"]),
+)
+_LINES = st.one_of(
+    st.builds(lambda t, c: f"{t} {c} {HDG}", _TIMES, st.sampled_from(["compass", "radar"])),
+    st.sampled_from(["", "# c", "two words"]),
+)
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.lists(_LINES, max_size=80))
+def test_iter_log_gives_one_item_per_line_in_the_order_of_the_log(lines: list[str]) -> None:
+    skipped: dict[str, int] = {}
+    out = list(iter_log(lines, skipped))
+    assert len(out) + sum(skipped.values()) == len(lines)
+    linenos = [r.lineno for r in out]
+    assert linenos == sorted(set(linenos))
+    kept = [r for r in out if isinstance(r, LogRecord)]
+    for a, b in itertools.pairwise(kept):
+        assert b.t >= a.t or b.new_base

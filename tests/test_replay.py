@@ -12,6 +12,7 @@ from loggen import AcuTarget, Deployment, Log, Scenario, generate
 from app.cli import main
 
 KEYS = {"sentences", "rejected", "elapsed_s", "rate_per_s", "corrections", "final"}
+ADDED_KEYS = {"lines", "skipped"}  # added to the DESIGN.md object; nothing above changed
 ENTRY_KEYS = {
     "t",
     "value_deg",
@@ -58,8 +59,11 @@ def test_json_contract_and_corrections_within_a_tenth_of_truth(
 ) -> None:
     path, log = corrupted
     out = _replay(capsys, str(path))
-    assert set(out) == KEYS
+    assert set(out) == KEYS | ADDED_KEYS
     assert out["sentences"] == len(log.lines) + 1  # every record, plus the malformed line
+    # every line of the file is read: the records, the comment, the blank, the malformed one
+    assert out["lines"] == len(log.lines) + 3
+    assert out["skipped"] == {"comment": 1, "blank": 1, "bad_time": 1}  # "not a log line"
     n_corrupt = sum(1 for _, _, v in log.records if v is None)
     assert n_corrupt > 100
     # every corrupted line and the malformed one are rejected (a damaged line never passes)
@@ -192,7 +196,6 @@ def test_replay_reads_a_log_exactly_as_iter_log_does() -> None:
     """The fast path for plain records and the codec's reader agree on every line."""
     from collections import Counter
 
-    from app.engine import Engine
     from app.nmea.logfile import LogError, LogRecord, iter_log
     from app.replay import replay
 
@@ -204,7 +207,7 @@ def test_replay_reads_a_log_exactly_as_iter_log_does() -> None:
         f"1 compass {hdt}",
         f"1.5\tcompass\t{hdt}  \r\n",
         f"+2 compass {hdt}",
-        f"-0.5 compass {hdt}",  # t decreasing
+        f"-0.5 compass {hdt}",  # t going back: an outlier
         f".5e1 compass {hdt}",  # not a plain decimal
         f"nan compass {hdt}",
         f"inf compass {hdt}",
@@ -215,28 +218,35 @@ def test_replay_reads_a_log_exactly_as_iter_log_does() -> None:
         f"1_0 compass {hdt}",
         "6 gps $GPTXT,01,01,02,hello world*00",
         f"{'9' * 400} compass {hdt}",  # overflows to inf
+        f"86407 compass {hdt}",  # a day ahead: an outlier
         f"7 acu {hdt} trailing words",
     ]
-    expected_records = [
-        (r.t, r.channel, r.sentence) for r in iter_log(lines) if isinstance(r, LogRecord)
-    ]
-    expected_errors = Counter(r.reason for r in iter_log(lines) if isinstance(r, LogError))
+    skipped: dict[str, int] = {}
+    got = list(iter_log(lines, skipped))
+    expected_records = [(r.t, r.channel) for r in got if isinstance(r, LogRecord)]
+    expected_errors = Counter(r.reason for r in got if isinstance(r, LogError))
+    assert expected_errors["time_outlier"] == 2 and expected_errors["bad_time"] >= 3
+    names = {"format": "malformed", "bad_channel": "unknown_channel"}
+    expected_skipped = {names.get(k, k): v for k, v in expected_errors.items()} | skipped
 
-    class Recording(Engine):
-        def __init__(self) -> None:
-            super().__init__()
-            self.seen: list[tuple[float, str, str]] = []
+    seen: list[tuple[float, str]] = []
+    from app.runtime import Runtime
 
-        def feed(self, t, role, sentence):  # type: ignore[no-untyped-def]
-            self.seen.append((t, role, type(sentence).__name__))
-            return super().feed(t, role, sentence)
+    orig = Runtime.feed_at
 
-    eng = Recording()
-    report = replay(lines, engine=eng)
-    assert [(t, ch) for t, ch, _ in eng.seen] == [(t, ch) for t, ch, _ in expected_records]
-    assert Counter(report.log_errors) == expected_errors
+    def recording(self: Runtime, t: float, role: str, result: object, raw: str) -> None:
+        seen.append((t, role))
+        orig(self, t, role, result, raw)
+
+    Runtime.feed_at = recording  # type: ignore[method-assign]
+    try:
+        report = replay(lines)
+    finally:
+        Runtime.feed_at = orig  # type: ignore[method-assign]
+    assert seen == expected_records
+    assert report.skipped == expected_skipped
+    assert report.lines == len(lines)
     assert report.sentences == len(expected_records) + sum(expected_errors.values())
-    assert expected_errors["t_decreasing"] >= 1 and expected_errors["bad_time"] >= 3
 
 
 def test_corrupted_lines(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
