@@ -108,3 +108,42 @@ def test_missing_log_is_an_error_in_health_not_a_crash(tmp_path: Path) -> None:
             await src.stop()
 
     run(main)
+
+
+def test_every_line_is_played_or_counted_and_a_wild_time_or_a_new_day_stops_nothing(
+    tmp_path: Path,
+) -> None:
+    """300 lines with nothing to play, a timestamp a day ahead, and a second day appended:
+    every record is played (the second day at once, not after a day's wait), and the health
+    says how many lines were read and what was skipped, by reason."""
+    day = 86_400.0
+    sentence = hdg(10.0, 0.0, None, "II")
+    first = [format_log_line(1000.0 + i * 0.01, "compass", sentence) for i in range(20)]
+    wild = [format_log_line(1000.2 + day, "compass", sentence)]
+    gap = ["# nothing here", "", "junk line"] * 100
+    more = [format_log_line(1000.3 + i * 0.01, "compass", sentence) for i in range(20)]
+    second = [format_log_line(1000.0 + day + i * 0.01, "compass", sentence) for i in range(20)]
+    lines = first + wild + gap + more + second
+    log = tmp_path / "long.log"
+    log.write_text("\n".join(lines) + "\n")
+
+    async def main() -> None:
+        got: list[Received] = []
+        src = LogSource("replay", None, got.append, path=str(log), speed=10.0)
+        src.start()
+        try:
+            await until(lambda: src.state == "done", within=6.0)
+        finally:
+            await src.stop()
+        assert len(got) == 60
+        detail = src.health()["detail"]
+        assert detail["lines"] == len(lines)
+        assert detail["skipped"] == {
+            "comment": 100,
+            "blank": 100,
+            "malformed": 100,  # "junk line": not three fields
+            "time_outlier": 1,
+        }
+        assert src.health()["rejected"]["log.time_outlier"] == 1
+
+    run(main)

@@ -3,11 +3,17 @@
 Records are delivered at the pace of their timestamps divided by ``speed`` (1 = real time,
 10 = ten times faster), each with the *current* wall-clock time as ``t_received`` (the runtime
 treats it like any live source) and the record's channel as its role. With a configured role
-only that channel is played. A malformed log line is counted (``rejected['log.<reason>']``),
-never fatal. At the end the source is ``done``, or starts over with ``loop``.
+only that channel is played. Every line is accounted for: a malformed log line or a time
+outlier is counted (``rejected['log.<reason>']``), never fatal, and the health's ``detail``
+holds ``lines`` (read in this pass) and ``skipped`` (every line not played, by reason:
+``blank``, ``comment``, ``malformed``, ``bad_time``, ``unknown_channel``, ``time_outlier``
+as the replay JSON names them, and ``other_role``). The log's time base is read as :class:`app.nmea.logfile.TimeLine` says: a
+single wild timestamp is an outlier; where a new time base starts (a log concatenated from two
+days), playing goes on at once from there rather than waiting out the jump. At the end the
+source is ``done``, or starts over with ``loop``.
 
-(``satcompass replay`` does not use this: it feeds the engine straight from the file, as fast as
-possible, with the log's own timestamps.)
+(``satcompass replay`` does not use this: it feeds the same runtime straight from the file, as
+fast as possible, under the log's own clock; see app/replay.py.)
 """
 
 from __future__ import annotations
@@ -18,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from app.devices.base import Finished, Link, OnData, Role, Sink, Source
-from app.nmea.logfile import LogError, iter_log
+from app.nmea.logfile import SKIPPED_AS, LogError, iter_log
 from app.nmea.parse import parse
 
 
@@ -86,15 +92,27 @@ class LogSource(Source):
         t0_log: float | None = None
         t0_wall = loop.time()
         h = self._health
-        for rec in iter_log(_lines(self.path)):
+        skipped: dict[str, int] = {}
+        h.detail["skipped"] = skipped
+        h.detail["lines"] = 0
+
+        def counted() -> Iterator[str]:
+            for text in _lines(self.path):
+                h.detail["lines"] += 1
+                yield text
+
+        for rec in iter_log(counted(), skipped):
             if isinstance(rec, LogError):
                 key = f"log.{rec.reason}"
                 h.rejected[key] = h.rejected.get(key, 0) + 1
+                why = SKIPPED_AS.get(rec.reason, rec.reason)
+                skipped[why] = skipped.get(why, 0) + 1
                 continue
             if self.role is not None and rec.channel != self.role:
+                skipped["other_role"] = skipped.get("other_role", 0) + 1
                 continue
-            if t0_log is None:
-                t0_log = rec.t
+            if t0_log is None or rec.new_base:
+                t0_log, t0_wall = rec.t, loop.time()
             delay = t0_wall + (rec.t - t0_log) / self.speed - loop.time()
             if delay > 0:
                 await asyncio.sleep(delay)
