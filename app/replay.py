@@ -38,6 +38,7 @@ from __future__ import annotations
 import asyncio
 import heapq
 import math
+import os
 import re
 import sqlite3
 import sys
@@ -164,6 +165,8 @@ class ReplayReport:
     skipped: dict[str, int] = field(default_factory=dict)
     outputs: dict[str, Any] = field(default_factory=dict)  # not in the JSON contract
     deviation: dict[str, Any] = field(default_factory=dict)  # not in the JSON contract
+    # CPU seconds (time.process_time) of the parts: start, records (first to last), stop
+    timings: dict[str, float] = field(default_factory=dict)  # not in the JSON contract
 
     @property
     def rate_per_s(self) -> float:
@@ -349,7 +352,7 @@ def replay(
     records = reader.records(lines)
     start = time.perf_counter()
     first = next(records, None)
-    with tempfile.TemporaryDirectory(prefix="satcompass-replay-") as tmp:
+    with tempfile.TemporaryDirectory(prefix="satcompass-replay-", dir=_scratch_dir()) as tmp:
         db_path = Path(tmp) / "replay.db"
         if db is not None:
             _copy_db(db, db_path)
@@ -389,16 +392,24 @@ def replay(
         if on_event is not None:
             rt.heading_listeners.append(cast(Callable[[HeadingOutput], None], on_event))
 
+        timings = report.timings
+
         async def run() -> None:
+            c0 = time.process_time()
             await rt.start()
+            c1 = time.process_time()
+            timings["start_s"] = c1 - c0
             try:
                 last_t = _drive(rt, loop, first, records) if first is not None else 0.0
+                timings["records_s"] = time.process_time() - c1
                 report.deviation = rt.deviation()
                 report.outputs = {o.name: o.health_dict() for o in rt.outputs}
                 report.final = _final(rt, last_t)
                 rejected[0] = rt.engine.snapshot().counts["rejected"]
             finally:
+                c2 = time.process_time()
                 await rt.stop()
+                timings["stop_s"] = time.process_time() - c2
 
         asyncio.run(run())
     report.elapsed_s = time.perf_counter() - start
@@ -408,6 +419,13 @@ def replay(
     report.rejected = errors + rejected[0]
     report.outputs["sink"] = {"bytes": sink.bytes, "sentences": sink.sentences}
     return report
+
+
+def _scratch_dir() -> str | None:
+    """Where the replay's store lives: memory-backed when the system has it (/dev/shm: the store
+    is scratch, and a disk's syncs would cost more than the replay), else the temporary dir."""
+    shm = Path("/dev/shm")
+    return str(shm) if shm.is_dir() and os.access(shm, os.W_OK) else None
 
 
 def _catalog_names() -> set[str]:
