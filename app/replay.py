@@ -17,7 +17,7 @@ sink) are the runtime's own; only the clock, the timers and the store writer dif
   The database given is never written.
 
 It returns a :class:`ReplayReport` whose :meth:`~ReplayReport.as_dict` is the JSON object
-``satcompass replay LOG --json`` prints. No sleeping: a day of log replays in seconds.
+``satcompass replay LOG --json`` prints. No sleeping: a day of log replays in about 20 s.
 
 Counting: every line of the input is counted once: ``lines`` = the records fed + every line
 skipped, by reason in ``skipped`` (``blank``, ``comment``, ``malformed`` — not three fields —,
@@ -108,7 +108,12 @@ class SimLoop:
         return self.now
 
     def call_later(self, delay: float, callback: Callable[..., object], *args: Any) -> _Timer:
-        return self.call_at(self.now + max(0.0, delay), callback, *args)
+        # call_at inlined: an output re-arms its timer once per compass sample
+        when = self.now + delay if delay > 0.0 else self.now
+        timer = _Timer(when, callback, args)
+        self._seq += 1
+        heapq.heappush(self._heap, (when, self._seq, timer))
+        return timer
 
     def call_at(self, when: float, callback: Callable[..., object], *args: Any) -> _Timer:
         timer = _Timer(when, callback, args)

@@ -11,13 +11,18 @@ results, corrections, gates). Figures, best of N interleaved repetitions in one 
 - ``codec+engine``    ``parse(sentence)`` then ``Engine.feed(t, channel, result)`` on every
                       record, a fresh engine per repetition.
 - ``replay``          ``app.replay.replay(lines)``: what ``satcompass replay`` does: the log
-                      lines through ``iter_log``, ``parse`` (compass lines memoised), the engine
-                      and its clock ticks.
+                      reader (every line accounted for), ``parse`` (compass lines memoised) and
+                      the serve wiring under the log's clock: the runtime with its engine
+                      (headings emitted), deviation store and refit, field work, one output
+                      (HDT + THS at 10 Hz) sent to a sink, the engine tick and output timers;
+                      its start (a fresh SQLite store, migrations) and stop included.
+- ``replay, started`` the same, without the runtime's start and stop (store, migrations,
+                      first fit): what each further line costs (for information).
 - ``engine``          ``Engine.feed`` alone on pre-parsed values (for information).
 
 Times are CPU times of this process (``time.process_time``), least of the repetitions.
 
-Ratios are throughput against the baseline (higher is better). Target: ``replay`` >= 1.0,
+Ratios are throughput against the baseline (higher is better). Target: ``replay`` >= 1.2,
 aim 2.0. Run: ``.venv/bin/python -m bench.replay [--repeat N]``.
 """
 
@@ -37,7 +42,7 @@ from app.nmea.logfile import LogRecord, iter_log
 from app.nmea.parse import parse
 from app.replay import replay
 
-TARGET = 1.0
+TARGET = 1.2
 _TESTS = Path(__file__).resolve().parent.parent / "tests"
 
 
@@ -98,6 +103,11 @@ def measure(lines: list[str], repeat: int = 15) -> dict[str, float]:
     def full() -> None:
         replay(lines)
 
+    started_s = [math.inf]
+
+    def started() -> None:  # the replay's own timer: from its first record to its last
+        started_s[0] = min(started_s[0], replay(lines).timings["records_s"])
+
     def engine_only() -> None:
         feed = Engine().feed
         for t, ch, v in parsed:
@@ -108,6 +118,8 @@ def measure(lines: list[str], repeat: int = 15) -> dict[str, float]:
     for _ in range(repeat):  # interleaved, so a busy moment hurts every figure alike
         for k, fn in fns.items():
             times[k] = min(times[k], _best(fn, 1))
+        started()
+    times["replay, started"] = started_s[0]
     n = len(sentences)
     out = {f"{k}_per_s": n / v for k, v in times.items()}
     out["sentences"] = float(n)
@@ -128,9 +140,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"log: {int(r['lines'])} lines, {int(r['sentences'])} sentences, "
         f"{len(applied)} corrections applied"
     )
-    for k in ("pynmea2", "codec+engine", "replay", "engine"):
+    for k in ("pynmea2", "codec+engine", "replay", "replay, started", "engine"):
         v = r[f"{k}_per_s"]
-        print(f"  {k:<13} {v:>12,.0f} sentences/s   {v / base:5.2f}x")
+        print(f"  {k:<15} {v:>12,.0f} sentences/s   {v / base:5.2f}x")
     ratio = r["replay_per_s"] / base
     verdict = "ok" if ratio >= TARGET else "BELOW TARGET"
     print(f"replay / pynmea2 = {ratio:.2f}x (target >= {TARGET:.1f}x, aim 2.0x): {verdict}")
