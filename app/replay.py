@@ -351,6 +351,7 @@ def replay(
     from app.config import Config
     from app.outputs import CallbackTransport
     from app.runtime import InlineWriter, Runtime
+    from app.store import StoreError
 
     report = ReplayReport()
     reader = _Reader(report.skipped)
@@ -401,7 +402,12 @@ def replay(
 
         async def run() -> None:
             c0 = time.process_time()
-            await rt.start()
+            try:
+                await rt.start()
+            except StoreError as e:  # e.g. a database newer than this program
+                await rt.stop()
+                why = str(e).replace(f"database {db_path} ", "it ")  # the copy is ours
+                raise DatabaseUnreadable(f"{db}: {why}") from None
             c1 = time.process_time()
             timings["start_s"] = c1 - c0
             try:

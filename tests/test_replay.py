@@ -270,3 +270,57 @@ def test_corrupted_lines(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> 
     assert len(applied) == len(applied_ref) == 2
     for c, tr in zip(applied, log.truth, strict=True):
         assert abs(c["value_deg"] - tr.correction_deg) <= 0.1
+
+
+@pytest.mark.parametrize("content", [None, "junk", "newer"])
+def test_a_db_that_cannot_be_read_exits_2_in_one_line(
+    corrupted: tuple[Path, Log],
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    content: str | None,
+) -> None:
+    import sqlite3
+
+    from app.store import Store
+
+    db = tmp_path / "shelter.db"
+    if content == "junk":
+        db.write_bytes(b"this is no database\n" * 40)
+    elif content == "newer":  # a database from a later satcompass
+        Store(db).close()
+        with sqlite3.connect(db) as c:
+            c.execute("INSERT INTO schema_version VALUES (999, '9999_future.sql', 0.0)")
+    assert main(["replay", str(corrupted[0]), "--db", str(db), "--json"]) == 2
+    err = capsys.readouterr()
+    assert err.out == "" and "--db" in err.err and "shelter.db" in err.err
+    assert len(err.err.strip().splitlines()) == 1
+
+
+def test_db_starts_from_the_shelters_learned_curve_and_is_not_written(
+    corrupted: tuple[Path, Log], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """With a good curve in the database, the first deployment gets an estimated correction
+    before the satellite verifies it; without --db the store starts empty: no estimate."""
+    from app.store import Store
+
+    db = tmp_path / "shelter.db"
+    store = Store(db)
+    for i, h in enumerate(range(0, 360, 30)):
+        store.add_deviation_sample(
+            t=1_796_000_000.0 + i,
+            compass_deg=float(h),
+            correction_deg=-_dev(h),
+            deployment_id="old",
+        )
+    store.close()
+    before = db.read_bytes()
+    fresh = _replay(capsys, str(corrupted[0]))
+    learned = _replay(capsys, str(corrupted[0]), "--db", str(db))
+    assert db.read_bytes() == before
+    assert all(c["ref_az_deg"] is not None for c in fresh["corrections"])
+    first = learned["corrections"][0]
+    assert first["status"] == "applied" and first["ref_az_deg"] is None  # the estimate
+    assert first["reason"] == "deviation curve"
+    # the satellite-verified corrections are the same either way
+    verified = [c["value_deg"] for c in learned["corrections"] if c["ref_az_deg"] is not None]
+    assert verified == [c["value_deg"] for c in fresh["corrections"]]
