@@ -479,7 +479,9 @@ def _drive(
             result = parse(line)
         feed(t, channel, result, line)
     advance(last)
-    rt._tick()  # the last tick, at the end of the log (as the old replay did)
+    if rt._tick_timer is not None:  # the last tick is now, at the end of the log
+        rt._tick_timer.cancel()
+    rt._tick()
     return last
 
 
