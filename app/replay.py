@@ -348,7 +348,6 @@ def replay(
     sees every event the runtime handles, heading outputs included. ``db``: start from a copy
     of this database instead of an empty one (:class:`DatabaseUnreadable` if it cannot be
     read)."""
-    from app.config import Config
     from app.outputs import CallbackTransport
     from app.runtime import InlineWriter, Runtime
     from app.store import StoreError
@@ -362,18 +361,7 @@ def replay(
         db_path = Path(tmp) / "replay.db"
         if db is not None:
             _copy_db(db, db_path)
-        cfg = Config.model_validate(
-            {
-                "engine": _engine_table(config),
-                "satellite": {"name": f"{satellite.lon_deg!r}"}
-                if satellite.name not in _catalog_names()
-                else {"name": satellite.name},
-                "method": method,
-                "approval": approval,
-                "store": {"db": str(db_path)},
-                "outputs": [{"name": SINK_OUTPUT, "kind": "udp", "host": "127.0.0.1", "port": 9}],
-            }
-        )
+        cfg = _config(config, satellite, method, approval, db_path)
         sink = _Sink()
         loop = SimLoop(first[0] if first is not None else 0.0)
         rt = Runtime(
@@ -430,6 +418,37 @@ def replay(
     report.rejected = errors + rejected[0]
     report.outputs["sink"] = {"bytes": sink.bytes, "sentences": sink.sentences}
     return report
+
+
+def _config(
+    engine: EngineConfig | Mapping[str, Any] | None,
+    satellite: Satellite,
+    method: Method,
+    approval: Approval,
+    db_path: Path,
+) -> Any:
+    """The runtime's configuration: the options and the [engine] table, nothing else. Built
+    without the environment (``Config()`` reads ``SATCOMPASS_*``: a shelter's environment must
+    not give the replay sources, an MQTT publisher, or override its options); no sources; one
+    output (HDT + THS at 10 Hz), sent to the sink."""
+    from app.config import Config, OutputConfig, SatelliteConfig, StoreConfig
+
+    table = _engine_table(engine)
+    EngineConfig.from_mapping(table)  # checked here (ValueError), as the runtime will read it
+    name = satellite.name if satellite.name in _catalog_names() else repr(satellite.lon_deg)
+    return Config.model_construct(
+        engine=table,
+        satellite=SatelliteConfig(name=name),
+        method=method,
+        approval=approval,
+        store=StoreConfig(db=str(db_path)),
+        sources=[],
+        outputs=[  # the transport is the sink (Runtime's output_transport): these are unused
+            OutputConfig.model_validate(
+                {"name": SINK_OUTPUT, "kind": "udp", "host": "127.0.0.1", "port": 9}
+            )
+        ],
+    )
 
 
 def _scratch_dir() -> str | None:

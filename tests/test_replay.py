@@ -324,3 +324,17 @@ def test_db_starts_from_the_shelters_learned_curve_and_is_not_written(
     # the satellite-verified corrections are the same either way
     verified = [c["value_deg"] for c in learned["corrections"] if c["ref_az_deg"] is not None]
     assert verified == [c["value_deg"] for c in fresh["corrections"]]
+
+
+def test_the_environment_does_not_reach_the_replay(
+    corrupted: tuple[Path, Log], capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """serve's SATCOMPASS_* settings (a shelter's environment) give the replay neither
+    sources nor other options: --approval auto still applies."""
+    monkeypatch.setenv("SATCOMPASS_APPROVAL", "manual")
+    monkeypatch.setenv(
+        "SATCOMPASS_SOURCES",
+        '[{"name": "c", "role": "compass", "kind": "tcp", "host": "127.0.0.1", "port": 9}]',
+    )
+    out = _replay(capsys, str(corrupted[0]))
+    assert len([c for c in out["corrections"] if c["status"] == "applied"]) == 2
