@@ -30,6 +30,11 @@ Everything runs on one asyncio event loop, and nothing on the heading path ever 
   compass was moved or replaced), and once at start before the sources start. Nothing of this
   touches the compass path.
 
+* **Clock.** Every timer above goes through ``self._loop`` and every time through
+  ``self._clock``. ``satcompass replay`` (app/replay.py) gives the constructor a simulated
+  loop driven by the log's time, an :class:`InlineWriter` and a sink for the outputs, and
+  feeds records with :meth:`Runtime.feed_at`: the same wiring, run synchronously.
+
 Proposal ids are the engine's; the store keeps them as its row ids, and the engine starts
 numbering after the largest id in the store, so an id names one correction for good.
 """
