@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import math
 import os
 import socket
 import tty
@@ -242,3 +243,35 @@ def test_one_decimal_for_consumers_that_want_it() -> None:
         rx.close()
 
     asyncio.run(scenario())
+
+
+def test_a_repeated_heading_is_sent_as_built_for_each_consumer_and_a_bad_one_is_not_kept() -> None:
+    from app.nmea import build
+    from app.outputs import CallbackTransport
+
+    sent: dict[str, list[bytes]] = {"radar": [], "acu": []}
+    clock = FakeClock()
+    radar = Output("radar", CallbackTransport("r", sent["radar"].append), talker="IN", clock=clock)
+    acu = Output(
+        "acu", CallbackTransport("a", sent["acu"].append), talker="HE", decimals=1, clock=clock
+    )
+    for value, mode in [(201.34, "A"), (201.34, "A"), (201.34, "E"), (None, "V"), (201.34, "A")]:
+        clock.now += 0.2
+        for out in (radar, acu):
+            out.offer_heading(value, mode)
+    for out, got in ((radar, sent["radar"]), (acu, sent["acu"])):
+        expect = []
+        for value, mode in [(201.34, "A"), (201.34, "A"), (201.34, "E"), (None, "V")]:
+            lines = [] if value is None else [build.hdt(value, out.talker, decimals=out.decimals)]
+            lines.append(build.ths(value, mode, out.talker, decimals=out.decimals))
+            expect.append("".join(f"{x}\r\n" for x in lines).encode())
+        assert got == [*expect, expect[0]]
+    assert sent["acu"][0] == b"$HEHDT,201.3,T*2F\r\n$HETHS,201.3,A*2D\r\n"
+    # a value that cannot go out raises every time it is offered (it is never remembered)
+    for _ in range(2):
+        clock.now += 0.2
+        with pytest.raises(ValueError):
+            radar.offer_heading(math.nan, "A")
+    clock.now += 0.2
+    radar.offer_heading(201.34, "A")
+    assert sent["radar"][-1] == sent["radar"][0]

@@ -78,6 +78,8 @@ class Output:
             raise ValueError(f"outputs.{name}.decimals: {decimals!r} not 1 or 2")
         self.decimals = decimals
         self.health = OutputHealth()
+        # (heading, mode) -> the bytes sent for it and how many sentences (None: not valid)
+        self._built: dict[tuple[float, str] | None, tuple[bytes, int]] = {}
 
     # ---------------------------------------------------------------------------- heading
 
@@ -150,6 +152,30 @@ class Output:
         heading, mode = self._latest
         if now - self._fresh_t > self.max_age_s:
             heading, mode = None, "V"  # nothing new for too long: not a heading to trust
+        # the bytes depend on the heading and the mode only (talker, decimals and sentences are
+        # this output's): built once per value (a parked vehicle's compass says a few values)
+        key = (heading, mode) if heading is not None and mode != "V" else None
+        built = self._built.get(key)
+        if built is None:
+            built = self._build(heading, mode)  # raises on a value not to send (not memoised)
+            if len(self._built) >= self.BUILT_MAX:
+                self._built.clear()
+            self._built[key] = built
+        self._pending = False
+        self._last_sent = now
+        if fresh:
+            self._last_fresh = now
+        data, n = built
+        if not n:
+            return
+        self._write(data, n)
+        self.health.sent_headings += 1
+        self.health.last_mode = mode if key is not None else "V"
+
+    BUILT_MAX = 1024  # distinct (heading, mode) kept before the memo starts afresh
+
+    def _build(self, heading: float | None, mode: str) -> tuple[bytes, int]:
+        """The HDT / THS lines for this heading and mode, as sent: (bytes, how many)."""
         valid = heading is not None and mode != "V"
         lines: list[str] = []
         for s in self.sentences:
@@ -166,16 +192,7 @@ class Output:
                         decimals=self.decimals,
                     )
                 )
-        self._pending = False
-        self._last_sent = now
-        if fresh:
-            self._last_fresh = now
-        if not lines:
-            return
-        data = "".join(f"{line}\r\n" for line in lines).encode("ascii")
-        self._write(data, len(lines))
-        self.health.sent_headings += 1
-        self.health.last_mode = mode if valid else "V"
+        return "".join(f"{line}\r\n" for line in lines).encode("ascii"), len(lines)
 
     # ---------------------------------------------------------------------------- pass-through
 
