@@ -47,7 +47,7 @@ import time
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, cast
+from typing import Any, Protocol, cast
 
 from app.engine import (
     CorrectionApplied,
@@ -95,14 +95,55 @@ class _Timer:
         self.cancelled = True
 
 
+class _Due(Protocol):
+    due_at: float  # app.outputs.Output's: when its tick next has something to do
+
+
+class _Watch:
+    """An output the loop watches: ``callback(output)`` at ``output.due_at`` (a nanosecond
+    past) plus ``slack``, not before the time it was armed at (as a timer armed then would)."""
+
+    __slots__ = ("armed_t", "callback", "forced", "slack")
+
+    def __init__(self, callback: Callable[[Any], object], armed_t: float, slack: float) -> None:
+        self.callback = callback
+        self.armed_t = armed_t
+        self.slack = slack
+        self.forced: float | None = None  # the end of a silence (see SimLoop.advance)
+
+
 class SimLoop:
     """The part of an event loop the runtime's timers use, on a simulated clock that only
-    :meth:`advance` moves. Callbacks run in time order (then in the order they were made)."""
+    :meth:`advance` moves. Callbacks run in time order (then in the order they were made).
+
+    Outputs are not re-armed timers here: an output's due time moves later with every heading
+    it sends (a timer would fire once per sample to find nothing to do), so the loop reads
+    ``due_at`` whenever it looks for what is due (:meth:`watch_output`)."""
 
     def __init__(self, t0: float) -> None:
         self.now = t0
         self._heap: list[tuple[float, int, _Timer]] = []
         self._seq = 0
+        self.watched: dict[Any, _Watch] = {}  # output -> its watch, while armed
+
+    def watch_output(self, output: _Due, callback: Callable[[Any], object], slack: float) -> None:
+        """Arm ``output``: ``callback(output)`` once when it is due (re-armed by the callback,
+        as a timer would be). Arming again moves the earliest time to now."""
+        self.watched[output] = _Watch(callback, self.now, slack)
+
+    def _watch_when(self, output: _Due, w: _Watch) -> float:
+        if w.forced is not None:
+            return w.forced
+        a = w.armed_t  # the arithmetic of a timer armed at a: a + next_tick_in() + slack
+        return a + (max(0.0, output.due_at + 1e-9 - a) + w.slack)
+
+    def _next_watch(self) -> tuple[float, Any]:
+        when, first = math.inf, None
+        for o, w in self.watched.items():
+            at = self._watch_when(o, w)
+            if at < when:
+                when, first = at, o
+        return when, first
 
     def time(self) -> float:
         return self.now
@@ -139,18 +180,31 @@ class SimLoop:
             for _, seq, timer in moved:
                 timer.when = skip_to
                 heapq.heappush(heap, (skip_to, seq, timer))
+            for o, w in self.watched.items():
+                if self._watch_when(o, w) < skip_to:
+                    w.forced = skip_to
         self._run_until(t)
 
     def _run_until(self, t: float) -> None:
         heap = self._heap
         pop = heapq.heappop
-        while heap and heap[0][0] <= t:
-            when, _, timer = pop(heap)
-            if timer.cancelled:
-                continue
-            if when > self.now:
-                self.now = when
-            timer.callback(*timer.args)
+        watched = self.watched
+        while True:
+            w_when, w_out = self._next_watch() if watched else (math.inf, None)
+            if heap and heap[0][0] <= t and heap[0][0] <= w_when:
+                when, _, timer = pop(heap)
+                if timer.cancelled:
+                    continue
+                if when > self.now:
+                    self.now = when
+                timer.callback(*timer.args)
+            elif w_when <= t:
+                w = watched.pop(w_out)  # fired: gone unless the callback arms it again
+                if w_when > self.now:
+                    self.now = w_when
+                w.callback(w_out)
+            else:
+                break
         if t > self.now:
             self.now = t
 
@@ -471,10 +525,16 @@ def _drive(
     records: Iterator[tuple[float, str, str, bool]],
 ) -> float:
     """Feed every record at its time (the timers due before it first); the last one's t."""
+    from app.runtime import OUTPUT_TIMER_SLACK_S
+
     memo: dict[str, ParseResult] = {}
     feed = rt.feed_at
     advance = loop.advance
     heap = loop._heap
+    # the one output the replay has (_config), watched: its tick may be due when its due_at
+    # (+ 1 ns + the slack, at least) has passed; advance() then looks precisely
+    (out,) = rt.outputs
+    early = OUTPUT_TIMER_SLACK_S / 2.0
     offset = 0.0
     last = -math.inf
     for t, channel, line, new_base in _chain(first, records):
@@ -483,7 +543,7 @@ def _drive(
         t += offset
         if t > last:
             last = t
-        if (heap and heap[0][0] <= t) or t - loop.now > MAX_IDLE_S:
+        if (heap and heap[0][0] <= t) or out.due_at + early <= t or t - loop.now > MAX_IDLE_S:
             advance(t)
         else:
             loop.now = t

@@ -264,6 +264,9 @@ class Runtime:
         if scheduler is not None:
             self._clock = self._mono_clock = scheduler.time
         self._output_transport = output_transport
+        # a simulated loop may watch each output's ``due_at`` itself instead of a timer per
+        # re-arm (app/replay.py's SimLoop.watch_output: the due time moves with every sample)
+        self._watch_output: Callable[..., None] | None = getattr(scheduler, "watch_output", None)
         self._sim_speed = sim_speed
         self._sim_seed = sim_seed
         self.hub = Hub()
@@ -946,6 +949,9 @@ class Runtime:
         """Have ``o.tick()`` called when the output has something due (re-armed after each)."""
         loop = self._loop
         if loop is None or not self._started:
+            return
+        if self._watch_output is not None:  # the loop fires it at o.due_at (+ the slack)
+            self._watch_output(o, self._output_due, OUTPUT_TIMER_SLACK_S)
             return
         delay = o.next_tick_in() + OUTPUT_TIMER_SLACK_S
         due = loop.time() + delay

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
+from typing import Any
 
 import pytest
 from loggen import AcuTarget, Deployment, Log, Scenario, generate
@@ -338,3 +339,55 @@ def test_the_environment_does_not_reach_the_replay(
     )
     out = _replay(capsys, str(corrupted[0]))
     assert len([c for c in out["corrections"] if c["status"] == "applied"]) == 2
+
+
+def test_the_replays_output_sends_what_a_timer_per_output_would_send_at_the_same_times(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Under the log's clock the loop reads each output's due time instead of re-arming a
+    timer per sample; every send (fresh, held, keep-alive, not valid after a silence, after
+    a day's gap) must be the one a timer armed by the runtime would have made, at its time."""
+    import app.replay as replay_mod
+
+    lines = generate(_two_sites(seed=7)).lines
+    compass = [i for i, line in enumerate(lines) if line.split()[1] == "compass"]
+    silent = set(compass[1000:1050])  # 5 s without a compass: repeats, then THS V
+    t_gap = float(lines[compass[len(compass) * 2 // 3]].split()[0])
+    log = [line for i, line in enumerate(lines) if i not in silent]
+    log = [  # a day without any line in the middle: the timers of the silence fire once
+        (f"{float(line.split()[0]) + 86400.0:.3f} {line.split(None, 1)[1]}")
+        if float(line.split()[0]) >= t_gap
+        else line
+        for line in log
+    ]
+    # and a compass faster than the output's rate: headings held under the cap
+    log += [
+        f"{t_gap + 86400.0 + 400.0 + 0.02 * k:.3f} compass $HCHDT,1{k % 3}.0,T" for k in range(50)
+    ]
+
+    def stream(loop_cls: type) -> list[tuple[float, bytes]]:
+        got: list[tuple[float, bytes]] = []
+        loops: list[Any] = []
+
+        class Loop(loop_cls):  # type: ignore[misc, valid-type]
+            def __init__(self, t0: float) -> None:
+                super().__init__(t0)
+                loops.append(self)
+
+        def sink(self: Any, data: bytes) -> None:
+            got.append((loops[0].now, data))
+
+        monkeypatch.setattr(replay_mod, "SimLoop", Loop)
+        monkeypatch.setattr(replay_mod._Sink, "__call__", sink)
+        replay_mod.replay(log)
+        return got
+
+    class TimerLoop(replay_mod.SimLoop):
+        watch_output = None  # the runtime then arms a timer per output, as on a real loop
+
+    watched, timed = stream(replay_mod.SimLoop), stream(TimerLoop)
+    assert watched == timed
+    modes = {data.rstrip().rsplit(b",", 1)[-1][:1] for _, data in watched}  # THS's mode
+    assert b"V" in modes and modes & {b"A", b"E"}  # valid headings, and V after the silence
+    times = [t for t, _ in watched]
+    assert times == sorted(times)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
@@ -73,6 +74,9 @@ class Output:
         self._tokens = self.BURST
         self._tokens_t: float | None = None
         self._fresh_t = -1e18  # when the latest heading was offered
+        # when :meth:`tick` next has something to do (what next_tick_in counts down to), kept
+        # up to date at every change, so a simulated clock can read it instead of a timer
+        self.due_at = self._due()
         self.max_age_s = max_age_s
         if decimals not in (1, 2):
             raise ValueError(f"outputs.{name}.decimals: {decimals!r} not 1 or 2")
@@ -98,6 +102,7 @@ class Output:
             return False
         held = self._pending
         self._pending = True
+        self.due_at = self._due()
         return not held
 
     BURST = 2.0
@@ -123,15 +128,18 @@ class Output:
         heading's token, else the next keep-alive repeat. A runtime calls ``tick`` then instead
         of polling it; a ``tick`` at any other time sends nothing and changes nothing that
         matters (the bucket refills linearly, whenever it is looked at)."""
+        # a nanosecond past: float rounding must not leave the tick at that moment short
+        return max(0.0, self.due_at + 1e-9 - self._clock())
+
+    def _due(self) -> float:
+        """When :meth:`tick` next has something to do, on this output's clock: the held
+        heading's token, else the next keep-alive repeat."""
         p = self.period_s
         if self._pending:
             if self._tokens_t is None:  # pragma: no cover - a held heading found the bucket
-                return 0.0
-            due = self._tokens_t + (1.0 - self._tokens) * 0.9 * p
-        else:
-            due = max(self._last_sent + p, self._last_fresh + 1.5 * p)
-        # a nanosecond past: float rounding must not leave the tick at that moment short
-        return max(0.0, due + 1e-9 - self._clock())
+                return -math.inf
+            return self._tokens_t + (1.0 - self._tokens) * 0.9 * p
+        return max(self._last_sent + p, self._last_fresh + 1.5 * p)
 
     def tick(self) -> None:
         """Called when :meth:`next_tick_in` says (or often, e.g. every 20 ms): sends a held
@@ -143,6 +151,8 @@ class Output:
         if self._pending:
             if self._take_token(now):
                 self._send(now, fresh=True)
+            else:
+                self.due_at = self._due()
         elif now - self._last_sent >= self.period_s and (
             now - self._last_fresh >= 1.5 * self.period_s
         ):
@@ -165,6 +175,9 @@ class Output:
         self._last_sent = now
         if fresh:
             self._last_fresh = now
+            self.due_at = now + 1.5 * self.period_s  # _due(), as last_sent = last_fresh = now
+        else:
+            self.due_at = self._due()
         data, n = built
         if not n:
             return
