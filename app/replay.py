@@ -62,6 +62,7 @@ from app.geodesy import Method
 from app.nmea.logfile import CHANNELS, SKIPPED_AS, LogError, TimeLine, parse_log_line
 from app.nmea.parse import parse
 from app.nmea.sentences import ParseResult
+from app.outputs.transports import Transport
 from app.satellites import DEFAULT_SATELLITE, Satellite
 
 _MEMO_MAX = 4096  # distinct compass sentences remembered before the memo starts afresh
@@ -376,16 +377,20 @@ def _copy_db(src: str, dst: Path) -> None:
         raise DatabaseUnreadable(f"{src}: not a satcompass database ({e})") from None
 
 
-class _Sink:
-    """Where the replay's outputs send: bytes and sentences counted, nothing kept."""
+class _Sink(Transport):
+    """Where the replay's output sends: bytes and sentences counted, nothing kept."""
 
-    def __init__(self) -> None:
+    def __init__(self, description: str = "replay sink") -> None:
         self.bytes = 0
         self.sentences = 0
+        self.description = description
 
-    def __call__(self, data: bytes) -> None:
+    def send(self, data: bytes) -> None:
         self.bytes += len(data)
         self.sentences += data.count(b"\n")
+
+    def describe(self) -> str:
+        return self.description
 
 
 def replay(
@@ -402,7 +407,6 @@ def replay(
     sees every event the runtime handles, heading outputs included. ``db``: start from a copy
     of this database instead of an empty one (:class:`DatabaseUnreadable` if it cannot be
     read)."""
-    from app.outputs import CallbackTransport
     from app.runtime import InlineWriter, Runtime
     from app.store import StoreError
 
@@ -416,7 +420,7 @@ def replay(
         if db is not None:
             _copy_db(db, db_path)
         cfg = _config(config, satellite, method, approval, db_path)
-        sink = _Sink()
+        sink = _Sink(f"replay sink ({SINK_OUTPUT})")  # the one output's (_config)
         loop = SimLoop(first[0] if first is not None else 0.0)
         rt = Runtime(
             cfg,
@@ -424,7 +428,7 @@ def replay(
             env={"SATCOMPASS_ADMIN_PASSWORD": "replay-has-no-users-Q7"},
             scheduler=cast(asyncio.AbstractEventLoop, loop),
             writer=InlineWriter(),
-            output_transport=lambda oc: CallbackTransport(f"replay sink ({oc.name})", sink),
+            output_transport=lambda oc: sink,
         )
         corrections = report.corrections
         rejected = [0]

@@ -586,7 +586,15 @@ class Runtime:
             log.exception("engine failed on %r", raw_line)
             events = []
         if events:
-            self._handle(events)
+            if len(events) == 1 and type(events[0]) is HeadingOutput:  # a compass sample
+                try:  # _handle, without its loop
+                    self._on_heading(events[0])
+                except Exception as e:
+                    self._engine_errors += 1
+                    self._engine_last_error = f"{type(e).__name__}: {e}"
+                    log.exception("handling %r", events[0])
+            else:
+                self._handle(events)
         if self._passing_through:
             kind = _PASSTHROUGH_TYPES.get(type(result))
             if kind is not None:

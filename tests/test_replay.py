@@ -378,7 +378,7 @@ def test_the_replays_output_sends_what_a_timer_per_output_would_send_at_the_same
             got.append((loops[0].now, data))
 
         monkeypatch.setattr(replay_mod, "SimLoop", Loop)
-        monkeypatch.setattr(replay_mod._Sink, "__call__", sink)
+        monkeypatch.setattr(replay_mod._Sink, "send", sink)
         replay_mod.replay(log)
         return got
 

@@ -97,9 +97,20 @@ class Output:
         now = self._clock()
         self._latest = (heading_deg, mode)
         self._fresh_t = now
-        if self._take_token(now):
+        # _take_token, without the call (once per compass sample)
+        tokens = self._tokens
+        if self._tokens_t is not None:
+            refill = (now - self._tokens_t) / (0.9 * self.period_s)
+            if refill > 0.0:
+                tokens += refill
+                if tokens > self.BURST:
+                    tokens = self.BURST
+        self._tokens_t = now
+        if tokens >= 1.0:
+            self._tokens = tokens - 1.0
             self._send(now, fresh=True)
             return False
+        self._tokens = tokens
         held = self._pending
         self._pending = True
         self.due_at = self._due()
@@ -181,9 +192,17 @@ class Output:
         data, n = built
         if not n:
             return
-        self._write(data, n)
-        self.health.sent_headings += 1
-        self.health.last_mode = mode if key is not None else "V"
+        health = self.health
+        try:  # _write, without the call
+            self.transport.send(data)
+        except Exception as e:  # a consumer's failure never reaches the engine
+            health.errors += 1
+            health.last_error = f"{type(e).__name__}: {e}"
+        else:
+            health.sent_sentences += n
+            health.last_sent = time.time()
+        health.sent_headings += 1
+        health.last_mode = mode if key is not None else "V"
 
     BUILT_MAX = 1024  # distinct (heading, mode) kept before the memo starts afresh
 
