@@ -167,7 +167,9 @@ class HeadingRing:
     def __init__(self, span_s: float = HISTORY_S, max_samples: int = HISTORY_MAX_SAMPLES) -> None:
         self.span_s = span_s
         self._t: deque[float] = deque(maxlen=max_samples)
-        self._s: deque[HeadingSample] = deque(maxlen=max_samples)
+        # the heading events as they came (the runtime's, read-only: no copy per sample), each
+        # made a HeadingSample when it is read
+        self._s: deque[HeadingSample | HeadingOutput] = deque(maxlen=max_samples)
 
     def __len__(self) -> int:
         return len(self._t)
@@ -180,29 +182,33 @@ class HeadingRing:
     def newest_t(self) -> float | None:
         return self._t[-1] if self._t else None
 
-    def add(self, s: HeadingSample) -> None:
-        """Append a sample; one at the newest time replaces it (a heading re-sent after an
-        operator action), an older one is dropped (time never runs backwards here)."""
-        if not math.isfinite(s.t):
+    def add(self, s: HeadingSample | HeadingOutput) -> None:
+        """Append a sample (or a heading event, kept as it is); one at the newest time replaces
+        it (a heading re-sent after an operator action), an older one is dropped (time never
+        runs backwards here). O(1), nothing allocated: it runs at every compass sample."""
+        t = s.t
+        if not -math.inf < t < math.inf:  # math.isfinite, without the call
             return
-        if self._t:
-            if s.t < self._t[-1]:
+        ts = self._t
+        if ts:
+            last = ts[-1]
+            if t <= last:
+                if t == last:
+                    self._s[-1] = s
                 return
-            if s.t == self._t[-1]:
-                self._s[-1] = s
-                return
-        self._t.append(s.t)
+        ts.append(t)
         self._s.append(s)
-        horizon = s.t - self.span_s
-        while self._t[0] < horizon:
-            self._t.popleft()
-            self._s.popleft()
+        if ts[0] < t - self.span_s:
+            horizon = t - self.span_s
+            while ts[0] < horizon:
+                ts.popleft()
+                self._s.popleft()
 
     def window(self, t0: float, t1: float) -> list[HeadingSample]:
         """The samples with t0 <= t <= t1, oldest first."""
         i = bisect.bisect_left(self._t, t0)
         j = bisect.bisect_right(self._t, t1)
-        return list(itertools.islice(self._s, i, max(i, j)))
+        return [_sample(s) for s in itertools.islice(self._s, i, max(i, j))]
 
     def at(self, t: float, *, now: float, gap_s: float) -> HeadingAt:
         """The heading at ``t``. Raises :class:`OutOfHistory` for a time before the oldest
@@ -223,17 +229,17 @@ class HeadingRing:
         i = bisect.bisect_left(self._t, t)
         if i < n and self._t[i] - t <= SNAP_S:
             return HeadingAt(
-                t, self._s[i], "sample" if self._s[i].heading_deg is not None else "none"
+                t, _sample(self._s[i]), "sample" if self._s[i].heading_deg is not None else "none"
             )
         if i > 0 and t - self._t[i - 1] <= SNAP_S:
-            s = self._s[i - 1]
+            s = _sample(self._s[i - 1])
             return HeadingAt(t, s, "sample" if s.heading_deg is not None else "none")
         if i >= n:
-            newest = self._s[-1]
+            newest = _sample(self._s[-1])
             if t - newest.t <= gap_s and newest.heading_deg is not None:
                 return HeadingAt(t, newest, "held")
             return HeadingAt(t, _invalid(t), "none")
-        a, b = self._s[i - 1], self._s[i]
+        a, b = _sample(self._s[i - 1]), _sample(self._s[i])
         if b.t - a.t > gap_s:
             return HeadingAt(t, _invalid(t), "none")
         nearer = a if t - a.t <= b.t - t else b
@@ -250,6 +256,10 @@ class HeadingRing:
             nearer.mode, nearer.uncertainty_deg, nearer.correction_id,
         )  # fmt: skip
         return HeadingAt(t, s, "interpolated")
+
+
+def _sample(s: HeadingSample | HeadingOutput) -> HeadingSample:
+    return s if isinstance(s, HeadingSample) else HeadingSample.of(s)
 
 
 def _invalid(t: float) -> HeadingSample:
@@ -602,7 +612,7 @@ class FieldWork:
         if h is self._last:
             return
         self._last = h
-        self.ring.add(HeadingSample.of(h))
+        self.ring.add(h)  # kept as it is (no copy): a HeadingSample when it is read
         rec = self._recording
         if rec is not None and h.heading_raw_deg is not None:
             rec.add(h.t, h.heading_raw_deg)

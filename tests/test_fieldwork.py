@@ -309,3 +309,26 @@ def test_csv_cells_cannot_start_a_formula() -> None:
     assert _csv_cell("-1.5") == "-1.5"  # a number stays a number
     assert _csv_cell(-1.25) == "-1.25"
     assert _csv_cell(None) == "" and _csv_cell(True) == "yes"
+
+
+def test_the_heading_history_kept_from_heading_events_answers_as_one_kept_from_samples() -> None:
+    from app.engine import HeadingOutput
+
+    events = [
+        HeadingOutput(100.0 + 0.1 * k, 10.0 + k, 12.0 + k, 2.0, "A", 0.3, 7)
+        for k in range(20)
+        if k not in (8, 9)  # a gap, interpolated across
+    ]
+    events.append(HeadingOutput(103.0, None, None, None, "V", None, None))  # not valid
+    events.append(HeadingOutput(103.0, 40.0, 42.0, 2.0, "E", 1.0, 7))  # replaces the V at 103
+    from_events, from_samples = HeadingRing(), HeadingRing()
+    for ev in events:
+        from_events.add(ev)
+        from_samples.add(HeadingSample.of(ev))
+    from_events.add(HeadingOutput(math.nan, 1.0, 1.0, None, "A", None, None))  # dropped
+    assert from_events.window(100.0, 103.0) == from_samples.window(100.0, 103.0)
+    assert all(type(s) is HeadingSample for s in from_events.window(100.0, 103.0))
+    for t in (100.0, 100.35, 100.85, 101.9, 103.0, 103.5):
+        got = from_events.at(t, now=104.0, gap_s=5.0)
+        assert got == from_samples.at(t, now=104.0, gap_s=5.0)
+        assert type(got.sample) is HeadingSample
