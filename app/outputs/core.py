@@ -83,7 +83,7 @@ class Output:
         self.decimals = decimals
         self.health = OutputHealth()
         # (heading, mode) -> the bytes sent for it and how many sentences (None: not valid)
-        self._built: dict[tuple[float, str] | None, tuple[bytes, int]] = {}
+        self._built: dict[tuple[float | None, str] | None, tuple[bytes, int]] = {}
 
     # ---------------------------------------------------------------------------- heading
 
@@ -170,12 +170,13 @@ class Output:
             self._send(now, fresh=False)
 
     def _send(self, now: float, *, fresh: bool) -> None:
-        heading, mode = self._latest
+        latest = self._latest
+        heading, mode = latest
         if now - self._fresh_t > self.max_age_s:
             heading, mode = None, "V"  # nothing new for too long: not a heading to trust
         # the bytes depend on the heading and the mode only (talker, decimals and sentences are
         # this output's): built once per value (a parked vehicle's compass says a few values)
-        key = (heading, mode) if heading is not None and mode != "V" else None
+        key = latest if heading is not None and mode != "V" else None  # (heading, mode)
         built = self._built.get(key)
         if built is None:
             built = self._build(heading, mode)  # raises on a value not to send (not memoised)
