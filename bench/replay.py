@@ -14,10 +14,16 @@ results, corrections, gates). Figures, best of N interleaved repetitions in one 
                       reader (every line accounted for), ``parse`` (compass lines memoised) and
                       the serve wiring under the log's clock: the runtime with its engine
                       (headings emitted), deviation store and refit, field work, one output
-                      (HDT + THS at 10 Hz) sent to a sink, the engine tick and output timers;
-                      its start (a fresh SQLite store, migrations) and stop included.
+                      (HDT + THS at 10 Hz) sent to a sink, the engine tick every second and
+                      the output's ticks when due; its start (a fresh SQLite store,
+                      migrations) and stop included.
 - ``replay, started`` the same, without the runtime's start and stop (store, migrations,
                       first fit): what each further line costs (for information).
+- ``floor``           the replay's own log reader, ``parse`` (compass lines memoised as the
+                      replay does) and ``Engine.feed`` with headings emitted, nothing else:
+                      what the replay would cost with no runtime, outputs or field work
+                      around the engine (for information: the bound any replay of this
+                      pipeline starts from).
 - ``engine``          ``Engine.feed`` alone on pre-parsed values (for information).
 
 Times are CPU times of this process (``time.process_time``), least of the repetitions.
@@ -40,7 +46,7 @@ import pynmea2
 from app.engine import Engine
 from app.nmea.logfile import LogRecord, iter_log
 from app.nmea.parse import parse
-from app.replay import replay
+from app.replay import _Reader, replay
 
 TARGET = 1.2
 _TESTS = Path(__file__).resolve().parent.parent / "tests"
@@ -108,12 +114,30 @@ def measure(lines: list[str], repeat: int = 15) -> dict[str, float]:
     def started() -> None:  # the replay's own timer: from its first record to its last
         started_s[0] = min(started_s[0], replay(lines).timings["records_s"])
 
+    def floor() -> None:
+        memo: dict[str, object] = {}
+        feed = Engine().feed
+        for t, ch, line, _ in _Reader({}).records(lines):
+            if ch == "compass":
+                result = memo.get(line)
+                if result is None:
+                    result = memo[line] = parse(line)
+            else:
+                result = parse(line)
+            feed(t, ch, result)  # type: ignore[arg-type]
+
     def engine_only() -> None:
         feed = Engine().feed
         for t, ch, v in parsed:
             feed(t, ch, v)
 
-    fns = {"pynmea2": baseline, "codec+engine": codec_engine, "replay": full, "engine": engine_only}
+    fns = {
+        "pynmea2": baseline,
+        "codec+engine": codec_engine,
+        "replay": full,
+        "floor": floor,
+        "engine": engine_only,
+    }
     times = {k: math.inf for k in fns}
     for _ in range(repeat):  # interleaved, so a busy moment hurts every figure alike
         for k, fn in fns.items():
@@ -140,7 +164,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"log: {int(r['lines'])} lines, {int(r['sentences'])} sentences, "
         f"{len(applied)} corrections applied"
     )
-    for k in ("pynmea2", "codec+engine", "replay", "replay, started", "engine"):
+    for k in ("pynmea2", "codec+engine", "replay", "replay, started", "floor", "engine"):
         v = r[f"{k}_per_s"]
         print(f"  {k:<15} {v:>12,.0f} sentences/s   {v / base:5.2f}x")
     ratio = r["replay_per_s"] / base
