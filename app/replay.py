@@ -8,7 +8,8 @@ sink) are the runtime's own; only the clock, the timers and the store writer dif
 - the clock is the log's time: :class:`SimLoop` is a loop-like scheduler (``time``,
   ``call_later``, ``call_soon_threadsafe``) whose time moves to each record's t, running every
   timer due by then first (the engine's one-second tick, the output ticks, the refitted curve
-  coming back from the writer) in time order;
+  coming back from the writer) in time order; an output is ticked when its ``due_at`` comes
+  (:meth:`SimLoop.watch_output`) rather than by a timer re-armed at every compass sample;
 - the store writer runs each call at once (:class:`app.runtime.InlineWriter`), so a correction
   is a deviation sample and the curve is refit before the next record, as the writer thread
   does in serve a few milliseconds later;
@@ -17,7 +18,7 @@ sink) are the runtime's own; only the clock, the timers and the store writer dif
   The database given is never written.
 
 It returns a :class:`ReplayReport` whose :meth:`~ReplayReport.as_dict` is the JSON object
-``satcompass replay LOG --json`` prints. No sleeping: a day of log replays in about 20 s.
+``satcompass replay LOG --json`` prints. No sleeping: a day of log replays in about 12 s of CPU.
 
 Counting: every line of the input is counted once: ``lines`` = the records fed + every line
 skipped, by reason in ``skipped`` (``blank``, ``comment``, ``malformed`` — not three fields —,
