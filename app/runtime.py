@@ -35,6 +35,11 @@ Everything runs on one asyncio event loop, and nothing on the heading path ever 
   compass was moved or replaced), and once at start before the sources start. Nothing of this
   touches the compass path.
 
+* **Clock.** Every timer above goes through ``self._loop`` and every time through
+  ``self._clock``. ``satcompass replay`` (app/replay.py) gives the constructor a simulated
+  loop driven by the log's time, an :class:`InlineWriter` and a sink for the outputs, and
+  feeds records with :meth:`Runtime.feed_at`: the same wiring, run synchronously.
+
 Proposal ids are the engine's; the store keeps them as its row ids, and the engine starts
 numbering after the largest id in the store, so an id names one correction for good.
 """
@@ -175,27 +180,24 @@ class _Writer:
 
     def submit(self, fn: Callable[[], T]) -> concurrent.futures.Future[T]:
         self.pending += 1
+        return self._pool.submit(self._run, fn)
 
-        def run() -> T:
-            try:
-                result = fn()
-            except Exception as e:
-                self.failures += 1
-                self.last_error = (
-                    str(e) if isinstance(e, StoreError) else f"{type(e).__name__}: {e}"
-                )
-                self.last_error_t = time.time()
-                self.ok_since = None
-                log.error("store: %s", self.last_error)
-                raise
-            else:
-                if self.ok_since is None:
-                    self.ok_since = time.time()
-                return result
-            finally:
-                self.pending -= 1
-
-        return self._pool.submit(run)
+    def _run(self, fn: Callable[[], T]) -> T:
+        try:
+            result = fn()
+        except Exception as e:
+            self.failures += 1
+            self.last_error = str(e) if isinstance(e, StoreError) else f"{type(e).__name__}: {e}"
+            self.last_error_t = time.time()
+            self.ok_since = None
+            log.error("store: %s", self.last_error)
+            raise
+        else:
+            if self.ok_since is None:
+                self.ok_since = time.time()
+            return result
+        finally:
+            self.pending -= 1
 
     def fire(self, fn: Callable[[], object]) -> None:
         """Submit and do not wait; the failure (if any) is counted by ``submit``."""
@@ -208,6 +210,28 @@ class _Writer:
 
     def close(self) -> None:
         self._pool.shutdown(wait=True, cancel_futures=False)
+
+
+class InlineWriter(_Writer):
+    """The writer of a runtime under a simulated clock (``satcompass replay``): each store call
+    runs at once on the caller's thread, in order, and its future is done when ``submit``
+    returns. Failures are counted as by the writer thread."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._pool.shutdown(wait=False)
+
+    def submit(self, fn: Callable[[], T]) -> concurrent.futures.Future[T]:
+        self.pending += 1
+        fut: concurrent.futures.Future[T] = concurrent.futures.Future()
+        try:
+            fut.set_result(self._run(fn))
+        except Exception as e:
+            fut.set_exception(e)
+        return fut
+
+    def close(self) -> None:
+        return None
 
 
 # --------------------------------------------------------------------------------------------
@@ -225,6 +249,9 @@ class Runtime:
         clock: Callable[[], float] = time.time,
         sim_speed: float = 1.0,
         sim_seed: int = 0,
+        scheduler: asyncio.AbstractEventLoop | None = None,
+        writer: _Writer | None = None,
+        output_transport: Callable[[OutputConfig], Transport] | None = None,
     ) -> None:
         self.config = config
         self.db_path = db_path or config.store.db
@@ -236,6 +263,19 @@ class Runtime:
         wall0, mono0 = clock(), time.monotonic()
         self._clock: Callable[[], float] = lambda: wall0 + (time.monotonic() - mono0)
         self._wall0, self._mono0 = wall0, mono0  # _on_received computes _clock() inline
+        # Under a simulated clock (``satcompass replay``, app/replay.py) the scheduler is a
+        # loop-like object driven by the log's time: every timer (engine tick, output ticks,
+        # status, the curve coming back from the writer) goes through ``self._loop``, so the
+        # same wiring runs synchronously; the store writer then runs inline, outputs go where
+        # ``output_transport`` says, and the clock is the scheduler's.
+        self._scheduler = scheduler
+        self._mono_clock: Callable[[], float] = time.monotonic
+        if scheduler is not None:
+            self._clock = self._mono_clock = scheduler.time
+        self._output_transport = output_transport
+        # a simulated loop may watch each output's ``due_at`` itself instead of a timer per
+        # re-arm (app/replay.py's SimLoop.watch_output: the due time moves with every sample)
+        self._watch_output: Callable[..., None] | None = getattr(scheduler, "watch_output", None)
         self._sim_speed = sim_speed
         self._sim_seed = sim_seed
         self.hub = Hub()
@@ -246,7 +286,7 @@ class Runtime:
         self.outputs: list[Output] = []
         self.simulator: Any = None  # app.sim.simulator.Controls in simulate mode
         self._sim_server: Any = None
-        self._writer = _Writer()
+        self._writer = writer if writer is not None else _Writer()
         self._tasks: list[asyncio.Task[None]] = []
         self._started = False
         self._status_dirty = True
@@ -254,6 +294,7 @@ class Runtime:
         self._status_timer: asyncio.Handle | None = None
         # per output: its timer and the loop time it is due at
         self._output_timers: dict[Output, tuple[asyncio.TimerHandle, float]] = {}
+        self._tick_timer: asyncio.TimerHandle | None = None
         self._engine_errors = 0
         self._engine_last_error: str | None = None
         self._heading: HeadingOutput | None = None
@@ -271,6 +312,8 @@ class Runtime:
         # called with every HeadingOutput after the outputs and the hub (each must be O(1))
         self.heading_listeners: list[Callable[[HeadingOutput], None]] = []
         self.mqtt: Any = None  # app.outputs.mqtt.MqttPublisher when [mqtt] is configured
+        # called with every other event, after the runtime handled it (replay's report)
+        self.event_listeners: list[Callable[[Event], None]] = []
 
     # ------------------------------------------------------------------------ life cycle
 
@@ -279,7 +322,10 @@ class Runtime:
             return
         self._started = True
         self.store = Store(self.db_path)  # creates its directory
-        self._admin_password = auth.bootstrap_admin(self.store, self._env)
+        # a replay (a simulated clock) serves nobody: no first user, no password hash to pay
+        self._admin_password = (
+            auth.bootstrap_admin(self.store, self._env) if self._scheduler is None else None
+        )
         if self._admin_password is not None:
             banner = (
                 "\n"
@@ -292,7 +338,7 @@ class Runtime:
         self.session_secret = auth.session_secret(self.store)
         self._settings_overrides = self._load_settings()
         self.engine = self._build_engine()
-        self._loop = asyncio.get_running_loop()
+        self._loop = self._scheduler or asyncio.get_running_loop()
         self._restore()
         # the deviation fit's numpy, imported now: at the first fit it would cost the writer
         # thread some 60 ms (every write queued behind it, an operator's action too)
@@ -324,8 +370,8 @@ class Runtime:
         self.fieldwork = FieldWork(self)
         for o in self.outputs:
             self._arm_output(o)
-        self._tasks.append(asyncio.create_task(self._ticker(), name="runtime-ticker"))
-        if self.config.mqtt is not None:
+        self._arm_ticker()
+        if self.config.mqtt is not None and self._scheduler is None:
             self._start_mqtt(self.config.mqtt)
         log.info(
             "runtime started: %d sources, %d outputs, db %s%s",
@@ -399,6 +445,9 @@ class Runtime:
         for handle, _ in self._output_timers.values():
             handle.cancel()
         self._output_timers.clear()
+        if self._tick_timer is not None:
+            self._tick_timer.cancel()
+            self._tick_timer = None
         if self._status_timer is not None:
             self._status_timer.cancel()
             self._status_timer = None
@@ -519,7 +568,9 @@ class Runtime:
 
     def _build_output(self, oc: OutputConfig, sources: dict[str, Source]) -> Output:
         transport: Transport
-        if oc.to_acu is not None:
+        if self._output_transport is not None:
+            transport = self._output_transport(oc)
+        elif oc.to_acu is not None:
             src = sources[oc.to_acu]
             transport = CallbackTransport(f"to {src.name}", self._writer_to(src))
         elif oc.kind == "udp":
@@ -545,6 +596,7 @@ class Runtime:
             rate_hz=oc.rate_hz,
             passthrough=oc.pass_through,
             decimals=oc.decimals,
+            clock=self._mono_clock,
         )
 
     def _writer_to(self, src: Source) -> Callable[[bytes], None]:
@@ -603,6 +655,33 @@ class Runtime:
                 },
             )
 
+    def feed_at(self, t: float, role: str, result: Any, raw_line: str) -> None:
+        """One sentence at time ``t`` (a simulated clock's: ``satcompass replay``): the engine,
+        then its events handled and GPS sentences passed through, as :meth:`_on_received`
+        does for a live line."""
+        try:
+            events = self.engine.feed(t, role, result)  # type: ignore[arg-type]
+        except Exception as e:  # the engine must not raise; if it does, count and go on
+            self._engine_errors += 1
+            self._engine_last_error = f"{type(e).__name__}: {e}"
+            log.exception("engine failed on %r", raw_line)
+            events = []
+        if events:
+            if len(events) == 1 and type(events[0]) is HeadingOutput:  # a compass sample
+                try:  # _handle, without its loop
+                    self._on_heading(events[0])
+                except Exception as e:
+                    self._engine_errors += 1
+                    self._engine_last_error = f"{type(e).__name__}: {e}"
+                    log.exception("handling %r", events[0])
+            else:
+                self._handle(events)
+        if self._passing_through:
+            kind = _PASSTHROUGH_TYPES.get(type(result))
+            if kind is not None:
+                for o in self._passing_through:
+                    o.offer_sentence(kind, raw_line)
+
     def _handle(self, events: list[Event]) -> None:
         for ev in events:
             try:
@@ -628,6 +707,8 @@ class Runtime:
             self._on_heading(ev)
             return
         self._status_changed()
+        for listener in self.event_listeners:
+            listener(ev)
         if isinstance(ev, StateChanged):
             return
         if isinstance(ev, CorrectionProposed):
@@ -941,9 +1022,10 @@ class Runtime:
         h = self._heading
         if h is None:
             return
-        st = self.engine.snapshot()
-        if (st.heading_deg, st.mode, st.correction_id) == (h.heading_deg, h.mode, h.correction_id):
+        now_out = self.engine.heading_now()  # not a snapshot: this runs at every tick
+        if (now_out[1], now_out[3], now_out[5]) == (h.heading_deg, h.mode, h.correction_id):
             return
+        st = self.engine.snapshot()
         # a new heading now (not a second one at the last compass sample's time: listeners
         # such as the bearing service's history keep one heading per time)
         now = max(self._clock(), h.t + 1e-3)
@@ -956,27 +1038,35 @@ class Runtime:
 
     # ------------------------------------------------------------------------ ticking
 
-    async def _ticker(self) -> None:
-        loop = asyncio.get_running_loop()
-        while True:
-            await asyncio.sleep(ENGINE_TICK_S)
-            now = loop.time()
-            try:
-                self._handle(self.engine.tick(self._clock()))
-                # e.g. the compass fell silent: consumers get V now, not a repeated heading
-                self._refresh_heading()
-            except Exception as e:
-                self._engine_errors += 1
-                self._engine_last_error = f"{type(e).__name__}: {e}"
-                log.exception("engine tick")
-            if now >= self._deviation_refit_at:
-                self._deviation_refit_at = now + DEVIATION_REFIT_S
-                self._refit_deviation()
+    def _arm_ticker(self) -> None:
+        """The engine's clock tick, every ENGINE_TICK_S on the runtime's loop (a timer, so a
+        simulated loop drives it as it drives the outputs)."""
+        if self._loop is not None and self._started:
+            self._tick_timer = self._loop.call_later(ENGINE_TICK_S, self._tick)
+
+    def _tick(self) -> None:
+        assert self._loop is not None
+        now = self._loop.time()
+        try:
+            self._handle(self.engine.tick(self._clock()))
+            # e.g. the compass fell silent: consumers get V now, not a repeated heading
+            self._refresh_heading()
+        except Exception as e:
+            self._engine_errors += 1
+            self._engine_last_error = f"{type(e).__name__}: {e}"
+            log.exception("engine tick")
+        if now >= self._deviation_refit_at:
+            self._deviation_refit_at = now + DEVIATION_REFIT_S
+            self._refit_deviation()
+        self._arm_ticker()
 
     def _arm_output(self, o: Output) -> None:
         """Have ``o.tick()`` called when the output has something due (re-armed after each)."""
         loop = self._loop
         if loop is None or not self._started:
+            return
+        if self._watch_output is not None:  # the loop fires it at o.due_at (+ the slack)
+            self._watch_output(o, self._output_due, OUTPUT_TIMER_SLACK_S)
             return
         delay = o.next_tick_in() + OUTPUT_TIMER_SLACK_S
         due = loop.time() + delay

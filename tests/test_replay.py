@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
+from typing import Any
 
 import pytest
 from loggen import AcuTarget, Deployment, Log, Scenario, generate
@@ -12,6 +13,7 @@ from loggen import AcuTarget, Deployment, Log, Scenario, generate
 from app.cli import main
 
 KEYS = {"sentences", "rejected", "elapsed_s", "rate_per_s", "corrections", "final"}
+ADDED_KEYS = {"lines", "skipped"}  # added to the DESIGN.md object; nothing above changed
 ENTRY_KEYS = {
     "t",
     "value_deg",
@@ -58,8 +60,11 @@ def test_json_contract_and_corrections_within_a_tenth_of_truth(
 ) -> None:
     path, log = corrupted
     out = _replay(capsys, str(path))
-    assert set(out) == KEYS
+    assert set(out) == KEYS | ADDED_KEYS
     assert out["sentences"] == len(log.lines) + 1  # every record, plus the malformed line
+    # every line of the file is read: the records, the comment, the blank, the malformed one
+    assert out["lines"] == len(log.lines) + 3
+    assert out["skipped"] == {"comment": 1, "blank": 1, "bad_time": 1}  # "not a log line"
     n_corrupt = sum(1 for _, _, v in log.records if v is None)
     assert n_corrupt > 100
     # every corrupted line and the malformed one are rejected (a damaged line never passes)
@@ -192,7 +197,6 @@ def test_replay_reads_a_log_exactly_as_iter_log_does() -> None:
     """The fast path for plain records and the codec's reader agree on every line."""
     from collections import Counter
 
-    from app.engine import Engine
     from app.nmea.logfile import LogError, LogRecord, iter_log
     from app.replay import replay
 
@@ -204,7 +208,7 @@ def test_replay_reads_a_log_exactly_as_iter_log_does() -> None:
         f"1 compass {hdt}",
         f"1.5\tcompass\t{hdt}  \r\n",
         f"+2 compass {hdt}",
-        f"-0.5 compass {hdt}",  # t decreasing
+        f"-0.5 compass {hdt}",  # t going back: an outlier
         f".5e1 compass {hdt}",  # not a plain decimal
         f"nan compass {hdt}",
         f"inf compass {hdt}",
@@ -215,28 +219,35 @@ def test_replay_reads_a_log_exactly_as_iter_log_does() -> None:
         f"1_0 compass {hdt}",
         "6 gps $GPTXT,01,01,02,hello world*00",
         f"{'9' * 400} compass {hdt}",  # overflows to inf
+        f"86407 compass {hdt}",  # a day ahead: an outlier
         f"7 acu {hdt} trailing words",
     ]
-    expected_records = [
-        (r.t, r.channel, r.sentence) for r in iter_log(lines) if isinstance(r, LogRecord)
-    ]
-    expected_errors = Counter(r.reason for r in iter_log(lines) if isinstance(r, LogError))
+    skipped: dict[str, int] = {}
+    got = list(iter_log(lines, skipped))
+    expected_records = [(r.t, r.channel) for r in got if isinstance(r, LogRecord)]
+    expected_errors = Counter(r.reason for r in got if isinstance(r, LogError))
+    assert expected_errors["time_outlier"] == 2 and expected_errors["bad_time"] >= 3
+    names = {"format": "malformed", "bad_channel": "unknown_channel"}
+    expected_skipped = {names.get(k, k): v for k, v in expected_errors.items()} | skipped
 
-    class Recording(Engine):
-        def __init__(self) -> None:
-            super().__init__()
-            self.seen: list[tuple[float, str, str]] = []
+    seen: list[tuple[float, str]] = []
+    from app.runtime import Runtime
 
-        def feed(self, t, role, sentence):  # type: ignore[no-untyped-def]
-            self.seen.append((t, role, type(sentence).__name__))
-            return super().feed(t, role, sentence)
+    orig = Runtime.feed_at
 
-    eng = Recording()
-    report = replay(lines, engine=eng)
-    assert [(t, ch) for t, ch, _ in eng.seen] == [(t, ch) for t, ch, _ in expected_records]
-    assert Counter(report.log_errors) == expected_errors
+    def recording(self: Runtime, t: float, role: str, result: object, raw: str) -> None:
+        seen.append((t, role))
+        orig(self, t, role, result, raw)
+
+    Runtime.feed_at = recording  # type: ignore[method-assign]
+    try:
+        report = replay(lines)
+    finally:
+        Runtime.feed_at = orig  # type: ignore[method-assign]
+    assert seen == expected_records
+    assert report.skipped == expected_skipped
+    assert report.lines == len(lines)
     assert report.sentences == len(expected_records) + sum(expected_errors.values())
-    assert expected_errors["t_decreasing"] >= 1 and expected_errors["bad_time"] >= 3
 
 
 def test_corrupted_lines(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -260,3 +271,123 @@ def test_corrupted_lines(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> 
     assert len(applied) == len(applied_ref) == 2
     for c, tr in zip(applied, log.truth, strict=True):
         assert abs(c["value_deg"] - tr.correction_deg) <= 0.1
+
+
+@pytest.mark.parametrize("content", [None, "junk", "newer"])
+def test_a_db_that_cannot_be_read_exits_2_in_one_line(
+    corrupted: tuple[Path, Log],
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    content: str | None,
+) -> None:
+    import sqlite3
+
+    from app.store import Store
+
+    db = tmp_path / "shelter.db"
+    if content == "junk":
+        db.write_bytes(b"this is no database\n" * 40)
+    elif content == "newer":  # a database from a later satcompass
+        Store(db).close()
+        with sqlite3.connect(db) as c:
+            c.execute("INSERT INTO schema_version VALUES (999, '9999_future.sql', 0.0)")
+    assert main(["replay", str(corrupted[0]), "--db", str(db), "--json"]) == 2
+    err = capsys.readouterr()
+    assert err.out == "" and "--db" in err.err and "shelter.db" in err.err
+    assert len(err.err.strip().splitlines()) == 1
+
+
+def test_db_starts_from_the_shelters_learned_curve_and_is_not_written(
+    corrupted: tuple[Path, Log], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """With a good curve in the database, the first deployment gets an estimated correction
+    before the satellite verifies it; without --db the store starts empty: no estimate."""
+    from app.store import Store
+
+    db = tmp_path / "shelter.db"
+    store = Store(db)
+    for i, h in enumerate(range(0, 360, 30)):
+        store.add_deviation_sample(
+            t=1_796_000_000.0 + i,
+            compass_deg=float(h),
+            correction_deg=-_dev(h),
+            deployment_id="old",
+        )
+    store.close()
+    before = db.read_bytes()
+    fresh = _replay(capsys, str(corrupted[0]))
+    learned = _replay(capsys, str(corrupted[0]), "--db", str(db))
+    assert db.read_bytes() == before
+    assert all(c["ref_az_deg"] is not None for c in fresh["corrections"])
+    first = learned["corrections"][0]
+    assert first["status"] == "applied" and first["ref_az_deg"] is None  # the estimate
+    assert first["reason"] == "deviation curve"
+    # the satellite-verified corrections are the same either way
+    verified = [c["value_deg"] for c in learned["corrections"] if c["ref_az_deg"] is not None]
+    assert verified == [c["value_deg"] for c in fresh["corrections"]]
+
+
+def test_the_environment_does_not_reach_the_replay(
+    corrupted: tuple[Path, Log], capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """serve's SATCOMPASS_* settings (a shelter's environment) give the replay neither
+    sources nor other options: --approval auto still applies."""
+    monkeypatch.setenv("SATCOMPASS_APPROVAL", "manual")
+    monkeypatch.setenv(
+        "SATCOMPASS_SOURCES",
+        '[{"name": "c", "role": "compass", "kind": "tcp", "host": "127.0.0.1", "port": 9}]',
+    )
+    out = _replay(capsys, str(corrupted[0]))
+    assert len([c for c in out["corrections"] if c["status"] == "applied"]) == 2
+
+
+def test_the_replays_output_sends_what_a_timer_per_output_would_send_at_the_same_times(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Under the log's clock the loop reads each output's due time instead of re-arming a
+    timer per sample; every send (fresh, held, keep-alive, not valid after a silence, after
+    a day's gap) must be the one a timer armed by the runtime would have made, at its time."""
+    import app.replay as replay_mod
+
+    lines = generate(_two_sites(seed=7)).lines
+    compass = [i for i, line in enumerate(lines) if line.split()[1] == "compass"]
+    silent = set(compass[1000:1050])  # 5 s without a compass: repeats, then THS V
+    t_gap = float(lines[compass[len(compass) * 2 // 3]].split()[0])
+    log = [line for i, line in enumerate(lines) if i not in silent]
+    log = [  # a day without any line in the middle: the timers of the silence fire once
+        (f"{float(line.split()[0]) + 86400.0:.3f} {line.split(None, 1)[1]}")
+        if float(line.split()[0]) >= t_gap
+        else line
+        for line in log
+    ]
+    # and a compass faster than the output's rate: headings held under the cap
+    log += [
+        f"{t_gap + 86400.0 + 400.0 + 0.02 * k:.3f} compass $HCHDT,1{k % 3}.0,T" for k in range(50)
+    ]
+
+    def stream(loop_cls: type) -> list[tuple[float, bytes]]:
+        got: list[tuple[float, bytes]] = []
+        loops: list[Any] = []
+
+        class Loop(loop_cls):  # type: ignore[misc, valid-type]
+            def __init__(self, t0: float) -> None:
+                super().__init__(t0)
+                loops.append(self)
+
+        def sink(self: Any, data: bytes) -> None:
+            got.append((loops[0].now, data))
+
+        monkeypatch.setattr(replay_mod, "SimLoop", Loop)
+        monkeypatch.setattr(replay_mod._Sink, "send", sink)
+        replay_mod.replay(log)
+        return got
+
+    class TimerLoop(replay_mod.SimLoop):
+        watch_output = None  # the runtime then arms a timer per output, as on a real loop
+
+    watched, timed = stream(replay_mod.SimLoop), stream(TimerLoop)
+    assert watched == timed
+    modes = {data.rstrip().rsplit(b",", 1)[-1][:1] for _, data in watched}  # THS's mode
+    assert b"V" in modes and modes & {b"A", b"E"}  # valid headings, and V after the silence
+    times = [t for t, _ in watched]
+    assert times == sorted(times)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
@@ -73,11 +74,16 @@ class Output:
         self._tokens = self.BURST
         self._tokens_t: float | None = None
         self._fresh_t = -1e18  # when the latest heading was offered
+        # when :meth:`tick` next has something to do (what next_tick_in counts down to), kept
+        # up to date at every change, so a simulated clock can read it instead of a timer
+        self.due_at = self._due()
         self.max_age_s = max_age_s
         if decimals not in (1, 2):
             raise ValueError(f"outputs.{name}.decimals: {decimals!r} not 1 or 2")
         self.decimals = decimals
         self.health = OutputHealth()
+        # (heading, mode) -> the bytes sent for it and how many sentences (None: not valid)
+        self._built: dict[tuple[float | None, str] | None, tuple[bytes, int]] = {}
 
     # ---------------------------------------------------------------------------- heading
 
@@ -91,11 +97,23 @@ class Output:
         now = self._clock()
         self._latest = (heading_deg, mode)
         self._fresh_t = now
-        if self._take_token(now):
+        # _take_token, without the call (once per compass sample)
+        tokens = self._tokens
+        if self._tokens_t is not None:
+            refill = (now - self._tokens_t) / (0.9 * self.period_s)
+            if refill > 0.0:
+                tokens += refill
+                if tokens > self.BURST:
+                    tokens = self.BURST
+        self._tokens_t = now
+        if tokens >= 1.0:
+            self._tokens = tokens - 1.0
             self._send(now, fresh=True)
             return False
+        self._tokens = tokens
         held = self._pending
         self._pending = True
+        self.due_at = self._due()
         return not held
 
     BURST = 2.0
@@ -121,15 +139,18 @@ class Output:
         heading's token, else the next keep-alive repeat. A runtime calls ``tick`` then instead
         of polling it; a ``tick`` at any other time sends nothing and changes nothing that
         matters (the bucket refills linearly, whenever it is looked at)."""
+        # a nanosecond past: float rounding must not leave the tick at that moment short
+        return max(0.0, self.due_at + 1e-9 - self._clock())
+
+    def _due(self) -> float:
+        """When :meth:`tick` next has something to do, on this output's clock: the held
+        heading's token, else the next keep-alive repeat."""
         p = self.period_s
         if self._pending:
             if self._tokens_t is None:  # pragma: no cover - a held heading found the bucket
-                return 0.0
-            due = self._tokens_t + (1.0 - self._tokens) * 0.9 * p
-        else:
-            due = max(self._last_sent + p, self._last_fresh + 1.5 * p)
-        # a nanosecond past: float rounding must not leave the tick at that moment short
-        return max(0.0, due + 1e-9 - self._clock())
+                return -math.inf
+            return self._tokens_t + (1.0 - self._tokens) * 0.9 * p
+        return max(self._last_sent + p, self._last_fresh + 1.5 * p)
 
     def tick(self) -> None:
         """Called when :meth:`next_tick_in` says (or often, e.g. every 20 ms): sends a held
@@ -141,15 +162,53 @@ class Output:
         if self._pending:
             if self._take_token(now):
                 self._send(now, fresh=True)
+            else:
+                self.due_at = self._due()
         elif now - self._last_sent >= self.period_s and (
             now - self._last_fresh >= 1.5 * self.period_s
         ):
             self._send(now, fresh=False)
 
     def _send(self, now: float, *, fresh: bool) -> None:
-        heading, mode = self._latest
+        latest = self._latest
+        heading, mode = latest
         if now - self._fresh_t > self.max_age_s:
             heading, mode = None, "V"  # nothing new for too long: not a heading to trust
+        # the bytes depend on the heading and the mode only (talker, decimals and sentences are
+        # this output's): built once per value (a parked vehicle's compass says a few values)
+        key = latest if heading is not None and mode != "V" else None  # (heading, mode)
+        built = self._built.get(key)
+        if built is None:
+            built = self._build(heading, mode)  # raises on a value not to send (not memoised)
+            if len(self._built) >= self.BUILT_MAX:
+                self._built.clear()
+            self._built[key] = built
+        self._pending = False
+        self._last_sent = now
+        if fresh:
+            self._last_fresh = now
+            self.due_at = now + 1.5 * self.period_s  # _due(), as last_sent = last_fresh = now
+        else:
+            self.due_at = self._due()
+        data, n = built
+        if not n:
+            return
+        health = self.health
+        try:  # _write, without the call
+            self.transport.send(data)
+        except Exception as e:  # a consumer's failure never reaches the engine
+            health.errors += 1
+            health.last_error = f"{type(e).__name__}: {e}"
+        else:
+            health.sent_sentences += n
+            health.last_sent = time.time()
+        health.sent_headings += 1
+        health.last_mode = mode if key is not None else "V"
+
+    BUILT_MAX = 1024  # distinct (heading, mode) kept before the memo starts afresh
+
+    def _build(self, heading: float | None, mode: str) -> tuple[bytes, int]:
+        """The HDT / THS lines for this heading and mode, as sent: (bytes, how many)."""
         valid = heading is not None and mode != "V"
         lines: list[str] = []
         for s in self.sentences:
@@ -166,16 +225,7 @@ class Output:
                         decimals=self.decimals,
                     )
                 )
-        self._pending = False
-        self._last_sent = now
-        if fresh:
-            self._last_fresh = now
-        if not lines:
-            return
-        data = "".join(f"{line}\r\n" for line in lines).encode("ascii")
-        self._write(data, len(lines))
-        self.health.sent_headings += 1
-        self.health.last_mode = mode if valid else "V"
+        return "".join(f"{line}\r\n" for line in lines).encode("ascii"), len(lines)
 
     # ---------------------------------------------------------------------------- pass-through
 
