@@ -15,6 +15,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
+from app.api import reference as api_reference
 from app.api.deviation import router as deviation_api_router
 from app.api.fieldwork import router as fieldwork_api_router
 from app.api.routes import router as api_router
@@ -63,6 +64,8 @@ def create_app(
         version="0.1.0",
         summary="Compass heading corrected from a tracked geostationary satellite",
         lifespan=lifespan,
+        docs_url=None,  # /docs is our own offline reference (app/api/reference.py)
+        redoc_url=None,
     )
     application.state.runtime = runtime
 
@@ -110,6 +113,7 @@ def create_app(
     application.include_router(deviation_api_router)
     application.include_router(fieldwork_api_router)
     application.include_router(fieldwork_web_router)
+    api_reference.install(application)
     _mount_console(application)
     return application
 
