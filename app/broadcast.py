@@ -43,18 +43,21 @@ class Published(dict[str, Any]):
 
 
 def encoded(data: dict[str, Any], *, compact: bool = True) -> str:
-    """``json.dumps(data)`` with compact (``,`` ``:``) or default (``, `` ``: ``) separators;
-    for a :class:`Published` event made once, whatever the number of clients asking."""
+    """``json.dumps(wire(data))`` (times and numbers by the API's rule, app/api/wire.py) with
+    compact (``,`` ``:``) or default (``, `` ``: ``) separators; for a :class:`Published` event
+    made once, whatever the number of clients asking."""
+    from app.api.wire import wire  # the API's rule; imported late (app.api imports the runtime)
+
     if type(data) is not Published:
-        return json.dumps(data, separators=_COMPACT if compact else _SPACED)
+        return json.dumps(wire(data), separators=_COMPACT if compact else _SPACED)
     if compact:
         text = data._compact
         if text is None:
-            text = data._compact = json.dumps(data, separators=_COMPACT)
+            text = data._compact = json.dumps(wire(data), separators=_COMPACT)
     else:
         text = data._spaced
         if text is None:
-            text = data._spaced = json.dumps(data, separators=_SPACED)
+            text = data._spaced = json.dumps(wire(data), separators=_SPACED)
     return text
 
 

@@ -100,7 +100,9 @@ def test_read_needs_credentials_and_gives_the_learned_curve(
     assert 0.0 < d["rms_deg"] < 0.05 and d["condition"] < 2.0
     assert "true heading − compass heading" in d["sign_convention"]
     for s in d["samples"]:
-        assert abs(s["correction_deg"] - s["predicted_deg"] - s["residual_deg"]) < 1e-9
+        assert (
+            abs(s["correction_deg"] - s["predicted_deg"] - s["residual_deg"]) < 0.0015
+        )  # each rounded to 0.001° (docs/api.md)
         assert abs(s["residual_deg"]) < 0.1
     assert [p["compass_deg"] for p in d["curve"]] == [5.0 * i for i in range(73)]
     assert all(abs(p["correction_deg"] - curve(p["compass_deg"])) < 0.05 for p in d["curve"])

@@ -21,6 +21,7 @@ from fastapi import APIRouter, Depends, Query, Request
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from app.api.security import Need, Principal, remote_of
+from app.api.wire import wired
 
 router = APIRouter(prefix="/api/v1")
 
@@ -52,7 +53,7 @@ def get_deviation(
     step_deg: Annotated[float, Query(ge=1.0, le=90.0)] = 5.0,
 ) -> dict[str, Any]:
     result: dict[str, Any] = _rt(request).deviation(step_deg)
-    return result
+    return wired(result)
 
 
 @router.post(
@@ -63,4 +64,4 @@ async def reset_deviation(request: Request, body: ResetBody, p: Operate) -> dict
     result: dict[str, Any] = await _rt(request).deviation_reset(
         body.reason, p.name, remote_of(request), role=p.role
     )
-    return result
+    return wired(result)

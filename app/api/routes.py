@@ -26,6 +26,7 @@ from app.api.security import (
     Principal,
     remote_of,
 )
+from app.api.wire import wired
 from app.broadcast import encoded, ws_text
 
 router = APIRouter(prefix="/api/v1")
@@ -107,13 +108,13 @@ class SatelliteBody(_Body):
 @router.get("/heading", summary="The corrected heading now")
 async def get_heading(request: Request, _: Read) -> JSONResponse:
     # the hottest read (fire control polls it): answered as it is, without FastAPI's encoder
-    return JSONResponse(_rt(request).heading())
+    return JSONResponse(wired(_rt(request).heading()))
 
 
 @router.get("/status", summary="Procedure state, gates, device and output health")
 async def get_status(request: Request, _: Read) -> dict[str, Any]:
     result: dict[str, Any] = _rt(request).status()
-    return result
+    return wired(result)
 
 
 @router.get("/corrections", summary="Proposals and corrections, newest first")
@@ -133,7 +134,7 @@ def list_corrections(
         until=until.timestamp() if until else None,
         status=status,
     )
-    return result
+    return wired(result)
 
 
 @router.get("/corrections/{correction_id}", summary="One correction with all its inputs")
@@ -141,7 +142,7 @@ def get_correction(request: Request, correction_id: CorrectionId, _: Read) -> di
     found: dict[str, Any] | None = _rt(request).correction(correction_id)
     if found is None:
         raise ApiError(404, "not_found", f"no correction {correction_id}")
-    return found
+    return wired(found)
 
 
 @router.get("/actions", summary="Operator actions (the audit trail), newest first")
@@ -159,7 +160,7 @@ def list_actions(
         since=since.timestamp() if since else None,
         until=until.timestamp() if until else None,
     )
-    return result
+    return wired(result)
 
 
 @router.get("/satellites", summary="The satellite catalog")
@@ -176,7 +177,7 @@ async def accept(request: Request, correction_id: CorrectionId, p: Operate) -> d
     result: dict[str, Any] = await _rt(request).accept(
         correction_id, p.name, remote_of(request), role=p.role
     )
-    return result
+    return wired(result)
 
 
 @router.post("/corrections/{correction_id}/reject", summary="Reject a proposed correction")
@@ -186,7 +187,7 @@ async def reject(
     result: dict[str, Any] = await _rt(request).reject(
         correction_id, p.name, body.reason, remote_of(request), role=p.role
     )
-    return result
+    return wired(result)
 
 
 @router.post("/corrections/override", summary="Set a manual correction (output mode M)")
@@ -194,7 +195,7 @@ async def override(request: Request, body: OverrideBody, p: Operate) -> dict[str
     result: dict[str, Any] = await _rt(request).override(
         body.value_deg, p.name, body.reason, remote_of(request), role=p.role
     )
-    return result
+    return wired(result)
 
 
 @router.post("/corrections/clear", summary="Clear the correction (heading uncorrected)")
@@ -202,7 +203,7 @@ async def clear(request: Request, p: Operate, body: ClearBody | None = None) -> 
     result: dict[str, Any] = await _rt(request).clear(
         p.name, (body.reason if body else None), remote_of(request), role=p.role
     )
-    return result
+    return wired(result)
 
 
 @router.post("/alarms/{alarm}/ack", summary="Acknowledge an alarm (by its key, see /status)")
@@ -212,7 +213,7 @@ async def ack_alarm(
     result: dict[str, Any] = await _rt(request).ack_alarm(
         alarm, p.name, remote_of(request), role=p.role
     )
-    return result
+    return wired(result)
 
 
 @router.get("/settings", summary="Satellite, method, approval mode, thresholds")
@@ -255,7 +256,7 @@ async def sim_drive(request: Request, body: DriveBody, p: Operate) -> dict[str, 
         heading_deg=body.heading_deg,
         distance_m=body.distance_m,
     )
-    return result
+    return wired(result)
 
 
 @router.post("/sim/radar", summary="Radar power on/off (simulate mode only)")
@@ -263,7 +264,7 @@ async def sim_radar(request: Request, body: RadarBody, p: Operate) -> dict[str, 
     result: dict[str, Any] = await _rt(request).sim_action(
         "radar", p.name, remote_of(request), on=body.on
     )
-    return result
+    return wired(result)
 
 
 @router.post("/sim/satellite", summary="Lose or restore the satellite (simulate mode only)")
@@ -271,7 +272,7 @@ async def sim_satellite(request: Request, body: SatelliteBody, p: Operate) -> di
     result: dict[str, Any] = await _rt(request).sim_action(
         "satellite", p.name, remote_of(request), available=body.available
     )
-    return result
+    return wired(result)
 
 
 # ------------------------------------------------------------------------------------ streams

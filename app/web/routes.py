@@ -1077,7 +1077,7 @@ def _csv_rows(rt: Any, hq: HistoryQuery) -> Iterator[str]:
         items, _ = _items(got)
         for item in items:
             row = dict(item)
-            row["time_utc"] = views.clock(item.get("t"))
+            row["time_utc"] = item.get("t_iso")  # ISO 8601 UTC, ms and Z (docs/api.md)
             w.writerow([_csv_cell(row.get(c)) for c in columns])
         yield buf.getvalue()
         buf.seek(0)
