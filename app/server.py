@@ -15,6 +15,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
+from app.api import contract as api_contract
 from app.api import reference as api_reference
 from app.api.deviation import router as deviation_api_router
 from app.api.fieldwork import router as fieldwork_api_router
@@ -114,6 +115,7 @@ def create_app(
     application.include_router(fieldwork_api_router)
     application.include_router(fieldwork_web_router)
     api_reference.install(application)
+    api_contract.install(application)
     _mount_console(application)
     return application
 

@@ -36,6 +36,9 @@ def test_the_reference_lists_every_operation_and_loads_nothing_from_outside(
         # no URL to another host: no CDN, no font service, nothing protocol-relative
         assert re.findall(r'(?:src|href)="(?:https?:)?//', html) == []
         assert "<script" not in html and "style=" not in html
+        # the credentials and the error model are on the page
+        assert "<code>bearer</code>" in html and "<code>session</code>" in html
+        assert 'id="schema-Error"' in html and 'id="schema-Heading"' in html
         # FastAPI's CDN pages are gone
         assert httpx.get(s.base + "/redoc", timeout=10).status_code == 404
 

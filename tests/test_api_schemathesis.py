@@ -1,5 +1,7 @@
 """Schemathesis over the whole OpenAPI of a real server, with admin credentials: generated
-requests (valid and invalid) to every API operation, and not one answer is a 5xx."""
+requests (valid and invalid) to every API operation; not one answer is a 5xx, and every answer
+conforms to the document: a declared status, a declared content type, and a body that matches
+its declared schema (the error model included)."""
 
 from __future__ import annotations
 
@@ -8,13 +10,26 @@ from pathlib import Path
 import pytest
 import schemathesis
 from hypothesis import HealthCheck, given, settings
+from schemathesis.checks import (
+    content_type_conformance,
+    not_a_server_error,
+    response_schema_conformance,
+    status_code_conformance,
+)
 from serving import serve
+
+CHECKS = [
+    not_a_server_error,
+    status_code_conformance,
+    content_type_conformance,
+    response_schema_conformance,
+]
 
 EXAMPLES_PER_OPERATION = 30
 STREAMING = {"/api/v1/stream"}  # an endless response; covered by test_api's stream tests
 
 
-def test_no_server_error_anywhere(tmp_path: Path) -> None:
+def test_no_server_error_and_every_answer_matches_the_openapi_document(tmp_path: Path) -> None:
     with serve(tmp_path, env={"SATCOMPASS_APPROVAL": "manual"}) as s:
         headers = {"Authorization": f"Bearer {s.token('admin')}"}
         schema = schemathesis.openapi.from_url(s.base + "/openapi.json")
@@ -36,10 +51,12 @@ def test_no_server_error_anywhere(tmp_path: Path) -> None:
             @given(case=op.as_strategy())
             def run(case: schemathesis.Case) -> None:
                 response = case.call(base_url=s.base, headers=headers, timeout=10)
-                if response.status_code >= 500:
+                try:
+                    case.validate_response(response, checks=CHECKS)
+                except Exception as e:  # schemathesis' failure group: record it, go on
                     failures.append(
                         f"{case.method} {case.formatted_path} {case.query!r} {case.body!r} -> "
-                        f"{response.status_code} {response.text[:200]}"
+                        f"{response.status_code} {response.text[:200]}\n  {str(e)[:600]}"
                     )
 
             run()

@@ -14,6 +14,8 @@ def test_api_reference_renders_offline_with_no_csp_violation(page: Page, watch: 
     heading_op = page.locator('article.operation[data-path="/api/v1/heading"]')
     expect(heading_op).to_be_visible()
     expect(heading_op).to_contain_text("The corrected heading now")
+    expect(heading_op).to_contain_text("Heading")
+    expect(page.locator("#schema-Error")).to_be_visible()
     assert page.locator("article.operation").count() >= 20
     # the console's stylesheet applied (not a bare unstyled page)
     bg = page.evaluate("getComputedStyle(document.body).backgroundColor")
