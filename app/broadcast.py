@@ -11,12 +11,20 @@ Every subscriber gets the very same data object of an event; :func:`encoded` ser
 per event and format, however many stream clients send it. A publisher with nothing cheap to
 publish asks :meth:`Hub.wants` first (the heading is built per compass sample only while some
 client takes headings).
+
+Resume: every discrete event gets an id ``<boot>.<n>`` (``boot`` names this hub's life, ``n``
+counts from 1) and the last ``replay_size`` of them (256 by default) are kept. A client that
+comes back with the id of the last event it saw (SSE ``Last-Event-ID``) is first sent the kept
+events after it (:meth:`Subscription.resume`); with an id of an earlier life (the server
+restarted) it is sent every kept event of this life. Coalesced events carry no id: the first
+``status`` and ``heading`` after a reconnect are the current ones anyway.
 """
 
 from __future__ import annotations
 
 import asyncio
 import json
+import time
 from collections import deque
 from collections.abc import AsyncIterator, Iterable
 from types import TracebackType
@@ -34,12 +42,13 @@ class Published(dict[str, Any]):
     """The data of one published event, as every subscriber gets it: a plain dict (compares and
     serialises as one) that remembers its JSON text once made (see :func:`encoded`)."""
 
-    __slots__ = ("_compact", "_spaced")
+    __slots__ = ("_compact", "_spaced", "event_id")
 
-    def __init__(self, data: dict[str, Any]) -> None:
+    def __init__(self, data: dict[str, Any], event_id: str | None = None) -> None:
         super().__init__(data)
         self._compact: str | None = None
         self._spaced: str | None = None
+        self.event_id = event_id  # discrete events only (see "Resume" above)
 
 
 def encoded(data: dict[str, Any], *, compact: bool = True) -> str:
@@ -96,6 +105,23 @@ class Subscription:
             self._queue.append((event, data))
         self._wake.set()
 
+    def resume(self, last_event_id: str | None) -> int:
+        """Queue the kept discrete events published after ``last_event_id`` (ahead of anything
+        queued since); returns how many. None or an unparseable id: nothing."""
+        if not last_event_id:
+            return 0
+        missed = [
+            (event, data)
+            for event, data in self._hub.after(last_event_id)
+            if self._kinds is None or event in self._kinds
+        ]
+        seen = {id(d) for _, d in missed}  # published since subscribing: already queued once
+        queued = [item for item in self._queue if id(item[1]) not in seen]
+        self._queue = deque(missed + queued)
+        if missed:
+            self._wake.set()
+        return len(missed)
+
     def close(self) -> None:
         if not self.closed:
             self.closed = True
@@ -134,8 +160,20 @@ class Subscription:
             return None
 
 
+REPLAY_SIZE = 256  # discrete events kept for Last-Event-ID resume (docs/api.md)
+
+
 class Hub:
-    def __init__(self, coalesced: Iterable[str] = DEFAULT_COALESCED, max_queue: int = 256) -> None:
+    def __init__(
+        self,
+        coalesced: Iterable[str] = DEFAULT_COALESCED,
+        max_queue: int = 256,
+        replay_size: int = REPLAY_SIZE,
+        boot: str | None = None,
+    ) -> None:
+        self.boot = boot or format(int(time.time() * 1000), "x")
+        self._seq = 0
+        self._kept: deque[tuple[int, str, Published]] = deque(maxlen=replay_size)
         self._subs: list[Subscription] = []
         self._coalesced = frozenset(coalesced)
         self._max_queue = max_queue
@@ -157,12 +195,29 @@ class Hub:
                 return True
         return False
 
+    def after(self, last_event_id: str) -> list[Event]:
+        """The kept discrete events after ``last_event_id`` (every kept one when the id is of
+        another life of the hub; none when it cannot be read)."""
+        boot, _, n = last_event_id.strip().rpartition(".")
+        try:
+            seq = int(n)
+        except ValueError:
+            return []
+        if boot != self.boot:
+            seq = 0
+        return [(event, data) for s, event, data in self._kept if s > seq]
+
     def publish(self, event: str, data: dict[str, Any]) -> None:
         self.published += 1
-        if not self._subs:
-            return
         coalesce = event in self._coalesced
-        shared = Published(data)  # one object, serialised at most once per format
+        if coalesce:
+            if not self._subs:
+                return
+            shared = Published(data)  # one object, serialised at most once per format
+        else:
+            self._seq += 1
+            shared = Published(data, f"{self.boot}.{self._seq}")
+            self._kept.append((self._seq, event, shared))
         for sub in tuple(self._subs):
             sub._offer(event, shared, coalesce)
 

@@ -43,6 +43,7 @@ Offset = Annotated[int, Query(ge=0, le=MAX_OFFSET)]
 
 STREAM_KEEPALIVE_S = 15.0
 STREAM_SEND_TIMEOUT_S = 5.0
+STREAM_RETRY_MS = 2000  # SSE `retry:`: a client reconnects after 2 s
 
 
 def _rt(request: Request) -> Any:
@@ -282,12 +283,23 @@ async def sim_satellite(request: Request, body: SatelliteBody, p: Operate) -> di
 async def stream(request: Request, _: Read) -> EventSourceResponse:
     runtime = _rt(request)
 
-    async def events() -> AsyncIterator[dict[str, str]]:
+    last_event_id = request.headers.get("last-event-id")
+
+    async def events() -> AsyncIterator[dict[str, Any]]:
         async with runtime.subscribe() as sub:
+            sub.resume(last_event_id)  # the discrete events missed (app/broadcast.py)
+            retry: int | None = STREAM_RETRY_MS  # sent once, with the first event
             async for event, data in sub:
                 if await request.is_disconnected():
                     break
-                yield {"event": event, "data": encoded(data)}  # made once for every client
+                # made once for every client; discrete events carry an id for resume
+                out: dict[str, Any] = {"event": event, "data": encoded(data)}
+                event_id = getattr(data, "event_id", None)
+                if event_id is not None:
+                    out["id"] = event_id
+                if retry is not None:
+                    out["retry"], retry = retry, None
+                yield out
 
     return EventSourceResponse(
         events(), ping=int(STREAM_KEEPALIVE_S), send_timeout=STREAM_SEND_TIMEOUT_S
@@ -316,6 +328,9 @@ async def websocket(ws: WebSocket) -> None:
             bool(cookie) and auth.session_user(store, runtime.session_secret, cookie) is not None
         )
     if not allowed:
+        # accepted first, so the client gets the documented close code 1008 (policy
+        # violation), not an HTTP 403 on the handshake
+        await ws.accept()
         await ws.close(code=1008, reason="unauthorized")
         return
     await ws.accept()
