@@ -34,6 +34,23 @@ def _field_of(loc: Sequence[Any]) -> str:
     return ".".join(parts) if parts else ".".join(str(p) for p in loc)
 
 
+def _json_body_error(e: Any) -> Any:
+    """A body that is not JSON at all names the body (pydantic's location is the byte
+    offset, which is no field), and says where the JSON breaks."""
+    if e.get("type") == "json_invalid":
+        loc = e.get("loc", ())
+        where = f" at character {loc[-1]}" if len(loc) > 1 else ""
+        return {**e, "loc": ("body",), "msg": f"not valid JSON{where}"}
+    return e
+
+
+def _with_errors(body: dict[str, Any], status: int) -> dict[str, Any]:
+    """Every 422 lists its problems in `errors` (docs/api.md), also the ones raised by hand."""
+    if status == 422 and "errors" not in body:
+        body["errors"] = [{"field": body.get("field") or "body", "message": body["detail"]}]
+    return body
+
+
 def create_app(
     simulate: str | None = None,
     config_path: str | None = None,
@@ -73,18 +90,20 @@ def create_app(
     @application.exception_handler(ApiError)
     async def _api_error(request: Request, exc: ApiError) -> JSONResponse:
         headers = {"WWW-Authenticate": "Bearer"} if exc.status_code == 401 else None
-        return JSONResponse(exc.body(), status_code=exc.status_code, headers=headers)
+        return JSONResponse(
+            _with_errors(exc.body(), exc.status_code), status_code=exc.status_code, headers=headers
+        )
 
     @application.exception_handler(RuntimeError_)
     async def _runtime_error(request: Request, exc: RuntimeError_) -> JSONResponse:
         body: dict[str, Any] = {"error": exc.code, "detail": exc.message}
         if exc.field:
             body["field"] = exc.field
-        return JSONResponse(body, status_code=exc.status)
+        return JSONResponse(_with_errors(body, exc.status), status_code=exc.status)
 
     @application.exception_handler(RequestValidationError)
     async def _invalid(request: Request, exc: RequestValidationError) -> JSONResponse:
-        errors = exc.errors()
+        errors = [_json_body_error(e) for e in exc.errors()]
         first = errors[0] if errors else {"loc": (), "msg": "invalid request"}
         field = _field_of(first.get("loc", ()))
         msg = str(first.get("msg", "invalid"))

@@ -92,7 +92,7 @@ class SettingsBody(_Body):
 
 class DriveBody(_Body):
     heading_deg: float | None = Field(default=None, ge=0.0, lt=360.0)
-    distance_m: float = Field(default=2000.0, gt=0.0, le=200_000.0)
+    distance_m: float = Field(default=2000.0, ge=0.0, le=200_000.0)  # 0: turn on the spot
 
 
 class RadarBody(_Body):
@@ -257,7 +257,7 @@ async def sim_drive(request: Request, body: DriveBody, p: Operate) -> dict[str, 
         heading_deg=body.heading_deg,
         distance_m=body.distance_m,
     )
-    return wired(result)
+    return result
 
 
 @router.post("/sim/radar", summary="Radar power on/off (simulate mode only)")
@@ -265,7 +265,7 @@ async def sim_radar(request: Request, body: RadarBody, p: Operate) -> dict[str, 
     result: dict[str, Any] = await _rt(request).sim_action(
         "radar", p.name, remote_of(request), on=body.on
     )
-    return wired(result)
+    return result
 
 
 @router.post("/sim/satellite", summary="Lose or restore the satellite (simulate mode only)")
@@ -273,7 +273,7 @@ async def sim_satellite(request: Request, body: SatelliteBody, p: Operate) -> di
     result: dict[str, Any] = await _rt(request).sim_action(
         "satellite", p.name, remote_of(request), available=body.available
     )
-    return wired(result)
+    return result
 
 
 # ------------------------------------------------------------------------------------ streams
