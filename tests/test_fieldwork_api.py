@@ -155,11 +155,13 @@ def test_bearing_is_heading_plus_relative(clients: dict[str, httpx.Client]) -> N
         got = b.json()
         # the heading of that very sample (its ISO time is truncated to the millisecond)
         assert got["heading_source"] == "sample"
-        assert got["heading_deg"] == pytest.approx(h["heading_deg"], abs=1e-9)
-        assert got["true_deg"] == pytest.approx(wrap360(h["heading_deg"] + relative), abs=1e-9)
+        assert got["heading_deg"] == pytest.approx(
+            h["heading_deg"], abs=0.0005
+        )  # /heading rounded to 0.001°
+        assert got["true_deg"] == pytest.approx(wrap360(h["heading_deg"] + relative), abs=0.0005)
         assert 0.0 <= got["true_deg"] < 360.0
         assert (got["mode"], got["correction_id"]) == (h["mode"], h["correction_id"])
-        assert got["correction_deg"] == h["correction_deg"]
+        assert got["correction_deg"] == pytest.approx(h["correction_deg"], abs=0.0005)
         assert got["heading_time"] == h["time"] and got["time"] == h["time"]
     # without a time: the heading sent now, and that heading is the one at its own time
     now = c.post("/api/v1/bearing", json={"relative_deg": 200.0}).json()
@@ -196,10 +198,11 @@ def test_bearing_batch_one_picture(clients: dict[str, httpx.Client]) -> None:
     assert r.status_code == 200, r.text
     got = r.json()["items"]
     assert len(got) == 4
-    assert got[0]["true_deg"] == pytest.approx(h["heading_deg"])
+    # /heading is rounded to 0.001° (docs/api.md), the bearings are not
+    assert got[0]["true_deg"] == pytest.approx(h["heading_deg"], abs=0.0005)
     assert got[1]["true_deg"] == pytest.approx(wrap360(got[1]["heading_deg"] + 90.0))
-    assert got[2]["true_deg"] == pytest.approx(wrap360(h["heading_deg"] + 359.9))
-    assert got[3]["true_deg"] == pytest.approx(wrap360(h["heading_deg"] - 180.0))
+    assert got[2]["true_deg"] == pytest.approx(wrap360(h["heading_deg"] + 359.9), abs=0.0005)
+    assert got[3]["true_deg"] == pytest.approx(wrap360(h["heading_deg"] - 180.0), abs=0.0005)
 
 
 def test_bearing_bad_input_names_the_field(clients: dict[str, httpx.Client]) -> None:
@@ -267,7 +270,7 @@ def test_verification_by_azimuth_and_by_position(clients: dict[str, httpx.Client
     )
     e2 = r.json()["entries"][-1]
     assert (e2["samples"], e2["average_s"]) == (1, 0.0)
-    assert e2["heading_deg"] == pytest.approx(h["heading_deg"], abs=1e-9)
+    assert e2["heading_deg"] == pytest.approx(h["heading_deg"], abs=0.0005)
     # leaving an entry out needs a reason, and changes the summary
     assert field_of(c.post(f"/api/v1/verifications/{vid}/entries/{e2['id']}/exclude",
                            json={})) == "reason"  # fmt: skip
