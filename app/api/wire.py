@@ -53,10 +53,23 @@ def decimals_for(key: str) -> int:
     return OTHER_DECIMALS
 
 
-def _number(key: str, v: float) -> float | None:
-    if not math.isfinite(v):
+_RULES: dict[str, tuple[bool, int]] = {}
+
+
+def _rule(key: str) -> tuple[bool, int]:
+    """(is a time, decimals) for ``key``, worked out once per key name."""
+    rule = _RULES.get(key)
+    if rule is None:
+        rule = (is_time_key(key), decimals_for(key))
+        if len(_RULES) < 4096:  # keys come from our code, but bound it anyway
+            _RULES[key] = rule
+    return rule
+
+
+def _number(decimals: int, v: float) -> float | None:
+    if v != v or v in (math.inf, -math.inf):
         return None  # JSON has no NaN or infinity
-    r = round(v, decimals_for(key))
+    r = round(v, decimals)
     return 0.0 if r == 0 else r  # no "-0.0"
 
 
@@ -67,14 +80,19 @@ def wire(value: Any, key: str = "", times: bool = True) -> Any:
         out: dict[str, Any] = {}
         inner_times = times and key not in _NO_TIMES
         for k, v in value.items():
-            if type(v) is float or (type(v) is int and inner_times and is_time_key(k)):
-                if inner_times and is_time_key(k) and f"{k}_iso" not in value:
-                    out[k] = iso(float(v)) if math.isfinite(v) else None
-                elif is_time_key(k):
-                    out[k] = round(v, SECONDS_DECIMALS) if type(v) is float else v
+            tv = type(v)
+            if tv is float or (tv is int and inner_times):
+                is_time, decimals = _rule(k)
+                if is_time:
+                    if inner_times and f"{k}_iso" not in value:
+                        out[k] = iso(float(v)) if math.isfinite(v) else None
+                    else:
+                        out[k] = round(v, SECONDS_DECIMALS) if tv is float else v
+                elif tv is float:
+                    out[k] = _number(decimals, v)
                 else:
-                    out[k] = _number(k, v)
-            elif isinstance(v, dict | list | tuple):
+                    out[k] = v
+            elif tv is dict or tv is list or tv is tuple or isinstance(v, dict | list | tuple):
                 out[k] = wire(v, k, inner_times)
             else:
                 out[k] = v
@@ -82,7 +100,7 @@ def wire(value: Any, key: str = "", times: bool = True) -> Any:
     if isinstance(value, list | tuple):
         return [wire(v, key, times) for v in value]
     if type(value) is float:
-        return _number(key, value)
+        return _number(_rule(key)[1], value)
     return value
 
 
