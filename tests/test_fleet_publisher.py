@@ -60,7 +60,8 @@ def test_a_vehicle_publishes_online_heading_status_and_its_corrections(
         token = srv.token("read")
         rest = httpx.get(f"{srv.base}/api/v1/corrections/{c['data']['id']}",
                          headers={"Authorization": f"Bearer {token}"}, timeout=5).json()  # fmt: skip
-        assert rest["value_deg"] == c["data"]["value_deg"]
+        # the REST API rounds to 0.001° (docs/api.md); the MQTT payload is not rounded
+        assert rest["value_deg"] == pytest.approx(c["data"]["value_deg"], abs=0.0005)
         health = httpx.get(f"{srv.base}/api/v1/status", headers={"Authorization": f"Bearer {token}"},
                            timeout=5).json()["mqtt"]  # fmt: skip
         assert health["state"] == "up" and health["published"]["corrections"] >= 1
