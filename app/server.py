@@ -16,6 +16,8 @@ from fastapi.responses import JSONResponse, Response
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.requests import ClientDisconnect
 
+from app.api import contract as api_contract
+from app.api import reference as api_reference
 from app.api.deviation import router as deviation_api_router
 from app.api.fieldwork import router as fieldwork_api_router
 from app.api.routes import router as api_router
@@ -31,6 +33,23 @@ log = logging.getLogger("satcompass.server")
 def _field_of(loc: Sequence[Any]) -> str:
     parts = [str(p) for p in loc if p not in ("body", "query", "path")]
     return ".".join(parts) if parts else ".".join(str(p) for p in loc)
+
+
+def _json_body_error(e: Any) -> Any:
+    """A body that is not JSON at all names the body (pydantic's location is the byte
+    offset, which is no field), and says where the JSON breaks."""
+    if e.get("type") == "json_invalid":
+        loc = e.get("loc", ())
+        where = f" at character {loc[-1]}" if len(loc) > 1 else ""
+        return {**e, "loc": ("body",), "msg": f"not valid JSON{where}"}
+    return e
+
+
+def _with_errors(body: dict[str, Any], status: int) -> dict[str, Any]:
+    """Every 422 lists its problems in `errors` (docs/api.md), also the ones raised by hand."""
+    if status == 422 and "errors" not in body:
+        body["errors"] = [{"field": body.get("field") or "body", "message": body["detail"]}]
+    return body
 
 
 def create_app(
@@ -64,24 +83,28 @@ def create_app(
         version="0.1.0",
         summary="Compass heading corrected from a tracked geostationary satellite",
         lifespan=lifespan,
+        docs_url=None,  # /docs is our own offline reference (app/api/reference.py)
+        redoc_url=None,
     )
     application.state.runtime = runtime
 
     @application.exception_handler(ApiError)
     async def _api_error(request: Request, exc: ApiError) -> JSONResponse:
         headers = {"WWW-Authenticate": "Bearer"} if exc.status_code == 401 else None
-        return JSONResponse(exc.body(), status_code=exc.status_code, headers=headers)
+        return JSONResponse(
+            _with_errors(exc.body(), exc.status_code), status_code=exc.status_code, headers=headers
+        )
 
     @application.exception_handler(RuntimeError_)
     async def _runtime_error(request: Request, exc: RuntimeError_) -> JSONResponse:
         body: dict[str, Any] = {"error": exc.code, "detail": exc.message}
         if exc.field:
             body["field"] = exc.field
-        return JSONResponse(body, status_code=exc.status)
+        return JSONResponse(_with_errors(body, exc.status), status_code=exc.status)
 
     @application.exception_handler(RequestValidationError)
     async def _invalid(request: Request, exc: RequestValidationError) -> JSONResponse:
-        errors = exc.errors()
+        errors = [_json_body_error(e) for e in exc.errors()]
         first = errors[0] if errors else {"loc": (), "msg": "invalid request"}
         field = _field_of(first.get("loc", ()))
         msg = str(first.get("msg", "invalid"))
@@ -117,6 +140,8 @@ def create_app(
     application.include_router(deviation_api_router)
     application.include_router(fieldwork_api_router)
     application.include_router(fieldwork_web_router)
+    api_reference.install(application)
+    api_contract.install(application)
     _mount_console(application)
     return application
 

@@ -32,6 +32,7 @@ from app.api.security import (
     session_guard,
     while_alive,
 )
+from app.api.wire import wired
 from app.broadcast import encoded, ws_text
 
 router = APIRouter(prefix="/api/v1")
@@ -48,6 +49,7 @@ Offset = Annotated[int, Query(ge=0, le=MAX_OFFSET)]
 
 STREAM_KEEPALIVE_S = 15.0
 STREAM_SEND_TIMEOUT_S = 5.0
+STREAM_RETRY_MS = 2000  # SSE `retry:`: a client reconnects after 2 s
 
 
 def _rt(request: Request) -> Any:
@@ -108,7 +110,7 @@ class SettingsBody(_Body):
 
 class DriveBody(_Body):
     heading_deg: float | None = Field(default=None, ge=0.0, lt=360.0)
-    distance_m: float = Field(default=2000.0, gt=0.0, le=200_000.0)
+    distance_m: float = Field(default=2000.0, ge=0.0, le=200_000.0)  # 0: turn on the spot
 
 
 class RadarBody(_Body):
@@ -125,13 +127,13 @@ class SatelliteBody(_Body):
 @router.get("/heading", summary="The corrected heading now")
 async def get_heading(request: Request, _: Read) -> JSONResponse:
     # the hottest read (fire control polls it): answered as it is, without FastAPI's encoder
-    return JSONResponse(_rt(request).heading())
+    return JSONResponse(wired(_rt(request).heading()))
 
 
 @router.get("/status", summary="Procedure state, gates, device and output health")
 async def get_status(request: Request, _: Read) -> dict[str, Any]:
     result: dict[str, Any] = _rt(request).status()
-    return result
+    return wired(result)
 
 
 @router.get("/corrections", summary="Proposals and corrections, newest first")
@@ -151,7 +153,7 @@ def list_corrections(
         until=until.timestamp() if until else None,
         status=status,
     )
-    return result
+    return wired(result)
 
 
 @router.get("/corrections/{correction_id}", summary="One correction with all its inputs")
@@ -159,7 +161,7 @@ def get_correction(request: Request, correction_id: CorrectionId, _: Read) -> di
     found: dict[str, Any] | None = _rt(request).correction(correction_id)
     if found is None:
         raise ApiError(404, "not_found", f"no correction {correction_id}")
-    return found
+    return wired(found)
 
 
 @router.get("/actions", summary="Operator actions (the audit trail), newest first")
@@ -177,7 +179,7 @@ def list_actions(
         since=since.timestamp() if since else None,
         until=until.timestamp() if until else None,
     )
-    return result
+    return wired(result)
 
 
 @router.get("/satellites", summary="The satellite catalog")
@@ -194,7 +196,7 @@ async def accept(request: Request, correction_id: CorrectionId, p: Operate) -> d
     result: dict[str, Any] = await _rt(request).accept(
         correction_id, p.name, remote_of(request), role=p.role
     )
-    return result
+    return wired(result)
 
 
 @router.post("/corrections/{correction_id}/reject", summary="Reject a proposed correction")
@@ -204,7 +206,7 @@ async def reject(
     result: dict[str, Any] = await _rt(request).reject(
         correction_id, p.name, body.reason, remote_of(request), role=p.role
     )
-    return result
+    return wired(result)
 
 
 @router.post("/corrections/override", summary="Set a manual correction (output mode M)")
@@ -212,7 +214,7 @@ async def override(request: Request, body: OverrideBody, p: Operate) -> dict[str
     result: dict[str, Any] = await _rt(request).override(
         body.value_deg, p.name, body.reason, remote_of(request), role=p.role
     )
-    return result
+    return wired(result)
 
 
 @router.post("/corrections/clear", summary="Clear the correction (heading uncorrected)")
@@ -220,7 +222,7 @@ async def clear(request: Request, p: Operate, body: ClearBody | None = None) -> 
     result: dict[str, Any] = await _rt(request).clear(
         p.name, (body.reason if body else None), remote_of(request), role=p.role
     )
-    return result
+    return wired(result)
 
 
 @router.post("/alarms/{alarm}/ack", summary="Acknowledge an alarm (by its key, see /status)")
@@ -230,7 +232,7 @@ async def ack_alarm(
     result: dict[str, Any] = await _rt(request).ack_alarm(
         alarm, p.name, remote_of(request), role=p.role
     )
-    return result
+    return wired(result)
 
 
 @router.get("/settings", summary="Satellite, method, approval mode, thresholds")
@@ -299,12 +301,23 @@ async def sim_satellite(request: Request, body: SatelliteBody, p: Operate) -> di
 async def stream(request: Request, p: Read) -> EventSourceResponse:
     runtime = _rt(request)
 
-    async def events() -> AsyncIterator[dict[str, str]]:
+    last_event_id = request.headers.get("last-event-id")
+
+    async def events() -> AsyncIterator[dict[str, Any]]:
         async with runtime.subscribe() as sub:
+            sub.resume(last_event_id)  # the discrete events missed (app/broadcast.py)
+            retry: int | None = STREAM_RETRY_MS  # sent once, with the first event
             async for event, data in sub:
                 if await request.is_disconnected():
                     break
-                yield {"event": event, "data": encoded(data)}  # made once for every client
+                # made once for every client; discrete events carry an id for resume
+                out: dict[str, Any] = {"event": event, "data": encoded(data)}
+                event_id = getattr(data, "event_id", None)
+                if event_id is not None:
+                    out["id"] = event_id
+                if retry is not None:
+                    out["retry"], retry = retry, None
+                yield out
 
     alive = session_guard(request, p)  # a session's stream ends within seconds of its end
     items = events() if alive is None else while_alive(events(), alive)
@@ -333,13 +346,18 @@ async def websocket(ws: WebSocket) -> None:
     else:
         cookie = ws.cookies.get(SESSION_COOKIE)
         if cookie and not same_origin(ws.headers):  # cross-site WebSocket hijacking
-            await ws.close(code=1008, reason="cross-origin")
+            with contextlib.suppress(RuntimeError, WebSocketDisconnect):
+                await ws.accept()  # then closed with the documented 1008, not an HTTP 403
+                await ws.close(code=1008, reason="cross-origin")
             return
         who = auth.session_user(store, runtime.session_secret, cookie) if cookie else None
         if who is not None:
             allowed, session = True, who[1]
     if not allowed:
+        # accepted first, so the client gets the documented close code 1008 (policy
+        # violation), not an HTTP 403 on the handshake
         with contextlib.suppress(RuntimeError, WebSocketDisconnect):
+            await ws.accept()
             await ws.close(code=1008, reason="unauthorized")
         return
     await ws.accept()
