@@ -16,6 +16,7 @@ import socket
 import subprocess
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 MOSQUITTO = shutil.which("mosquitto") or "/usr/sbin/mosquitto"
@@ -121,6 +122,27 @@ class Broker:
     def close(self) -> None:
         self.stop()
         shutil.rmtree(self.dir, ignore_errors=True)
+
+
+def vehicle_env(broker: Broker, vehicle: str = "truck-1", **more: str) -> dict[str, str]:
+    """The environment that points a `satcompass serve` at this broker as `vehicle`."""
+    env = {
+        "SATCOMPASS_MQTT__URL": broker.url,
+        "SATCOMPASS_MQTT__VEHICLE": vehicle,
+        "SATCOMPASS_MQTT__USERNAME": USER,
+        "SATCOMPASS_MQTT__PASSWORD": PASSWORD,
+    }
+    return env | {f"SATCOMPASS_MQTT__{k.upper()}": v for k, v in more.items()}
+
+
+def running_broker() -> Iterator[Broker]:
+    """A started broker for a fixture: ``yield from running_broker()``."""
+    b = Broker()
+    b.start()
+    try:
+        yield b
+    finally:
+        b.close()
 
 
 class Collector:

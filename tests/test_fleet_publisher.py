@@ -7,34 +7,25 @@ import signal
 import sqlite3
 import ssl
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import httpx
 import pytest
 
-from tests.broker import MOSQUITTO, PASSWORD, USER, Broker, Collector
+from tests.broker import MOSQUITTO, Broker, Collector, running_broker, vehicle_env
 from tests.serving import Server, serve, wait_until
 
 pytestmark = pytest.mark.skipif(not Path(MOSQUITTO).exists(), reason="needs Debian's mosquitto")
 
 
 def mqtt_env(broker: Broker, vehicle: str = "truck-1") -> dict[str, str]:
-    return {
-        "SATCOMPASS_MQTT__URL": broker.url,
-        "SATCOMPASS_MQTT__VEHICLE": vehicle,
-        "SATCOMPASS_MQTT__USERNAME": USER,
-        "SATCOMPASS_MQTT__PASSWORD": PASSWORD,
-    }
+    return vehicle_env(broker, vehicle)
 
 
 @pytest.fixture
-def broker() -> object:
-    b = Broker()
-    b.start()
-    try:
-        yield b
-    finally:
-        b.close()
+def broker() -> Iterator[Broker]:
+    yield from running_broker()
 
 
 def test_a_vehicle_publishes_online_heading_status_and_its_corrections(

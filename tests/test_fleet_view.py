@@ -11,31 +11,20 @@ from pathlib import Path
 import httpx
 import pytest
 
-from tests.broker import MOSQUITTO, PASSWORD, USER, Broker
+from tests.broker import MOSQUITTO, PASSWORD, USER, Broker, running_broker, vehicle_env
 from tests.serving import ADMIN_PASSWORD, Server, serve, wait_until
 
 pytestmark = pytest.mark.skipif(not Path(MOSQUITTO).exists(), reason="needs Debian's mosquitto")
 
 
 def env(broker: Broker, vehicle: str) -> dict[str, str]:
-    return {
-        "SATCOMPASS_MQTT__URL": broker.url,
-        "SATCOMPASS_MQTT__VEHICLE": vehicle,
-        "SATCOMPASS_MQTT__USERNAME": USER,
-        "SATCOMPASS_MQTT__PASSWORD": PASSWORD,
-        "SATCOMPASS_MQTT__KEEPALIVE_S": "5",  # a killed vehicle's Last Will within ~8 s
-        "SATCOMPASS_MQTT__OFFLINE_AFTER_S": "8",
-    }
+    # a killed vehicle's Last Will within ~8 s
+    return vehicle_env(broker, vehicle, keepalive_s="5", offline_after_s="8")
 
 
 @pytest.fixture
 def broker() -> Iterator[Broker]:
-    b = Broker()
-    b.start()
-    try:
-        yield b
-    finally:
-        b.close()
+    yield from running_broker()
 
 
 def signed_in(fleet: Server) -> httpx.Client:

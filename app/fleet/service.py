@@ -35,6 +35,7 @@ from app.config import Config, MqttConfig
 from app.devices.base import Backoff
 from app.fleet.history import History
 from app.fleet.state import EVENT_KINDS, Fleet, parse
+from app.outputs.mqtt import client as mqtt_client
 from app.store import Store
 
 log = logging.getLogger("satcompass.fleet")
@@ -96,22 +97,9 @@ class FleetService:
         }
 
     def _client(self) -> aiomqtt.Client:
-        c = self.cfg
-        tls: ssl.SSLContext | None = None
-        if c.tls:
-            tls = ssl.create_default_context(cafile=c.ca_file)
-            if c.cert_file is not None:
-                tls.load_cert_chain(c.cert_file, c.key_file)
-        return aiomqtt.Client(
-            c.host,
-            c.port,
-            username=c.username,
-            password=c.password,
-            identifier=c.client_id or "satcompass-fleet",
-            clean_session=False,
-            keepalive=c.keepalive_s,
-            timeout=10.0,
-            tls_context=tls,
+        # a persistent session: what the vehicles publish while this view is down waits for it
+        return mqtt_client(
+            self.cfg, identifier=self.cfg.client_id or "satcompass-fleet", clean_session=False
         )
 
     async def _run(self) -> None:

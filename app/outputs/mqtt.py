@@ -117,6 +117,30 @@ def fleet_status(st: dict[str, Any]) -> dict[str, Any]:
     }
 
 
+def client(cfg: MqttConfig, *, identifier: str, clean_session: bool | None = None,
+           will: aiomqtt.Will | None = None) -> aiomqtt.Client:  # fmt: skip
+    """An aiomqtt client for the configured broker: credentials, TLS (the broker's certificate
+    checked against ``ca_file``, a client certificate if configured), keepalive. The vehicle's
+    publisher and the fleet view's subscriber both connect through this."""
+    tls: ssl.SSLContext | None = None
+    if cfg.tls:
+        tls = ssl.create_default_context(cafile=cfg.ca_file)
+        if cfg.cert_file is not None:
+            tls.load_cert_chain(cfg.cert_file, cfg.key_file)
+    return aiomqtt.Client(
+        cfg.host,
+        cfg.port,
+        username=cfg.username,
+        password=cfg.password,
+        identifier=identifier,
+        clean_session=clean_session,
+        keepalive=cfg.keepalive_s,
+        timeout=10.0,
+        tls_context=tls,
+        will=will,
+    )
+
+
 class Cursor:
     """The last seq the broker acknowledged, kept in a small file (atomic replace)."""
 
@@ -207,21 +231,9 @@ class MqttPublisher:
     # ------------------------------------------------------------------------------ session
 
     def _client(self) -> aiomqtt.Client:
-        c = self.cfg
-        tls: ssl.SSLContext | None = None
-        if c.tls:
-            tls = ssl.create_default_context(cafile=c.ca_file)
-            if c.cert_file is not None:
-                tls.load_cert_chain(c.cert_file, c.key_file)
-        return aiomqtt.Client(
-            c.host,
-            c.port,
-            username=c.username,
-            password=c.password,
-            identifier=c.client_id or f"satcompass-{c.vehicle}",
-            keepalive=c.keepalive_s,
-            timeout=10.0,
-            tls_context=tls,
+        return client(
+            self.cfg,
+            identifier=self.cfg.client_id or f"satcompass-{self.cfg.vehicle}",
             will=aiomqtt.Will(f"{self.base}/online", b"offline", qos=1, retain=True),
         )
 
