@@ -51,7 +51,8 @@ from typing import TYPE_CHECKING, Any, Final, TypeVar
 
 from app.engine import HeadingOutput
 from app.geodesy import azimuth_and_distance, wrap180, wrap360
-from app.runtime import Conflict, Invalid, NotFound, Unavailable, iso
+from app.isotime import iso
+from app.runtime import Conflict, Invalid, NotFound, Unavailable
 from app.store import StoreError
 from app.store.rows import Survey, SurveyReading, Verification, VerificationEntry
 

@@ -59,7 +59,6 @@ import time
 from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, fields
-from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -93,6 +92,7 @@ from app.engine.deviation import DeviationCurve
 from app.engine.deviation import fit as fit_deviation
 from app.engine.events import Result
 from app.engine.evidence import reason_text
+from app.isotime import iso
 from app.nmea.sentences import GGA, GLL, GNS, RMC, VTG
 from app.outputs import (
     CallbackTransport,
@@ -155,12 +155,6 @@ class Invalid(RuntimeError_):
 
 class Unavailable(RuntimeError_):
     status, code = 503, "unavailable"
-
-
-def iso(t: float | None) -> str | None:
-    if t is None:
-        return None
-    return datetime.fromtimestamp(t, UTC).isoformat(timespec="milliseconds").replace("+00:00", "Z")
 
 
 # --------------------------------------------------------------------------------------------

@@ -26,7 +26,7 @@ from __future__ import annotations
 import math
 from typing import Any, Final
 
-from app.runtime import iso
+from app.isotime import iso
 
 POSITION_DECIMALS: Final = 7
 ANGLE_DECIMALS: Final = 3

@@ -12,8 +12,9 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass, field
-from datetime import UTC, datetime
 from typing import Any, Final
+
+from app.isotime import iso
 
 KINDS: Final = frozenset({"heading", "status", "corrections", "alarms", "actions", "online"})
 EVENT_KINDS: Final = frozenset({"corrections", "alarms", "actions"})
@@ -132,9 +133,3 @@ class Fleet:
                 }
             )
         return out
-
-
-def iso(t: float | None) -> str | None:
-    if t is None:
-        return None
-    return datetime.fromtimestamp(t, UTC).isoformat(timespec="milliseconds").replace("+00:00", "Z")

@@ -97,20 +97,9 @@ class Output:
         now = self._clock()
         self._latest = (heading_deg, mode)
         self._fresh_t = now
-        # _take_token, without the call (once per compass sample)
-        tokens = self._tokens
-        if self._tokens_t is not None:
-            refill = (now - self._tokens_t) / (0.9 * self.period_s)
-            if refill > 0.0:
-                tokens += refill
-                if tokens > self.BURST:
-                    tokens = self.BURST
-        self._tokens_t = now
-        if tokens >= 1.0:
-            self._tokens = tokens - 1.0
+        if self._take_token(now):
             self._send(now, fresh=True)
             return False
-        self._tokens = tokens
         held = self._pending
         self._pending = True
         self.due_at = self._due()

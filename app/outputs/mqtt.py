@@ -51,7 +51,6 @@ import os
 import ssl
 import time
 from collections.abc import Callable
-from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, Final
 
@@ -59,6 +58,7 @@ import aiomqtt
 
 from app.config import MqttConfig
 from app.devices.base import Backoff
+from app.isotime import iso
 from app.store import Store
 
 log = logging.getLogger("satcompass.mqtt")
@@ -68,12 +68,6 @@ EVENT_TOPICS: Final = {"proposal.": "corrections", "alarm.": "alarms", "action."
 _BATCH = 100
 _POLL_S = 0.25  # how often the store is asked for new entries while the backlog is empty
 _PUBACK_TIMEOUT_S = 15.0
-
-
-def iso(t: float | None) -> str | None:
-    if t is None:
-        return None
-    return datetime.fromtimestamp(t, UTC).isoformat(timespec="milliseconds").replace("+00:00", "Z")
 
 
 def envelope(vehicle: str, kind: str, data: dict[str, Any], **extra: Any) -> bytes:
