@@ -33,6 +33,10 @@ through the runtime's writer thread (writes) or a worker thread (reads), never o
   is held against the published field result: at most about 0.26°.
 
 Every change is stored (docs/fieldwork.md has the tables) and recorded as an operator action.
+
+Why one file (for now): the survey, the verification and the bearing service share one heading
+history and one store mapping. Issue #17 moves the pure statistics into the core and builds the
+service against a small protocol (removing the fieldwork ↔ runtime import); one file until then.
 """
 
 from __future__ import annotations

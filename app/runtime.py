@@ -42,6 +42,12 @@ Everything runs on one asyncio event loop, and nothing on the heading path ever 
 
 Proposal ids are the engine's; the store keeps them as its row ids, and the engine starts
 numbering after the largest id in the store, so an id names one correction for good.
+
+Why one file (for now): the runtime is the composition root (wiring, dispatch, the typed
+service the faces call, metrics) and replay drives the same object under a simulated clock
+(``scheduler``/``writer``/``output_transport``/``feed_at``). Issue #17 splits it into wiring,
+a dispatch table, the service and metrics; one file until that refactor, which must keep serve
+and replay byte-identical.
 """
 
 from __future__ import annotations

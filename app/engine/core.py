@@ -93,6 +93,12 @@ Output mode: V when the last compass sample gave no valid true heading (or the c
 been silent for ``compass_timeout_s``); M under an override; A with a fresh satellite-verified
 correction and no loss of evidence; E otherwise (a held, stale or estimated correction, or
 none: the raw compass is an estimate). Each output carries its reason key (evidence.REASONS).
+
+Why one file (for now): the engine's parts (compass, motion and deployment, pointing window,
+results, the correction's life) still share the Engine's state; the evidence model and the
+protection level have moved out (app/engine/evidence.py, app/engine/protection.py). Splitting
+the rest into parts that own their state, with the decision table as data, is #13 item 5 and
+#17; it waits for those so the integrity behaviour is not changed in the same commits.
 """
 
 from __future__ import annotations

@@ -38,6 +38,11 @@ deviation/variation signed east positive, time as UTC seconds of day, dates as
 decimals (``-12.5``, ``.5``, ``5.``); exponents, ``+``, ``nan``, ``inf`` and spaces are rejected.
 Decimal times and positions are converted with one exact integer division, so a value printed
 by :mod:`app.nmea.build` reads back bit-for-bit.
+
+Why one file (for now): the full decoders and the whole-line fast paths must agree field for
+field (tests/test_nmea_parse_fast.py holds them to each other); keeping both in one module
+keeps each fast path beside the decoder it shortcuts. A split by sentence family is possible
+once the fast paths settle (issue #17).
 """
 
 from __future__ import annotations

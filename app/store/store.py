@@ -26,6 +26,11 @@ Theory of operation
   StoreError and keeps correcting.
 - Times are UNIX seconds from the injected `clock` unless the caller passes one (`t`, `at`).
   Angles are degrees.
+
+Why one file (for now): one Store object owns the connections, transactions and migrations, and
+every aggregate's methods use its ``_tx``/``_read``/``_audit`` (an action and its audit entry in
+one transaction). Issue #17 splits it into a db module and one module per aggregate
+(corrections with actions, alarms and audit; accounts; settings; deviation; field work).
 """
 
 from __future__ import annotations

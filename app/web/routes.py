@@ -18,6 +18,11 @@ only EventSource of their page. The live stream sends ``heading`` as JSON (read 
 static/console.js, up to 10 Hz) and HTML fragments (``status``, ``proposal``, ``alarms``,
 ``recent``, ``sim``) that htmx swaps in with ``sse-swap``; a fragment is sent only when its HTML
 changed since the last one sent on that connection.
+
+Why one file (for now): the console's pages share one router, its fragment renderers and its
+sign-in/CSRF helpers (``_me``, ``_page``, ``_acting``), which the fleet view reuses too. Issue #17
+splits it into one router per page group (live, actions, history, devices, settings, admin,
+login) over a shared face-security module; until then one file keeps those helpers in one place.
 """
 
 from __future__ import annotations
