@@ -9,6 +9,7 @@ import random
 from dataclasses import dataclass
 
 import pytest
+from loggen import Deployment, Scenario, generate, run_engine
 
 from app.engine import CorrectionApplied, Engine, EngineConfig, HeadingOutput, StateChanged
 from app.engine import protection as pl
@@ -278,3 +279,26 @@ def test_the_protection_settings_validate_and_name_the_field() -> None:
         with pytest.raises(ValueError, match=field):
             EngineConfig.from_mapping({field: value})
     assert EngineConfig.from_mapping({"max_protection_deg": 1}).max_protection_deg == 1.0
+
+
+@pytest.mark.parametrize(("noise", "offset"), [(0.02, 0.45), (0.02, 0.49), (0.05, 0.49)])
+def test_a_confirmed_correction_that_differs_from_the_measurement_keeps_its_error_in_bound(
+    noise: float, offset: float
+) -> None:
+    """A correction in use (here restored after a restart, 0.45–0.49° off the truth) that new
+    results confirm within follow_threshold_deg stays in use: its level must cover the gap to
+    what was measured, not only the measurement's own level (found in review: 0.005–0.046°
+    beyond the bound without the gap)."""
+    deps = [Deployment(38.2, 128.6, heading_deg=100.0, duration_s=150.0)]
+    log = generate(
+        Scenario(deps, deviation=lambda h: 3.0, seed=71, compass_noise_deg=noise,
+                 pointing_noise_deg=0.01)
+    )  # fmt: skip
+    eng = Engine(next_id=40, approval="manual")
+    eng.restore(-3.0 + offset, log.records[0][0] - 3600.0, 39)
+    run = run_engine(log, engine=eng)
+    verified = [e for e in run.events if isinstance(e, HeadingOutput) and e.mode == "A"]
+    assert verified, "the restored correction is confirmed by the satellite"
+    for h in verified:
+        assert h.correction_deg is not None and h.uncertainty_deg is not None
+        assert abs(h.correction_deg + 3.0) <= h.uncertainty_deg

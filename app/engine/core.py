@@ -2225,8 +2225,11 @@ class Engine:
                 return
             a.stale = None
             a.t_verified = t
-            a.uncertainty_deg = inputs.uncertainty_deg
-            a.bias_deg = self._bias_of(inputs)
+            # the correction kept is not the one just measured: its error can be the measured
+            # one's plus the gap between them (up to follow_threshold_deg), a systematic part
+            gap = abs(_wrap180(value - a.value_deg))
+            a.uncertainty_deg = inputs.uncertainty_deg + gap
+            a.bias_deg = self._bias_of(inputs) + gap
             self._ev.loss = None  # three new results agree: the evidence is back
             events.append(CorrectionConfirmed(t, a.id, a.value_deg, value, inputs))
             return
