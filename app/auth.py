@@ -478,8 +478,9 @@ class LoginThrottle:
             e.first_failure_at = self._wall()
         e.failures += 1
         e.last = now
-        e.not_before = now + self.delay_after(e.failures)
-        return self.delay_after(e.failures)
+        delay = self.delay_after(e.failures)
+        e.not_before = now + delay
+        return delay
 
     def blocks(self) -> list[Block]:
         """Keys being slowed down now (beyond their free failures), longest run first."""

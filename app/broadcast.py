@@ -30,6 +30,8 @@ from collections.abc import AsyncIterator, Iterable
 from types import TracebackType
 from typing import Any
 
+from app.api.wire import wire  # the API's time and number rule, applied once per event
+
 Event = tuple[str, dict[str, Any]]
 
 DEFAULT_COALESCED = frozenset({"heading", "status", "sentence"})
@@ -55,8 +57,6 @@ def encoded(data: dict[str, Any], *, compact: bool = True) -> str:
     """``json.dumps(wire(data))`` (times and numbers by the API's rule, app/api/wire.py) with
     compact (``,`` ``:``) or default (``, `` ``: ``) separators; for a :class:`Published` event
     made once, whatever the number of clients asking."""
-    from app.api.wire import wire  # the API's rule; imported late (app.api imports the runtime)
-
     if type(data) is not Published:
         return json.dumps(wire(data), separators=_COMPACT if compact else _SPACED)
     if compact:

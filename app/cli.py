@@ -133,22 +133,23 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         raise UsageError(f"satcompass serve: --port {port}: not a TCP port")
     db_path = args.db or config.store.db
     _check_serve(config, db_path)
-    _serve_limits(config)  # refused now, before anything is created
+    limits = _serve_limits(config)  # refused now, before anything is created
     sock = _bind(host, port)
     application = create_app(
         simulate=args.simulate, config_path=args.config, db_path=db_path, config=config
     )
-    _run_guarded(application, config, host, port, sock, "serve")
+    _run_guarded(application, config, limits, host, port, sock, "serve")
     return 0
 
 
-def _run_guarded(application: Any, config: Any, host: str, port: int, sock: Any, what: str) -> None:
+def _run_guarded(
+    application: Any, config: Any, limits: Any, host: str, port: int, sock: Any, what: str
+) -> None:
     """uvicorn on a bound socket, behind app/guard.py's limits (serve and fleet alike)."""
     import uvicorn
 
     from app.guard import protocol_class
 
-    limits = _serve_limits(config)
     trusted = list(config.server.trusted_proxies)
     uv_config = uvicorn.Config(
         application,
@@ -288,10 +289,10 @@ def _cmd_fleet(args: argparse.Namespace) -> int:
     port = args.port if args.port is not None else config.server.port
     if not 0 < port < 65536:
         raise UsageError(f"satcompass fleet: --port {port}: not a TCP port")
-    _serve_limits(config)
+    limits = _serve_limits(config)
     sock = _bind(host, port)
     application = create_fleet_app(config, db_path=args.db)
-    _run_guarded(application, config, host, port, sock, "fleet")
+    _run_guarded(application, config, limits, host, port, sock, "fleet")
     return 0
 
 

@@ -412,22 +412,27 @@ class MqttConfig(_Model):
 
     @property
     def host(self) -> str:
-        return self.url.split("://", 1)[1].rstrip("/").rsplit(":", 1)[0]
+        return _broker_address(self.url)[0]
 
     @property
     def port(self) -> int:
-        rest = self.url.split("://", 1)[1].rstrip("/")
-        if ":" in rest:
-            return int(rest.rsplit(":", 1)[1])
-        return 8883 if self.tls else 1883
+        port = _broker_address(self.url)[1]
+        return port if port is not None else (8883 if self.tls else 1883)
 
     @field_validator("url")
     @classmethod
     def _port(cls, v: str) -> str:
-        rest = v.split("://", 1)[1].rstrip("/")
-        if ":" in rest and not 0 < int(rest.rsplit(":", 1)[1]) <= 65535:
+        port = _broker_address(v)[1]
+        if port is not None and not 0 < port <= 65535:
             raise ValueError(f"{v!r}: the port must be 1..65535")
         return v
+
+
+def _broker_address(url: str) -> tuple[str, int | None]:
+    """``mqtts://host:8883/`` -> ("host", 8883); no port given -> ("host", None)."""
+    rest = url.split("://", 1)[1].rstrip("/")
+    host, sep, port = rest.rpartition(":")
+    return (host, int(port)) if sep else (rest, None)
 
 
 class FleetConfig(_Model):

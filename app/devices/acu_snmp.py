@@ -84,9 +84,8 @@ class FieldMap:
         if isinstance(raw, int | float):
             v = float(raw)
         elif isinstance(raw, str | bytes):
-            text = raw.decode("latin-1") if isinstance(raw, bytes) else raw
             try:
-                v = float(text.strip())
+                v = float(_text(raw).strip())
             except ValueError:
                 return None
         else:

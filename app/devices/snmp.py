@@ -115,6 +115,12 @@ class SnmpSource(Source):
         self.lock_threshold = lock_threshold
         self.replies = 0
         self.timeouts = 0
+        self._read_auth = CommunityData(community, mpModel=self.mp_model)
+        self._write_auth = (
+            None
+            if write_community is None
+            else CommunityData(write_community, mpModel=self.mp_model)
+        )
         self._oids = model.read_oids
         self._request = [(oid, univ.Null("")) for oid in self._oids]
         self._health.detail.update(
@@ -161,7 +167,7 @@ class SnmpSource(Source):
     async def _poll_once(self, link: _SnmpLink) -> bool:
         """One GET; True if the agent answered (whatever it said)."""
         h = self._health
-        auth = CommunityData(self.community, mpModel=self.mp_model)
+        auth = self._read_auth
         try:
             async with asyncio.timeout(self.timeout_s + 1.0):
                 err, status, index, binds = await get_cmd(
@@ -218,15 +224,12 @@ class SnmpSource(Source):
         """SET the model's heading OID (needs ``write_community``); False if it cannot."""
         h = self._health
         link = self._link
-        value = self.model.heading_value(heading_deg)
+        value = self.model.heading_value(heading_deg)  # None: the model has no heading OID
         fm = self.model.heading
-        if not isinstance(link, _SnmpLink) or value is None or fm is None:
+        auth = self._write_auth
+        if not isinstance(link, _SnmpLink) or value is None or fm is None or auth is None:
             h.writes_dropped += 1
             return False
-        if self.write_community is None:
-            h.writes_dropped += 1
-            return False
-        auth = CommunityData(self.write_community, mpModel=self.mp_model)
         t0 = time.monotonic()
         try:
             async with asyncio.timeout(self.timeout_s + 1.0):

@@ -66,16 +66,6 @@ class History:
             for r in rows
         ]
 
-    def count(self, vehicle: str | None = None) -> int:
-        with self._lock:
-            if vehicle is None:
-                return int(self._c.execute("SELECT COUNT(*) FROM events").fetchone()[0])
-            return int(
-                self._c.execute(
-                    "SELECT COUNT(*) FROM events WHERE vehicle = ?", (vehicle,)
-                ).fetchone()[0]
-            )
-
     def close(self) -> None:
         with self._lock:
             self._c.close()

@@ -11,7 +11,7 @@ keeps its last heading on the page, marked as such, never as current.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Final
 
 from app.isotime import iso
@@ -29,8 +29,6 @@ class Vehicle:
     heading: dict[str, Any] | None = None  # the /heading object of its last heading message
     heading_at: float | None = None  # when that came
     status: dict[str, Any] | None = None  # the fleet status subset
-    last_event: dict[str, Any] | None = None
-    counts: dict[str, int] = field(default_factory=dict)
 
 
 @dataclass(frozen=True, slots=True)
@@ -85,7 +83,6 @@ class Fleet:
         v = self.vehicles.get(m.vehicle)
         if v is None:
             v = self.vehicles[m.vehicle] = Vehicle(m.vehicle, t)
-        v.counts[m.kind] = v.counts.get(m.kind, 0) + 1
         if m.kind == "online":
             v.online = m.data == "online"
             v.offline_at = None if v.online else t
@@ -98,8 +95,7 @@ class Fleet:
             v.heading, v.heading_at = m.data, t
         elif m.kind == "status":
             v.status = m.data
-        else:
-            v.last_event = {"kind": m.kind, "seq": m.seq, **m.data}
+        # corrections, alarms, actions: kept in the history (app/fleet/history.py), not here
 
     def rows(self, now: float) -> list[dict[str, Any]]:
         """One dict per vehicle, sorted by name, for the page and ``/api/v1/fleet``."""
