@@ -81,6 +81,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Final, Literal, Protocol
 
+from app.geodesy import wrap180 as _wrap180
+
 Action = Literal["none", "weak", "new_deployment", "reject", "recorrect"]
 ReasonKey = Literal[
     "verified", "held", "stale", "estimated", "restored", "manual", "raw", "invalid"
@@ -291,11 +293,6 @@ class RunningAngles(Protocol):
 
 
 _SIGNAL_SAMPLES: Final = 3  # the signal test averages the last few samples (1 Hz: 2 s)
-
-
-def _wrap180(a: float) -> float:
-    r = (a + 180.0) % 360.0 - 180.0
-    return 180.0 if r == -180.0 else r
 
 
 @dataclass(slots=True)

@@ -106,6 +106,8 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Final
 
+from app.geodesy import wrap180 as _wrap180
+
 COVERAGE: Final = 0.99
 K: Final = 2.5758  # two-sided 99 % point of the standard normal distribution
 _RAD: Final = math.pi / 180.0
@@ -169,10 +171,6 @@ def tilt_bias_deg(elevation_deg: float | None, tilt_deg: float) -> float:
     el = 45.0 if elevation_deg is None or not math.isfinite(elevation_deg) else elevation_deg
     el = min(abs(el), 89.999)
     return min(180.0, tilt_deg * math.tan(el * _RAD))
-
-
-def _wrap180(a: float) -> float:
-    return (a + 180.0) % 360.0 - 180.0
 
 
 MIN_EFFECTIVE_SAMPLES: Final = 12.0  # fewer: the compass's own scatter cannot be trusted

@@ -182,15 +182,8 @@ class Output:
         data, n = built
         if not n:
             return
+        self._write(data, n)
         health = self.health
-        try:  # _write, without the call
-            self.transport.send(data)
-        except Exception as e:  # a consumer's failure never reaches the engine
-            health.errors += 1
-            health.last_error = f"{type(e).__name__}: {e}"
-        else:
-            health.sent_sentences += n
-            health.last_sent = time.time()
         health.sent_headings += 1
         health.last_mode = mode if key is not None else "V"
 
