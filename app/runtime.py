@@ -1023,7 +1023,9 @@ class Runtime:
         if h is None:
             return
         now_out = self.engine.heading_now()  # not a snapshot: this runs at every tick
-        if (now_out[1], now_out[3], now_out[5]) == (h.heading_deg, h.mode, h.correction_id):
+        if (now_out[1], now_out[3], now_out[4], now_out[5]) == (
+            h.heading_deg, h.mode, h.uncertainty_deg, h.correction_id
+        ):  # fmt: skip
             return
         st = self.engine.snapshot()
         # a new heading now (not a second one at the last compass sample's time: listeners
