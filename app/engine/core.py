@@ -1691,14 +1691,13 @@ class Engine:
         att = self._attitude_at(t)
         self._level = None
         deck_el: float | None = None
-        if att is None and self._expected_elevation(fix) > cfg.max_level_elevation_deg:
+        sat_el = self._expected_elevation(fix)
+        if att is None and sat_el > cfg.max_level_elevation_deg:
             # tilt × tan(el) unbounded enough that a level assumption verifies nothing
-            self._gate_values = {"elevation_deg": self._expected_elevation(fix)}
+            self._gate_values = {"elevation_deg": sat_el}
             return "elevation_too_high"
         if att is not None:
-            lp = _attitude.level_pointing(
-                pointing % 360.0, self._expected_elevation(fix), att[0], att[1]
-            )
+            lp = _attitude.level_pointing(pointing % 360.0, sat_el, att[0], att[1])
             if lp is None:
                 return "attitude_invalid"
             deck_el = lp[1]
@@ -1706,7 +1705,7 @@ class Engine:
         if s.el_deg is not None:
             # with attitude, the ACU's elevation (above the deck) against the deck elevation
             # that the satellite's look-angle elevation implies at this azimuth
-            expected = self._expected_elevation(fix) if deck_el is None else deck_el
+            expected = sat_el if deck_el is None else deck_el
             if abs(s.el_deg - expected) > cfg.max_elevation_error_deg:
                 self._raise(
                     t,

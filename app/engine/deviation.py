@@ -291,7 +291,8 @@ def fit(samples: Sequence[tuple[float, float]], limits: FitLimits | None = None)
     ]
     bv = [sum(vs[j] for j in js) / len(js) for js in bins.values()]
     xb = np.array([design_row(h) for h in bh], dtype=float)
-    if not math.isfinite(float(np.linalg.cond(xb))) or float(np.linalg.cond(xb)) > 1e12:
+    cond_b = float(np.linalg.cond(xb))
+    if not math.isfinite(cond_b) or cond_b > 1e12:
         return DeviationCurve(
             "insufficient",
             f"the {nb} distinct headings (10° bins) do not determine all five coefficients: "
