@@ -306,7 +306,6 @@ class Session:
     nonce: str  # the SHA-256 of the cookie's session id: what the store keys the session on
     csrf: str
     issued_at: float
-    expires_at: float = 0.0
 
 
 def session_digest(session_id: str) -> str:
@@ -343,7 +342,7 @@ def new_session(
     digest = session_digest(session_id)
     rec = store.create_session(user, digest, max_age_s=max_age_s, remote=remote)
     csrf = derive_csrf(secret, rec.user, digest)
-    return session_id, Session(rec.user, digest, csrf, rec.created_at, rec.expires_at)
+    return session_id, Session(rec.user, digest, csrf, rec.created_at)
 
 
 def session_user(store: Store, secret: str, cookie: str | None) -> tuple[User, Session] | None:
@@ -356,9 +355,7 @@ def session_user(store: Store, secret: str, cookie: str | None) -> tuple[User, S
     if found is None:
         return None
     user, rec = found
-    return user, Session(
-        user.name, digest, derive_csrf(secret, user.name, digest), rec.created_at, rec.expires_at
-    )
+    return user, Session(user.name, digest, derive_csrf(secret, user.name, digest), rec.created_at)
 
 
 def session_alive(store: Store, session: Session) -> bool:
@@ -605,8 +602,6 @@ class VerifyBudget:
         )
         self._lock = threading.Lock()
         self._pending = 0  # submitted and not yet finished (running or queued)
-        self.refused = 0
-        self.verified = 0
 
     @property
     def pending(self) -> int:
@@ -659,13 +654,9 @@ class VerifyBudget:
         """`fn()` in the budget's threads, or `Busy` at once when over a limit."""
         with self._lock:
             full = self._pending >= self.workers + self.queue
-        try:
-            if full:
-                raise Busy(1.0, "queue")
-            self._take(remote or "")
-        except Busy:
-            self.refused += 1
-            raise
+        if full:
+            raise Busy(1.0, "queue")
+        self._take(remote or "")
         with self._lock:
             self._pending += 1
         job = self._executor.submit(fn)
@@ -676,9 +667,7 @@ class VerifyBudget:
             # starved (the hashing threads run at a low priority): answer now; a job not
             # yet started is dropped, a running one finishes and keeps its queue place till then
             job.cancel()
-            self.refused += 1
             raise Busy(1.0, "slow") from None
-        self.verified += 1
         return result
 
     def _done(self, _job: object) -> None:
