@@ -37,6 +37,7 @@ never a guess: a wrong "tracking" is worse than none.
 
 from __future__ import annotations
 
+import functools
 import math
 import re
 import tomllib
@@ -309,8 +310,10 @@ def builtin_models() -> list[str]:
     return sorted(p.stem for p in MODELS_DIR.glob("*.toml"))
 
 
+@functools.lru_cache(maxsize=32)
 def load_model(name_or_path: str) -> SnmpModel:
-    """A built-in model by name, or a model file by path."""
+    """A built-in model by name, or a model file by path. Read once per process: the
+    configuration's check and the source's build ask for the same model (models are frozen)."""
     p = Path(name_or_path)
     if p.suffix != ".toml" and "/" not in name_or_path:
         p = MODELS_DIR / f"{name_or_path}.toml"
