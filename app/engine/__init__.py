@@ -1,16 +1,8 @@
-"""The sans-I/O correction engine: events in, events out (see :mod:`app.engine.core`)."""
+"""The sans-I/O correction engine: events in, events out (see :mod:`app.engine.core`, whose
+docstring names the parts and what state each owns)."""
 
-from app.engine.core import (
-    ALARMS,
-    DECISIONS,
-    GATES,
-    LATCHED_ALARMS,
-    STEPS,
-    Engine,
-    EngineConfig,
-    EngineState,
-    gate_text,
-)
+from app.engine.config import ALARMS, GATES, LATCHED_ALARMS, STEPS, EngineConfig, gate_text
+from app.engine.core import Engine, EngineState
 from app.engine.deviation import DeviationCurve, FitLimits
 from app.engine.events import (
     Accept,
@@ -41,6 +33,7 @@ from app.engine.events import (
     StateChanged,
     VariationSource,
 )
+from app.engine.life import DECISIONS
 from app.engine.magnetic import Declination, MagneticModel
 
 __all__ = [
