@@ -1,55 +1,26 @@
-"""Persistence: proposals and their fate, operator actions, settings, users, tokens, deviation
+"""The store: proposals and their fate, operator actions, settings, users, tokens, deviation
 samples, alarms and the audit trail, in one SQLite file (stdlib `sqlite3`).
 
-Theory of operation
--------------------
-- One file, WAL journal, `synchronous=FULL`: every write is one transaction, and when a write
-  method returns, the WAL has been fsynced — the row survives SIGKILL and power loss (given a
-  disk that honours flushes). `busy_timeout` bounds every wait for a lock; a write that cannot
-  get the lock in time fails with `StoreError(kind="locked")`.
-- Every mutating method writes its row(s) and one `audit` row in the same transaction.
-  `transaction()` joins several of them into one: an operator's action and the state change it
-  makes commit together or not at all (what the runtime restores on restart depends on it).
-- Schema: versioned SQL files in `app/migrations/NNNN_name.sql`, applied in order at open, each
-  in its own transaction together with its `schema_version` row. A database newer than this
-  program is refused (never downgraded).
-- Threads: `Store` is synchronous. Writes go through one writer connection behind a lock, so
-  they are serialised even if called from several threads; reads use one connection per calling
-  thread (WAL readers do not block the writer, nor it them). The intended use from asyncio is
-  one single-thread executor for writes (`loop.run_in_executor(store_executor, ...)`) and reads
-  from that executor or any worker thread. Each call may block up to `busy_timeout_s` (plus an
-  fsync), so never call it on the event loop thread itself.
-- Failure: every method raises only `StoreError` (never `sqlite3.Error`), with `kind` one of
-  locked, full, readonly, io, corrupt, cantopen, schema, closed, invalid, not_found, conflict,
-  error, and a one-line message naming the file. `last_error` holds the last storage failure
-  (cleared by the next successful write) for the health display; the runtime catches
-  StoreError and keeps correcting.
-- Times are UNIX seconds from the injected `clock` unless the caller passes one (`t`, `at`).
-  Angles are degrees.
-
-Why one file (for now): one Store object owns the connections, transactions and migrations, and
-every aggregate's methods use its ``_tx``/``_read``/``_audit`` (an action and its audit entry in
-one transaction). Issue #17 splits it into a db module and one module per aggregate
-(corrections with actions, alarms and audit; accounts; settings; deviation; field work).
+`Store` is the one object callers hold. The database itself (connections, transactions,
+migrations, the shared list/count helper) is `Db` in `db.py`; see its docstring for the theory
+of operation (durability, threads, failure, times).
 """
 
 from __future__ import annotations
 
-import json
 import math
 import secrets
 import sqlite3
-import threading
-import time
 import unicodedata
-from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager, suppress
+from collections.abc import Callable, Sequence
+from contextlib import suppress
 from dataclasses import replace
-from pathlib import Path
+from functools import cached_property
 from typing import Any, Final, cast
 
 from app import auth
-from app.store.errors import StoreError, translate
+from app.store.db import DEFAULT_DB_PATH, MAX_PAGE_SIZE, Db, Where, dumps_json, finite, need
+from app.store.errors import StoreError
 from app.store.rows import (
     PROPOSAL_STATUSES,
     Action,
@@ -80,16 +51,9 @@ from app.store.rows import (
     to_verification,
     to_verification_entry,
 )
-from app.store.schema import (
-    MIGRATIONS_DIR,
-    SCHEMA_VERSION_DDL,
-    current_version,
-    load_migrations,
-    statements,
-)
 
-DEFAULT_DB_PATH: Final = "var/satcompass.db"
-MAX_PAGE_SIZE: Final = 1000  # the largest `limit` a list method accepts
+__all__ = ["DEFAULT_DB_PATH", "MAX_PAGE_SIZE", "SECRET_PREFIX", "TOKEN_TOUCH_INTERVAL_S", "Store"]
+
 SECRET_PREFIX: Final = "secret."
 TOKEN_TOUCH_INTERVAL_S: Final = 60.0  # last_used_at is refreshed at most this often
 
@@ -102,36 +66,6 @@ _TRANSITIONS: Final[dict[str, tuple[str, ...]]] = {
 }
 
 
-# --------------------------------------------------------------------------------------------
-# helpers
-
-
-def _dumps(value: Any, what: str) -> str:
-    try:
-        return json.dumps(value, allow_nan=False, separators=(",", ":"), ensure_ascii=False)
-    except (TypeError, ValueError) as e:
-        raise StoreError(f"{what}: not JSON-serialisable ({e})", "invalid") from None
-
-
-def _finite(name: str, value: float | None, *, required: bool = False) -> float | None:
-    if value is None:
-        if required:
-            raise StoreError(f"{name} is required", "invalid")
-        return None
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise StoreError(f"{name}={value!r}: not a number", "invalid")
-    v = float(value)
-    if not math.isfinite(v):
-        raise StoreError(f"{name}={value!r}: not a finite number", "invalid")
-    return v
-
-
-def _need(name: str, value: str | None) -> str:
-    if not isinstance(value, str) or not value.strip():
-        raise StoreError(f"{name} must be a non-empty string", "invalid")
-    return value
-
-
 def _page(limit: int, offset: int) -> tuple[int, int]:
     if not isinstance(limit, int) or not 1 <= limit <= MAX_PAGE_SIZE:
         raise StoreError(f"limit={limit!r}: must be 1..{MAX_PAGE_SIZE}", "invalid")
@@ -140,324 +74,13 @@ def _page(limit: int, offset: int) -> tuple[int, int]:
     return limit, offset
 
 
-class _Where:
-    """WHERE clause builder for the list methods (newest first, keyset or offset paging)."""
-
-    def __init__(self) -> None:
-        self.parts: list[str] = []
-        self.args: list[Any] = []
-
-    def add(self, clause: str, *args: Any) -> None:
-        self.parts.append(clause)
-        self.args.extend(args)
-
-    def time_range(self, since_t: float | None, until_t: float | None, col: str = "t") -> None:
-        if since_t is not None:
-            self.add(f"{col} >= ?", _finite("since_t", since_t))
-        if until_t is not None:
-            self.add(f"{col} < ?", _finite("until_t", until_t))
-
-    def before(self, before_id: int | None) -> None:
-        if before_id is not None:
-            if isinstance(before_id, bool) or not isinstance(before_id, int):
-                raise StoreError(f"before_id={before_id!r}: not an id", "invalid")
-            self.add("id < ?", before_id)
-
-    def sql(self) -> str:
-        return (" WHERE " + " AND ".join(self.parts)) if self.parts else ""
-
-
-def _db_path(path: str | Path) -> Path:
-    text = str(path)
-    if text.startswith("sqlite:///"):
-        text = text[len("sqlite:///") :]
-    elif "://" in text:
-        scheme = text.split("://", 1)[0]
-        raise StoreError(
-            f"database URL scheme {scheme!r} is not supported: satcompass stores in a SQLite "
-            "file; give a file path (or sqlite:///path)",
-            "invalid",
-        )
-    if not text or text == ":memory:":
-        raise StoreError("the store needs a file path (not :memory:)", "invalid")
-    return Path(text).expanduser().absolute()
-
-
-# --------------------------------------------------------------------------------------------
-# the store
-
-
-class Store:
+class Store(Db):
     """The SQLite store. Open with `Store(path)`; close with `close()` or a `with` block."""
 
-    def __init__(
-        self,
-        path: str | Path = DEFAULT_DB_PATH,
-        *,
-        busy_timeout_s: float = 5.0,
-        max_size_bytes: int | None = None,
-        clock: Callable[[], float] = time.time,
-        migrations_dir: Path = MIGRATIONS_DIR,
-    ) -> None:
-        self.path = _db_path(path)
-        self.busy_timeout_s = float(busy_timeout_s)
-        self.max_size_bytes = max_size_bytes
-        self.last_error: StoreError | None = None
-        self._clock = clock
-        self._lock = threading.RLock()
-        self._local = threading.local()
-        self._readers: list[sqlite3.Connection] = []
-        self._closed = False
-        self._synchronous = "unknown"
-        self._token_touched: dict[int, float] = {}
-        self._tx_depth = 0  # > 0 inside transaction(): writes join it (under self._lock)
-        self._migrations = load_migrations(migrations_dir)
-        try:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-        except OSError as e:
-            raise StoreError(
-                f"cannot create directory {self.path.parent}: {e}", "cantopen"
-            ) from None
-        self._writer = self._connect("open")
-        try:
-            self._configure_writer()
-            self._migrate()
-        except BaseException:
-            self._writer.close()
-            raise
-
-    # ---------------------------------------------------------------- connections
-
-    def _connect(self, op: str) -> sqlite3.Connection:
-        try:
-            conn = sqlite3.connect(
-                self.path,
-                timeout=self.busy_timeout_s,
-                isolation_level=None,  # autocommit; transactions are explicit BEGIN IMMEDIATE
-                check_same_thread=False,  # closed from the owning Store; see module docstring
-            )
-            conn.row_factory = sqlite3.Row
-            conn.execute(f"PRAGMA busy_timeout = {int(self.busy_timeout_s * 1000)}")
-            conn.execute("PRAGMA foreign_keys = ON")
-        except sqlite3.Error as e:
-            raise self._error(op, e) from None
-        return conn
-
-    def _configure_writer(self) -> None:
-        c = self._writer
-        try:
-            mode = c.execute("PRAGMA journal_mode = WAL").fetchone()[0]
-            c.execute("PRAGMA synchronous = FULL")
-            sync = int(c.execute("PRAGMA synchronous").fetchone()[0])
-            self._synchronous = {0: "off", 1: "normal", 2: "full", 3: "extra"}.get(sync, str(sync))
-            c.execute("PRAGMA journal_size_limit = 67108864")
-            if self.max_size_bytes is not None:
-                page = c.execute("PRAGMA page_size").fetchone()[0]
-                pages = max(1, int(self.max_size_bytes) // int(page))
-                c.execute(f"PRAGMA max_page_count = {pages}")
-        except sqlite3.Error as e:
-            raise self._error("open", e) from None
-        if str(mode).lower() != "wal":
-            raise StoreError(
-                f"database {self.path}: cannot use WAL journal (got {mode!r}); "
-                "is it on a network or read-only filesystem?",
-                "io",
-            )
-
-    def _reader(self) -> sqlite3.Connection:
-        conn: sqlite3.Connection | None = getattr(self._local, "conn", None)
-        if conn is None:
-            conn = self._connect("read")
-            try:
-                conn.execute("PRAGMA query_only = ON")
-            except sqlite3.Error as e:
-                conn.close()
-                raise self._error("read", e) from None
-            self._local.conn = conn
-            with self._lock:
-                self._readers.append(conn)
-        return conn
-
-    def _error(self, op: str, e: sqlite3.Error) -> StoreError:
-        return translate(op, e, self.path, self.busy_timeout_s, self.max_size_bytes is not None)
-
-    def _check_open(self) -> None:
-        if self._closed:
-            raise StoreError(f"store {self.path} is closed", "closed")
-
-    @contextmanager
-    def _tx(self, op: str) -> Iterator[sqlite3.Connection]:
-        """One write transaction on the writer connection; all-or-nothing, then fsync. Inside
-        `transaction()` (same thread) it joins the open transaction instead."""
-        with self._lock:
-            self._check_open()
-            c = self._writer
-            if self._tx_depth:
-                self._tx_depth += 1
-                try:
-                    yield c
-                except sqlite3.Error as e:
-                    raise self._error(op, e) from None
-                finally:
-                    self._tx_depth -= 1
-                return
-            try:
-                c.execute("BEGIN IMMEDIATE")
-                self._tx_depth = 1
-                try:
-                    yield c
-                finally:
-                    self._tx_depth = 0
-                c.execute("COMMIT")
-            except sqlite3.Error as e:
-                if c.in_transaction:
-                    with suppress(sqlite3.Error):
-                        c.execute("ROLLBACK")
-                err = self._error(op, e)
-                if err.kind != "conflict":
-                    self.last_error = err
-                raise err from None
-            except BaseException as e:
-                if c.in_transaction:
-                    with suppress(sqlite3.Error):
-                        c.execute("ROLLBACK")
-                if isinstance(e, StoreError) and e.kind not in ("conflict", "invalid", "not_found"):
-                    self.last_error = e
-                raise
-            self.last_error = None
-
-    @contextmanager
-    def transaction(self, op: str = "transaction") -> Iterator[None]:
-        """Every write method called inside (on this thread) joins one transaction: all of
-        them commit together, with one fsync, or none does (the first StoreError, or any
-        exception, rolls back the lot). Other threads' writes wait until it ends."""
-        with self._tx(op):
-            yield
-
-    @contextmanager
-    def _read(self, op: str) -> Iterator[sqlite3.Connection]:
-        self._check_open()
-        try:
-            yield self._reader()
-        except sqlite3.Error as e:
-            raise self._error(op, e) from None
-
-    def _audit(
-        self,
-        c: sqlite3.Connection,
-        who: str,
-        what: str,
-        target: object = None,
-        detail: dict[str, Any] | None = None,
-    ) -> None:
-        c.execute(
-            "INSERT INTO audit (t, who, what, target, detail_json) VALUES (?, ?, ?, ?, ?)",
-            (
-                self._clock(),
-                who,
-                what,
-                None if target is None else str(target),
-                _dumps(detail or {}, "audit detail"),
-            ),
-        )
-
-    def close(self) -> None:
-        """Close every connection (the last one checkpoints the WAL). Idempotent."""
-        with self._lock:
-            if self._closed:
-                return
-            self._closed = True
-            for conn in self._readers:
-                with suppress(sqlite3.Error):
-                    conn.close()
-            self._readers.clear()
-            with suppress(sqlite3.Error):
-                self._writer.close()
-
-    def __enter__(self) -> Store:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-    # ---------------------------------------------------------------- schema
-
-    def _migrate(self) -> None:
-        c = self._writer
-        latest = len(self._migrations)
-        try:
-            current = current_version(c)
-            if current > latest:
-                raise StoreError(
-                    f"database {self.path} has schema version {current}, newer than this "
-                    f"program's {latest}; upgrade satcompass (a database is never downgraded)",
-                    "schema",
-                )
-            if current == latest:
-                return  # nothing to write: a read-only database still opens for reading
-            for mig in self._migrations[current:]:
-                c.execute("BEGIN IMMEDIATE")
-                try:
-                    c.execute(SCHEMA_VERSION_DDL)
-                    if current_version(c) >= mig.version:  # another process was first
-                        c.execute("COMMIT")
-                        continue
-                    for stmt in statements(mig.sql):
-                        c.execute(stmt)
-                    now = self._clock()
-                    c.execute(
-                        "INSERT INTO schema_version (version, name, applied_at) VALUES (?, ?, ?)",
-                        (mig.version, mig.name, now),
-                    )
-                    self._audit(c, "store", "schema.migrate", mig.version, {"name": mig.name})
-                    c.execute("COMMIT")
-                except BaseException:
-                    if c.in_transaction:
-                        with suppress(sqlite3.Error):
-                            c.execute("ROLLBACK")
-                    raise
-        except sqlite3.Error as e:
-            raise self._error("migrate", e) from None
-
-    def schema_version(self) -> int:
-        with self._read("schema_version") as c:
-            return current_version(c)
-
-    def info(self) -> dict[str, Any]:
-        """Diagnostics for the health page: path, schema, journal/sync modes, sizes, the last
-        storage error. Reads only, so it answers even while a write waits on a lock."""
-        with self._read("info") as c:
-            info = {
-                "path": str(self.path),
-                "schema_version": current_version(c),
-                "journal_mode": str(c.execute("PRAGMA journal_mode").fetchone()[0]),
-                "synchronous": self._synchronous,
-                "busy_timeout_s": self.busy_timeout_s,
-                "page_size": int(c.execute("PRAGMA page_size").fetchone()[0]),
-                "page_count": int(c.execute("PRAGMA page_count").fetchone()[0]),
-                "max_size_bytes": self.max_size_bytes,
-                "sqlite_version": sqlite3.sqlite_version,
-                "last_error": None if self.last_error is None else str(self.last_error),
-            }
-        return info
-
-    def backup(self, dest: str | Path) -> Path:
-        """A consistent copy of the whole database at `dest` (SQLite online backup; writers
-        keep going meanwhile). Refuses to overwrite an existing file."""
-        target = Path(dest).expanduser().absolute()
-        if target.exists():
-            raise StoreError(f"backup: {target} already exists", "conflict")
-        try:
-            target.parent.mkdir(parents=True, exist_ok=True)
-        except OSError as e:
-            raise StoreError(f"backup: cannot create {target.parent}: {e}", "cantopen") from None
-        with self._read("backup") as c:
-            out = sqlite3.connect(target)
-            try:
-                c.backup(out)
-            finally:
-                out.close()
-        return target
+    @cached_property
+    def _token_touched(self) -> dict[int, float]:
+        """Token id -> when its `last_used_at` was last touched (or tried) by this process."""
+        return {}
 
     # ---------------------------------------------------------------- proposals
 
@@ -501,21 +124,21 @@ class Store:
             raise StoreError(f"proposal_id={proposal_id!r}: not a positive id", "invalid")
         row: dict[str, Any] = {"id": proposal_id} if proposal_id is not None else {}
         row |= {
-            "t": _finite("t", t, required=True),
-            "value_deg": _finite("value_deg", value_deg, required=True),
+            "t": finite("t", t, required=True),
+            "value_deg": finite("value_deg", value_deg, required=True),
             "status": status,
             "reason": reason,
-            "ref_az_deg": _finite("ref_az_deg", ref_az_deg),
-            "pointing_az_deg": _finite("pointing_az_deg", pointing_az_deg),
-            "compass_deg": _finite("compass_deg", compass_deg),
-            "lat": _finite("lat", lat),
-            "lon": _finite("lon", lon),
-            "alt_m": _finite("alt_m", alt_m),
+            "ref_az_deg": finite("ref_az_deg", ref_az_deg),
+            "pointing_az_deg": finite("pointing_az_deg", pointing_az_deg),
+            "compass_deg": finite("compass_deg", compass_deg),
+            "lat": finite("lat", lat),
+            "lon": finite("lon", lon),
+            "alt_m": finite("alt_m", alt_m),
             "satellite_name": satellite_name,
-            "satellite_lon_deg": _finite("satellite_lon_deg", satellite_lon_deg),
+            "satellite_lon_deg": finite("satellite_lon_deg", satellite_lon_deg),
             "method": method,
-            "results_json": _dumps(list(results), "results"),
-            "inputs_json": None if inputs is None else _dumps(inputs, "inputs"),
+            "results_json": dumps_json(list(results), "results"),
+            "inputs_json": None if inputs is None else dumps_json(inputs, "inputs"),
             "deployment_id": deployment_id,
             "decided_by": None,
             "decided_at": None,
@@ -525,7 +148,7 @@ class Store:
         if status != "proposed":
             row["decided_by"] = decided_by or by
             row["decided_at"] = (
-                self._clock() if decided_at is None else _finite("decided_at", decided_at)
+                self._clock() if decided_at is None else finite("decided_at", decided_at)
             )
             row["decision_reason"] = decision_reason
         cols = ", ".join(row)
@@ -574,11 +197,11 @@ class Store:
         """Decide a proposal: proposed -> applied | rejected | superseded, or withdraw an applied
         one (applied -> superseded). Raises `not_found`, or `conflict` when the proposal is no
         longer in a state that allows it (e.g. a second supervisor deciding the same one)."""
-        _need("by", by)
+        need("by", by)
         allowed_from = [s for s, targets in _TRANSITIONS.items() if status in targets]
         if not allowed_from:
             raise StoreError(f"status={status!r}: a proposal cannot be moved to it", "invalid")
-        when = _finite("at", at) if at is not None else self._clock()
+        when = finite("at", at) if at is not None else self._clock()
         marks = ", ".join("?" for _ in allowed_from)
         with self._tx("update proposal") as c:
             old = c.execute("SELECT status FROM proposals WHERE id = ?", (proposal_id,)).fetchone()
@@ -615,8 +238,8 @@ class Store:
         since_t: float | None,
         until_t: float | None,
         deployment_id: str | None,
-    ) -> _Where:
-        w = _Where()
+    ) -> Where:
+        w = Where()
         if status is not None:
             wanted = [status] if isinstance(status, str) else list(status)
             bad = [s for s in wanted if s not in PROPOSAL_STATUSES]
@@ -718,7 +341,7 @@ class Store:
     def clear_correction(self, *, by: str, reason: str | None = None) -> None:
         """Record that the correction in force was cleared (the raw compass from now on): an
         audit row `correction.clear`, which `correction_in_force` stops at."""
-        _need("by", by)
+        need("by", by)
         with self._tx("clear correction") as c:
             self._audit(c, by, "correction.clear", None, {"reason": reason})
 
@@ -750,11 +373,11 @@ class Store:
         t: float | None = None,
     ) -> Action:
         """Record one operator action (approve, reject, override, ...); durable on return."""
-        _need("author", author)
-        _need("action", action)
-        when = _finite("t", t) if t is not None else self._clock()
+        need("author", author)
+        need("action", action)
+        when = finite("t", t) if t is not None else self._clock()
         target = None if target_id is None else str(target_id)
-        value_json = None if value is None else _dumps(value, "value")
+        value_json = None if value is None else dumps_json(value, "value")
         with self._tx("record action") as c:
             new_id = c.execute(
                 "INSERT INTO actions (t, author, role, action, target_id, value_json, reason,"
@@ -813,8 +436,8 @@ class Store:
     @staticmethod
     def _action_where(
         author: str | None, action: str | None, since_t: float | None, until_t: float | None
-    ) -> _Where:
-        w = _Where()
+    ) -> Where:
+        w = Where()
         if author is not None:
             w.add("author = ?", author)
         if action is not None:
@@ -826,7 +449,7 @@ class Store:
 
     @staticmethod
     def _public_key(key: str) -> str:
-        _need("key", key)
+        need("key", key)
         if key.startswith(SECRET_PREFIX):
             raise StoreError(
                 f"setting {key!r}: keys starting with {SECRET_PREFIX!r} are reserved", "invalid"
@@ -851,8 +474,8 @@ class Store:
     def put_setting(self, key: str, value: Any, *, by: str) -> Setting:
         """Set `key` to a JSON value (audited with old and new value)."""
         self._public_key(key)
-        _need("by", by)
-        text = _dumps(value, f"setting {key!r}")
+        need("by", by)
+        text = dumps_json(value, f"setting {key!r}")
         now = self._clock()
         with self._tx("put setting") as c:
             old = c.execute("SELECT value_json FROM settings WHERE key = ?", (key,)).fetchone()
@@ -874,7 +497,7 @@ class Store:
     def delete_setting(self, key: str, *, by: str) -> bool:
         """Remove `key`; False when it was not set."""
         self._public_key(key)
-        _need("by", by)
+        need("by", by)
         with self._tx("delete setting") as c:
             old = c.execute("SELECT value_json FROM settings WHERE key = ?", (key,)).fetchone()
             if old is None:
@@ -898,7 +521,7 @@ class Store:
     def get_or_create_secret(self, name: str, factory: Callable[[], str]) -> str:
         """A named secret kept as setting `secret.<name>`; created once with `factory()`. Never
         listed, never written to the audit (only that it was created)."""
-        _need("name", name)
+        need("name", name)
         key = SECRET_PREFIX + name
         with self._read("get secret") as c:
             r = c.execute("SELECT value_json FROM settings WHERE key = ?", (key,)).fetchone()
@@ -909,7 +532,7 @@ class Store:
             cur = c.execute(
                 "INSERT OR IGNORE INTO settings (key, value_json, updated_by, updated_at)"
                 " VALUES (?, ?, 'store', ?)",
-                (key, _dumps(candidate, "secret"), self._clock()),
+                (key, dumps_json(candidate, "secret"), self._clock()),
             )
             if cur.rowcount == 1:
                 self._audit(c, "store", "secret.create", key)
@@ -925,8 +548,8 @@ class Store:
         """Create a user (argon2id hash). The name is kept NFKC-normalised; `conflict` if it
         folds like an existing one (case, accents, lookalikes: see `auth.fold_name`);
         `invalid` for a bad name or role or a password the policy refuses."""
-        _need("name", name)
-        _need("by", by)
+        need("name", name)
+        need("by", by)
         try:
             name = auth.normalise_name(name)
         except ValueError as e:
@@ -988,7 +611,7 @@ class Store:
 
     def set_role(self, name: str, role: str, *, by: str) -> User:
         """Change a user's role; refuses (`conflict`) to demote the last enabled admin."""
-        _need("by", by)
+        need("by", by)
         if role not in auth.ROLES:
             raise StoreError(f"role={role!r}: not one of {auth.ROLES}", "invalid")
         with self._tx("set role") as c:
@@ -1004,7 +627,7 @@ class Store:
 
     def disable_user(self, name: str, *, by: str) -> User:
         """Disable a user (sign-in refused, sessions dropped); refuses the last enabled admin."""
-        _need("by", by)
+        need("by", by)
         with self._tx("disable user") as c:
             r = self._user_for_change(c, name)
             if not r["disabled"]:
@@ -1019,7 +642,7 @@ class Store:
         return to_user(r)
 
     def enable_user(self, name: str, *, by: str) -> User:
-        _need("by", by)
+        need("by", by)
         with self._tx("enable user") as c:
             r = self._user_for_change(c, name)
             if r["disabled"]:
@@ -1032,7 +655,7 @@ class Store:
 
     def set_password(self, name: str, password: str, *, by: str) -> User:
         """Replace a user's password; sessions issued before now stop being valid."""
-        _need("by", by)
+        need("by", by)
         try:
             password_hash = auth.hash_password(password, name=name)
         except auth.PasswordPolicyError as e:
@@ -1079,7 +702,7 @@ class Store:
         self, name: str, sid_sha256: str, *, max_age_s: float, remote: str | None
     ) -> SessionRecord:
         """Keep a new session of user `name` (enabled), valid for `max_age_s` from now."""
-        _need("sid_sha256", sid_sha256)
+        need("sid_sha256", sid_sha256)
         now = self._clock()
         with self._tx("create session") as c:
             u = self._user_for_change(c, name)
@@ -1150,8 +773,8 @@ class Store:
 
     def record_unlock(self, name: str, *, by: str) -> int:
         """Ask the server to lift the sign-in throttle of `name` (every address): the row id."""
-        _need("name", name)
-        _need("by", by)
+        need("name", name)
+        need("by", by)
         with self._tx("unlock user") as c:
             new_id = c.execute(
                 "INSERT INTO login_unlocks (name_fold, at, by) VALUES (?, ?, ?)",
@@ -1175,8 +798,8 @@ class Store:
     def create_token(self, *, scope: str, name: str, by: str) -> tuple[Token, str]:
         """A new API token: (its record, the plaintext). The plaintext is not kept — only its
         SHA-256 — so this is the one time it can be shown."""
-        _need("name", name)
-        _need("by", by)
+        need("name", name)
+        need("by", by)
         if scope not in auth.SCOPES:
             raise StoreError(f"scope={scope!r}: not one of {auth.SCOPES}", "invalid")
         plaintext = auth.generate_token()
@@ -1215,7 +838,7 @@ class Store:
 
     def revoke_token(self, token_id: int, *, by: str) -> Token:
         """Revoke a token (idempotent); `not_found` for an unknown id."""
-        _need("by", by)
+        need("by", by)
         with self._tx("revoke token") as c:
             r = c.execute("SELECT * FROM tokens WHERE id = ?", (token_id,)).fetchone()
             if r is None:
@@ -1256,9 +879,9 @@ class Store:
         """One observation of the compass deviation: at compass heading `compass_deg`, the
         satellite-verified correction was `correction_deg`."""
         row = (
-            _finite("t", t, required=True),
-            _finite("compass_deg", compass_deg, required=True),
-            _finite("correction_deg", correction_deg, required=True),
+            finite("t", t, required=True),
+            finite("compass_deg", compass_deg, required=True),
+            finite("correction_deg", correction_deg, required=True),
             deployment_id,
             proposal_id,
             int(bool(excluded)),
@@ -1283,7 +906,7 @@ class Store:
         self, sample_id: int, excluded: bool, *, by: str, reason: str | None = None
     ) -> DeviationSample:
         """Exclude a sample from (or return it to) the deviation fit."""
-        _need("by", by)
+        need("by", by)
         with self._tx("exclude deviation sample") as c:
             cur = c.execute(
                 "UPDATE deviation_samples SET excluded = ? WHERE id = ?",
@@ -1314,7 +937,7 @@ class Store:
     ) -> list[DeviationSample]:
         """Newest first; excluded samples only when asked."""
         limit, offset = _page(limit, offset)
-        w = _Where()
+        w = Where()
         if deployment_id is not None:
             w.add("deployment_id = ?", deployment_id)
         if not include_excluded:
@@ -1333,8 +956,8 @@ class Store:
     def add_alarm(self, *, t: float, kind: str, message: str, by: str = "engine") -> Alarm:
         """Record a raised alarm. An open alarm of the same kind is closed in the same
         transaction, as replaced by this one (the engine keeps one alarm per kind)."""
-        _need("kind", kind)
-        when = _finite("t", t, required=True)
+        need("kind", kind)
+        when = finite("t", t, required=True)
         with self._tx("add alarm") as c:
             new_id = c.execute(
                 "INSERT INTO alarms (t, kind, message) VALUES (?, ?, ?)", (when, kind, message)
@@ -1350,8 +973,8 @@ class Store:
 
     def acknowledge_alarm(self, alarm_id: int, *, by: str, at: float | None = None) -> Alarm:
         """Acknowledge an alarm; the first acknowledgement stands (idempotent)."""
-        _need("by", by)
-        when = _finite("at", at) if at is not None else self._clock()
+        need("by", by)
+        when = finite("at", at) if at is not None else self._clock()
         with self._tx("acknowledge alarm") as c:
             r = c.execute("SELECT * FROM alarms WHERE id = ?", (alarm_id,)).fetchone()
             if r is None:
@@ -1373,9 +996,9 @@ class Store:
     def acknowledge_alarms(self, kind: str, *, by: str, at: float | None = None) -> list[int]:
         """Acknowledge every open alarm of `kind` (what an operator's "ack" of the engine's
         alarm `kind` means in the store); the ids acknowledged (none: nothing was open)."""
-        _need("kind", kind)
-        _need("by", by)
-        when = _finite("at", at) if at is not None else self._clock()
+        need("kind", kind)
+        need("by", by)
+        when = finite("at", at) if at is not None else self._clock()
         with self._tx("acknowledge alarms") as c:
             ids = [
                 int(r[0])
@@ -1398,9 +1021,9 @@ class Store:
     ) -> list[int]:
         """Close every alarm of `kind` not closed yet (its condition ended, or acknowledged):
         it no longer comes back after a restart. The ids closed."""
-        _need("kind", kind)
-        _need("by", by)
-        when = _finite("at", at) if at is not None else self._clock()
+        need("kind", kind)
+        need("by", by)
+        when = finite("at", at) if at is not None else self._clock()
         with self._tx("clear alarms") as c:
             ids = [
                 int(r[0])
@@ -1440,7 +1063,7 @@ class Store:
         before_id: int | None = None,
     ) -> list[Alarm]:
         limit, offset = _page(limit, offset)
-        w = _Where()
+        w = Where()
         if unacknowledged_only:
             w.add("acknowledged_at IS NULL")
         if kind is not None:
@@ -1487,7 +1110,7 @@ class Store:
         ``prefixes`` (e.g. ``("proposal.", "alarm.")``). The audit id is the store's event
         sequence: the MQTT publisher's outbox cursor (app/outputs/mqtt.py)."""
         limit, _ = _page(limit, 0)
-        w = _Where()
+        w = Where()
         w.add("id > ?", int(after_id))
         if prefixes:
             w.add(
@@ -1524,8 +1147,8 @@ class Store:
         target: str | int | None,
         since_t: float | None,
         until_t: float | None,
-    ) -> _Where:
-        w = _Where()
+    ) -> Where:
+        w = Where()
         if who is not None:
             w.add("who = ?", who)
         if what is not None:
@@ -1554,20 +1177,20 @@ class Store:
         by: str,
     ) -> Survey:
         """A new (open) survey of one mounting position; `states[0]` is the baseline."""
-        _need("by", by)
-        _need("position", position)
+        need("by", by)
+        need("position", position)
         names = list(states) if isinstance(states, list | tuple) else []
         if len(names) < 2 or not all(isinstance(n, str) and n.strip() for n in names):
             raise StoreError("states: at least two non-empty names", "invalid")
         if len({n.casefold() for n in names}) != len(names):
             raise StoreError("states: names must be unique", "invalid")
-        duration = _finite("duration_s", duration_s, required=True)
-        threshold = _finite("threshold_deg", threshold_deg, required=True)
+        duration = finite("duration_s", duration_s, required=True)
+        threshold = finite("threshold_deg", threshold_deg, required=True)
         if duration is None or duration <= 0 or threshold is None or threshold <= 0:
             raise StoreError("duration_s and threshold_deg must be > 0", "invalid")
         values = {
             "position": position,
-            "states_json": _dumps(names, "states"),
+            "states_json": dumps_json(names, "states"),
             "duration_s": duration,
             "threshold_deg": threshold,
         }
@@ -1604,19 +1227,19 @@ class Store:
         by: str,
     ) -> SurveyReading:
         """One state's recording. `state` must be one of the survey's states."""
-        _need("by", by)
-        _need("state", state)
+        need("by", by)
+        need("state", state)
         if isinstance(samples, bool) or not isinstance(samples, int) or samples < 0:
             raise StoreError(f"samples={samples!r}: must be an integer >= 0", "invalid")
         values = {
             "survey_id": survey_id,
             "state": state,
-            "started_at": _finite("started_at", started_at, required=True),
-            "ended_at": _finite("ended_at", ended_at, required=True),
+            "started_at": finite("started_at", started_at, required=True),
+            "ended_at": finite("ended_at", ended_at, required=True),
             "samples": samples,
-            "mean_deg": _finite("mean_deg", mean_deg),
-            "std_deg": _finite("std_deg", std_deg),
-            "max_dev_deg": _finite("max_dev_deg", max_dev_deg),
+            "mean_deg": finite("mean_deg", mean_deg),
+            "std_deg": finite("std_deg", std_deg),
+            "max_dev_deg": finite("max_dev_deg", max_dev_deg),
             "recorded_by": by,
             "created_at": self._clock(),
         }
@@ -1652,11 +1275,11 @@ class Store:
     ) -> Verification:
         """A new (open) verification against a fixed target: either its known true azimuth,
         or its position (`target_lat`, `target_lon`)."""
-        _need("by", by)
-        _need("target", target)
-        az = _finite("azimuth_deg", azimuth_deg)
-        lat = _finite("target_lat", target_lat)
-        lon = _finite("target_lon", target_lon)
+        need("by", by)
+        need("target", target)
+        az = finite("azimuth_deg", azimuth_deg)
+        lat = finite("target_lat", target_lat)
+        lon = finite("target_lon", target_lon)
         if (az is None) == (lat is None or lon is None) or (lat is None) != (lon is None):
             raise StoreError("give either azimuth_deg or both target_lat and target_lon", "invalid")
         if az is not None and not 0.0 <= az < 360.0:
@@ -1712,7 +1335,7 @@ class Store:
         by: str,
     ) -> VerificationEntry:
         """One measurement with the values computed from it (kept as computed then)."""
-        _need("by", by)
+        need("by", by)
         if mode not in ("A", "E", "M"):
             raise StoreError(f"mode={mode!r}: an entry needs a valid heading (A, E, M)", "invalid")
         if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
@@ -1723,23 +1346,23 @@ class Store:
             raise StoreError(f"correction_id={correction_id!r}: not an id", "invalid")
         values: dict[str, Any] = {
             "verification_id": verification_id,
-            "t": _finite("t", t, required=True),
-            "relative_deg": _finite("relative_deg", relative_deg, required=True),
-            "heading_deg": _finite("heading_deg", heading_deg, required=True),
-            "heading_raw_deg": _finite("heading_raw_deg", heading_raw_deg, required=True),
-            "average_s": _finite("average_s", average_s, required=True),
+            "t": finite("t", t, required=True),
+            "relative_deg": finite("relative_deg", relative_deg, required=True),
+            "heading_deg": finite("heading_deg", heading_deg, required=True),
+            "heading_raw_deg": finite("heading_raw_deg", heading_raw_deg, required=True),
+            "average_s": finite("average_s", average_s, required=True),
             "samples": samples,
-            "correction_deg": _finite("correction_deg", correction_deg),
+            "correction_deg": finite("correction_deg", correction_deg),
             "correction_id": correction_id,
             "mode": mode,
-            "uncertainty_deg": _finite("uncertainty_deg", uncertainty_deg),
-            "true_deg": _finite("true_deg", true_deg, required=True),
-            "known_az_deg": _finite("known_az_deg", known_az_deg, required=True),
-            "error_deg": _finite("error_deg", error_deg, required=True),
-            "compass_error_deg": _finite("compass_error_deg", compass_error_deg, required=True),
-            "lat": _finite("lat", lat),
-            "lon": _finite("lon", lon),
-            "distance_m": _finite("distance_m", distance_m),
+            "uncertainty_deg": finite("uncertainty_deg", uncertainty_deg),
+            "true_deg": finite("true_deg", true_deg, required=True),
+            "known_az_deg": finite("known_az_deg", known_az_deg, required=True),
+            "error_deg": finite("error_deg", error_deg, required=True),
+            "compass_error_deg": finite("compass_error_deg", compass_error_deg, required=True),
+            "lat": finite("lat", lat),
+            "lon": finite("lon", lon),
+            "distance_m": finite("distance_m", distance_m),
             "note": note,
             "recorded_by": by,
             "created_at": self._clock(),
@@ -1760,7 +1383,7 @@ class Store:
     ) -> VerificationEntry:
         """Leave an entry out of its verification's summary (a mistyped bearing), or put it
         back. Only while the verification is open."""
-        _need("by", by)
+        need("by", by)
         with self._tx("exclude verification entry") as c:
             r = c.execute(
                 "SELECT verification_id FROM verification_entries WHERE id = ?", (entry_id,)
@@ -1830,8 +1453,8 @@ class Store:
     def _fw_finish(
         self, table: str, what: str, row_id: int, by: str, at: float | None
     ) -> sqlite3.Row:
-        _need("by", by)
-        when = _finite("at", at) if at is not None else self._clock()
+        need("by", by)
+        when = finite("at", at) if at is not None else self._clock()
         with self._tx(f"finish {what}") as c:
             self._open_row(c, table, what, row_id)
             c.execute(
@@ -1851,8 +1474,8 @@ class Store:
             ).fetchall()
 
     @staticmethod
-    def _fw_status(status: str | None) -> _Where:
-        w = _Where()
+    def _fw_status(status: str | None) -> Where:
+        w = Where()
         if status is not None:
             w.add("status = ?", status)
         return w
