@@ -20,6 +20,7 @@ from typing import Any, Final, cast
 
 from app import auth
 from app.store.db import DEFAULT_DB_PATH, MAX_PAGE_SIZE, Where, dumps_json, finite, need
+from app.store.deviation import Deviation
 from app.store.errors import StoreError
 from app.store.rows import (
     PROPOSAL_STATUSES,
@@ -27,7 +28,6 @@ from app.store.rows import (
     Alarm,
     AuditEntry,
     CorrectionInForce,
-    DeviationSample,
     Proposal,
     SessionRecord,
     Survey,
@@ -41,7 +41,6 @@ from app.store.rows import (
     to_alarm,
     to_audit,
     to_proposal,
-    to_sample,
     to_session,
     to_survey,
     to_survey_reading,
@@ -73,7 +72,7 @@ def _page(limit: int, offset: int) -> tuple[int, int]:
     return limit, offset
 
 
-class Store(Settings):
+class Store(Settings, Deviation):
     """The SQLite store. Open with `Store(path)`; close with `close()` or a `with` block."""
 
     @cached_property
@@ -764,94 +763,6 @@ class Store(Settings):
         with self._read("list tokens") as c:
             rows = c.execute(sql + " ORDER BY id").fetchall()
         return [to_token(r) for r in rows]
-
-    # ---------------------------------------------------------------- deviation samples
-
-    def add_deviation_sample(
-        self,
-        *,
-        t: float,
-        compass_deg: float,
-        correction_deg: float,
-        deployment_id: str | None = None,
-        proposal_id: int | None = None,
-        excluded: bool = False,
-        by: str = "engine",
-    ) -> DeviationSample:
-        """One observation of the compass deviation: at compass heading `compass_deg`, the
-        satellite-verified correction was `correction_deg`."""
-        row = (
-            finite("t", t, required=True),
-            finite("compass_deg", compass_deg, required=True),
-            finite("correction_deg", correction_deg, required=True),
-            deployment_id,
-            proposal_id,
-            int(bool(excluded)),
-        )
-        with self._tx("add deviation sample") as c:
-            new_id = c.execute(
-                "INSERT INTO deviation_samples (t, compass_deg, correction_deg, deployment_id,"
-                " proposal_id, excluded) VALUES (?, ?, ?, ?, ?, ?)",
-                row,
-            ).lastrowid
-            self._audit(
-                c,
-                by,
-                "deviation_sample.add",
-                new_id,
-                {"compass_deg": row[1], "correction_deg": row[2], "deployment_id": deployment_id},
-            )
-            r = c.execute("SELECT * FROM deviation_samples WHERE id = ?", (new_id,)).fetchone()
-        return to_sample(r)
-
-    def set_deviation_sample_excluded(
-        self, sample_id: int, excluded: bool, *, by: str, reason: str | None = None
-    ) -> DeviationSample:
-        """Exclude a sample from (or return it to) the deviation fit."""
-        need("by", by)
-        with self._tx("exclude deviation sample") as c:
-            cur = c.execute(
-                "UPDATE deviation_samples SET excluded = ? WHERE id = ?",
-                (int(bool(excluded)), sample_id),
-            )
-            if cur.rowcount != 1:
-                raise StoreError(f"deviation sample {sample_id} does not exist", "not_found")
-            self._audit(
-                c,
-                by,
-                "deviation_sample.exclude",
-                sample_id,
-                {"excluded": bool(excluded), "reason": reason},
-            )
-            r = c.execute("SELECT * FROM deviation_samples WHERE id = ?", (sample_id,)).fetchone()
-        return to_sample(r)
-
-    def list_deviation_samples(
-        self,
-        *,
-        deployment_id: str | None = None,
-        include_excluded: bool = False,
-        since_t: float | None = None,
-        until_t: float | None = None,
-        limit: int = MAX_PAGE_SIZE,
-        offset: int = 0,
-        before_id: int | None = None,
-    ) -> list[DeviationSample]:
-        """Newest first; excluded samples only when asked."""
-        limit, offset = _page(limit, offset)
-        w = Where()
-        if deployment_id is not None:
-            w.add("deployment_id = ?", deployment_id)
-        if not include_excluded:
-            w.add("excluded = 0")
-        w.time_range(since_t, until_t)
-        w.before(before_id)
-        with self._read("list deviation samples") as c:
-            rows = c.execute(
-                f"SELECT * FROM deviation_samples{w.sql()} ORDER BY id DESC LIMIT ? OFFSET ?",
-                (*w.args, limit, offset),
-            ).fetchall()
-        return [to_sample(r) for r in rows]
 
     # ---------------------------------------------------------------- alarms
 
