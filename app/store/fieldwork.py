@@ -68,7 +68,7 @@ class FieldWork(Db):
             "threshold_deg": threshold,
         }
         detail = {"position": position, "states": names, "duration_s": duration}
-        return to_survey(self._add("surveys", "survey", values, note, by, detail))
+        return to_survey(self._fw_add("surveys", "survey", values, note, by, detail))
 
     def get_survey(self, survey_id: int) -> Survey | None:
         return self._get("surveys", survey_id, to_survey, "get survey")
@@ -85,7 +85,7 @@ class FieldWork(Db):
         return self._count("surveys", Where().equals("status", status))
 
     def finish_survey(self, survey_id: int, *, by: str, at: float | None = None) -> Survey:
-        return to_survey(self._finish("surveys", "survey", survey_id, by, at))
+        return to_survey(self._fw_finish("surveys", "survey", survey_id, by, at))
 
     def add_survey_reading(
         self,
@@ -134,7 +134,7 @@ class FieldWork(Db):
 
     def list_survey_readings(self, survey_id: int) -> list[SurveyReading]:
         """Oldest first (a state recorded again appears again; the newest counts)."""
-        rows = self._children("survey_readings", "survey_id", survey_id)
+        rows = self._fw_children("survey_readings", "survey_id", survey_id)
         return [to_survey_reading(r) for r in rows]
 
     def add_verification(
@@ -162,7 +162,7 @@ class FieldWork(Db):
             raise StoreError(f"target position {lat!r}, {lon!r}: out of range", "invalid")
         values = {"target": target, "azimuth_deg": az, "target_lat": lat, "target_lon": lon}
         return to_verification(
-            self._add("verifications", "verification", values, note, by, dict(values))
+            self._fw_add("verifications", "verification", values, note, by, dict(values))
         )
 
     def get_verification(self, verification_id: int) -> Verification | None:
@@ -181,7 +181,7 @@ class FieldWork(Db):
     def finish_verification(
         self, verification_id: int, *, by: str, at: float | None = None
     ) -> Verification:
-        r = self._finish("verifications", "verification", verification_id, by, at)
+        r = self._fw_finish("verifications", "verification", verification_id, by, at)
         return to_verification(r)
 
     def add_verification_entry(
@@ -278,13 +278,13 @@ class FieldWork(Db):
 
     def list_verification_entries(self, verification_id: int) -> list[VerificationEntry]:
         """Oldest first, excluded entries included (marked)."""
-        rows = self._children("verification_entries", "verification_id", verification_id)
+        rows = self._fw_children("verification_entries", "verification_id", verification_id)
         return [to_verification_entry(r) for r in rows]
 
     # The survey and verification halves share these: `table` is the SQL table, `what` the
     # singular noun in labels, audit actions and messages ("survey", "verification").
 
-    def _add(
+    def _fw_add(
         self,
         table: str,
         what: str,
@@ -300,7 +300,9 @@ class FieldWork(Db):
             self._audit(c, by, f"{what}.add", new_id, detail)
             return row(c, table, new_id)
 
-    def _finish(self, table: str, what: str, row_id: int, by: str, at: float | None) -> sqlite3.Row:
+    def _fw_finish(
+        self, table: str, what: str, row_id: int, by: str, at: float | None
+    ) -> sqlite3.Row:
         need("by", by)
         when = finite("at", at) if at is not None else self._clock()
         with self._tx(f"finish {what}") as c:
@@ -313,7 +315,7 @@ class FieldWork(Db):
             self._audit(c, by, f"{what}.finish", row_id)
             return row(c, table, row_id)
 
-    def _children(self, table: str, parent: str, parent_id: int) -> list[sqlite3.Row]:
+    def _fw_children(self, table: str, parent: str, parent_id: int) -> list[sqlite3.Row]:
         """A survey's readings or a verification's entries, oldest first."""
         with self._read(f"list {table.replace('_', ' ')}") as c:
             return c.execute(
