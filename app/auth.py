@@ -25,6 +25,9 @@ functions and decide what an HTTP response looks like.
   most `rate_per_s` a second (a token bucket, also per address) with a bounded queue; what does
   not fit is refused at once with a retry time, so a flood cannot take the CPU or the memory
   the heading needs.
+- The store imports this module (names, roles, hashing, tokens); this module imports no store.
+  The first-start and session functions take any object with the methods `AccountStore` lists
+  (`app.store.Store` is one), so there is no import cycle to hold open.
 """
 
 from __future__ import annotations
@@ -43,13 +46,10 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
-from typing import TYPE_CHECKING, Final, TypeVar
+from typing import Final, Protocol, TypeVar
 
 from argon2 import PasswordHasher
 from argon2.exceptions import InvalidHashError, VerificationError, VerifyMismatchError
-
-if TYPE_CHECKING:  # the store imports this module; no import cycle at run time
-    from app.store import Store, User
 
 T = TypeVar("T")
 
@@ -254,13 +254,54 @@ def token_digest(token: str) -> str:
 
 
 # --------------------------------------------------------------------------------------------
+# what the functions below need of the store
+#
+# The store imports this module (names, roles, hashing); this module does not import the store.
+# It says what it calls on it here, and `app.store.Store` has those methods.
+
+
+class _Named(Protocol):
+    @property
+    def name(self) -> str: ...
+
+
+class _SessionRow(Protocol):
+    @property
+    def user(self) -> str: ...
+    @property
+    def created_at(self) -> float: ...
+
+
+U = TypeVar("U", bound=_Named)
+U_co = TypeVar("U_co", bound=_Named, covariant=True)
+
+
+class AccountStore(Protocol[U_co]):
+    """The store as the first-start and session functions use it; `U_co` is its user row."""
+
+    def count_users(self) -> int: ...
+
+    def add_user_unless_taken(
+        self, name: str, role: str, password: str, *, by: str
+    ) -> U_co | None: ...
+
+    def get_or_create_secret(self, name: str, factory: Callable[[], str]) -> str: ...
+
+    def create_session(
+        self, name: str, sid_sha256: str, *, max_age_s: float, remote: str | None
+    ) -> _SessionRow: ...
+
+    def live_session(self, sid_sha256: str) -> tuple[U_co, _SessionRow] | None: ...
+
+
+# --------------------------------------------------------------------------------------------
 # first start
 
 ADMIN_USER: Final = "admin"
 ADMIN_PASSWORD_ENV: Final = "SATCOMPASS_ADMIN_PASSWORD"
 
 
-def bootstrap_admin(store: Store, env: Mapping[str, str]) -> str | None:
+def bootstrap_admin(store: AccountStore[_Named], env: Mapping[str, str]) -> str | None:
     """On first start (no users at all) create user `admin` with role admin.
 
     The password is `env["SATCOMPASS_ADMIN_PASSWORD"]` when set (must pass the policy, else
@@ -268,19 +309,13 @@ def bootstrap_admin(store: Store, env: Mapping[str, str]) -> str | None:
     once. Returns None when users already exist or the password came from the environment.
     There is no default password.
     """
-    from app.store import StoreError
-
     if store.count_users() > 0:
         return None
     given = env.get(ADMIN_PASSWORD_ENV)
     password = given if given else generate_password()
     check_password_policy(password, ADMIN_USER)
-    try:
-        store.add_user(ADMIN_USER, "admin", password, by="bootstrap")
-    except StoreError as e:
-        if e.kind == "conflict":  # another process bootstrapped at the same moment
-            return None
-        raise
+    if store.add_user_unless_taken(ADMIN_USER, "admin", password, by="bootstrap") is None:
+        return None  # another process bootstrapped at the same moment
     return None if given else password
 
 
@@ -295,7 +330,7 @@ MAX_SESSION_COOKIE_LENGTH: Final = 128
 _CSRF_CONTEXT: Final = b"satcompass.csrf.v2"
 
 
-def session_secret(store: Store) -> str:
+def session_secret(store: AccountStore[_Named]) -> str:
     """The CSRF key: generated once (384 random bits) and kept in the store."""
     return store.get_or_create_secret(SESSION_SECRET_NAME, lambda: secrets.token_urlsafe(48))
 
@@ -330,7 +365,7 @@ def verify_csrf(secret: str, session: Session, submitted: str | None) -> bool:
 
 
 def new_session(
-    store: Store,
+    store: AccountStore[_Named],
     secret: str,
     user: str,
     *,
@@ -345,7 +380,9 @@ def new_session(
     return session_id, Session(rec.user, digest, csrf, rec.created_at)
 
 
-def session_user(store: Store, secret: str, cookie: str | None) -> tuple[User, Session] | None:
+def session_user(
+    store: AccountStore[U], secret: str, cookie: str | None
+) -> tuple[U, Session] | None:
     """The signed-in user behind a cookie: the session exists in the store, has not ended or
     expired, and its user exists and is enabled."""
     if not cookie or len(cookie) > MAX_SESSION_COOKIE_LENGTH:
@@ -358,7 +395,7 @@ def session_user(store: Store, secret: str, cookie: str | None) -> tuple[User, S
     return user, Session(user.name, digest, derive_csrf(secret, user.name, digest), rec.created_at)
 
 
-def session_alive(store: Store, session: Session) -> bool:
+def session_alive(store: AccountStore[_Named], session: Session) -> bool:
     """Whether a session seen earlier still lives (asked by open streams)."""
     return store.live_session(session.nonce) is not None
 

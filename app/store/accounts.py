@@ -82,6 +82,17 @@ class Accounts(Db):
             r = row(c, "users", new_id)
         return to_user(r)
 
+    def add_user_unless_taken(self, name: str, role: str, password: str, *, by: str) -> User | None:
+        """`add_user`, except that a name taken already (or one that folds like it) gives None
+        instead of `conflict`: another process created that user at the same moment (the
+        first-start admin)."""
+        try:
+            return self.add_user(name, role, password, by=by)
+        except StoreError as e:
+            if e.kind == "conflict":
+                return None
+            raise
+
     def get_user(self, name: str) -> User | None:
         with self._read("get user") as c:
             r = c.execute("SELECT * FROM users WHERE name = ?", (name,)).fetchone()
