@@ -32,7 +32,7 @@ from functools import cached_property
 from typing import Final, cast
 
 from app import auth
-from app.store.db import Db, need, row
+from app.store.db import Db, existing, need, row
 from app.store.errors import StoreError
 from app.store.rows import SessionRecord, Token, User, to_session, to_token, to_user
 
@@ -354,9 +354,7 @@ class Accounts(Db):
         """Revoke a token (idempotent); `not_found` for an unknown id."""
         need("by", by)
         with self._tx("revoke token") as c:
-            r = c.execute("SELECT * FROM tokens WHERE id = ?", (token_id,)).fetchone()
-            if r is None:
-                raise StoreError(f"token {token_id} does not exist", "not_found")
+            r = existing(c, "tokens", token_id, "token")
             if r["revoked_at"] is None:
                 c.execute(
                     "UPDATE tokens SET revoked_at = ?, revoked_by = ? WHERE id = ?",

@@ -26,7 +26,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any, Final
 
-from app.store.db import Db, Page, Where, dumps_json, finite, insert, need, row
+from app.store.db import Db, Page, Where, dumps_json, existing, finite, insert, need, row
 from app.store.errors import StoreError
 from app.store.rows import (
     PROPOSAL_STATUSES,
@@ -170,9 +170,7 @@ class Corrections(Db):
         when = finite("at", at) if at is not None else self._clock()
         marks = ", ".join("?" for _ in allowed_from)
         with self._tx("update proposal") as c:
-            old = c.execute("SELECT status FROM proposals WHERE id = ?", (proposal_id,)).fetchone()
-            if old is None:
-                raise StoreError(f"proposal {proposal_id} does not exist", "not_found")
+            old = existing(c, "proposals", proposal_id, "proposal")
             cur = c.execute(
                 "UPDATE proposals SET status = ?, decided_by = ?, decided_at = ?,"
                 f" decision_reason = ? WHERE id = ? AND status IN ({marks})",
@@ -385,9 +383,7 @@ class Corrections(Db):
         need("by", by)
         when = finite("at", at) if at is not None else self._clock()
         with self._tx("acknowledge alarm") as c:
-            r = c.execute("SELECT * FROM alarms WHERE id = ?", (alarm_id,)).fetchone()
-            if r is None:
-                raise StoreError(f"alarm {alarm_id} does not exist", "not_found")
+            r = existing(c, "alarms", alarm_id, "alarm")
             if r["acknowledged_at"] is None:
                 c.execute(
                     "UPDATE alarms SET acknowledged_by = ?, acknowledged_at = ? WHERE id = ?",

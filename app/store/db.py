@@ -105,6 +105,15 @@ def row(c: sqlite3.Connection, table: str, row_id: int | None) -> sqlite3.Row:
     return r
 
 
+def existing(c: sqlite3.Connection, table: str, row_id: int, what: str) -> sqlite3.Row:
+    """The row `row_id` of `table`, read on `c`; `not_found` ("<what> <id> does not exist")
+    when there is none."""
+    r: sqlite3.Row | None = c.execute(f"SELECT * FROM {table} WHERE id = ?", (row_id,)).fetchone()
+    if r is None:
+        raise StoreError(f"{what} {row_id} does not exist", "not_found")
+    return r
+
+
 # --------------------------------------------------------------------------------------------
 # the list/count helper: paging and the WHERE builder
 

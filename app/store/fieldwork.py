@@ -22,7 +22,18 @@ import sqlite3
 from collections.abc import Sequence
 from typing import Any
 
-from app.store.db import MAX_PAGE_SIZE, Db, Page, Where, dumps_json, finite, insert, need, row
+from app.store.db import (
+    MAX_PAGE_SIZE,
+    Db,
+    Page,
+    Where,
+    dumps_json,
+    existing,
+    finite,
+    insert,
+    need,
+    row,
+)
 from app.store.errors import StoreError
 from app.store.rows import (
     Survey,
@@ -259,11 +270,7 @@ class FieldWork(Db):
         back. Only while the verification is open."""
         need("by", by)
         with self._tx("exclude verification entry") as c:
-            r = c.execute(
-                "SELECT verification_id FROM verification_entries WHERE id = ?", (entry_id,)
-            ).fetchone()
-            if r is None:
-                raise StoreError(f"verification entry {entry_id} does not exist", "not_found")
+            r = existing(c, "verification_entries", entry_id, "verification entry")
             self._open_row(c, "verifications", "verification", r["verification_id"])
             c.execute(
                 "UPDATE verification_entries SET excluded = ?, excluded_reason = ? WHERE id = ?",
@@ -326,11 +333,7 @@ class FieldWork(Db):
     @staticmethod
     def _open_row(c: sqlite3.Connection, table: str, what: str, row_id: int) -> sqlite3.Row:
         """The row of an open survey/verification (in a write transaction); else raises."""
-        r: sqlite3.Row | None = c.execute(
-            f"SELECT * FROM {table} WHERE id = ?", (row_id,)
-        ).fetchone()
-        if r is None:
-            raise StoreError(f"{what} {row_id} does not exist", "not_found")
+        r = existing(c, table, row_id, what)
         if r["status"] != "open":
             raise StoreError(f"{what} {row_id} is finished", "conflict")
         return r
