@@ -18,9 +18,9 @@ import json
 import os
 import re
 import tomllib
-from typing import Annotated, Any, Literal
+from typing import TYPE_CHECKING, Annotated, Any, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import Field, ValidationError, field_validator, model_validator
 from pydantic_settings import (
     BaseSettings,
     EnvSettingsSource,
@@ -29,41 +29,37 @@ from pydantic_settings import (
     SettingsError,
 )
 
+from app.configbase import NAME_PATTERN as _NAME
+from app.configbase import STANDARD_BAUDRATES as STANDARD_BAUDRATES
+from app.configbase import Port as Port
+from app.configbase import Role as Role
+from app.configbase import StrictModel as _Model
+from app.configbase import check_baudrate as _check_baudrate
+from app.configbase import check_stopbits as _check_stopbits
+
+# the kinds' own models, under the names they have always been imported by
+from app.devices.acu import SeaTelSourceConfig as SeaTelSourceConfig
+from app.devices.acu_snmp import SnmpSourceConfig as SnmpSourceConfig
+from app.devices.driver import SourceBase
+from app.devices.factory import DRIVERS
+from app.devices.gpsd import GpsdSourceConfig as GpsdSourceConfig
+from app.devices.logreplay import LogSourceConfig as LogSourceConfig
+from app.devices.serial_port import SerialSourceConfig as SerialSourceConfig
+from app.devices.tcp import TcpServerSourceConfig as TcpServerSourceConfig
+from app.devices.tcp import TcpSourceConfig as TcpSourceConfig
+from app.devices.udp import UdpSourceConfig as UdpSourceConfig
+from app.outputs.kinds import OUTPUT_KINDS, output_kind_problem
 from app.satellites import Satellite, resolve
 
 ENV_PREFIX = "SATCOMPASS_"
 
-Role = Literal["compass", "gps", "acu"]
-Port = Annotated[int, Field(ge=0, le=65535)]
-STANDARD_BAUDRATES = (
-    300, 600, 1200, 2400, 4800, 9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600,
-)  # fmt: skip
-WRITABLE_KINDS = ("serial", "tcp", "tcp-server", "udp", "seatel", "snmp")
+# the kinds come from the device table (app/devices/factory.py DRIVERS), in its order
+SOURCE_KINDS = tuple(d.kind for d in DRIVERS)
+WRITABLE_KINDS = tuple(d.kind for d in DRIVERS if d.writable)
 
 
 class ConfigError(Exception):
     """A configuration that cannot be used; the message is one line naming the key."""
-
-
-class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-
-_NAME = r"^[A-Za-z0-9][A-Za-z0-9_.\-]{0,39}$"
-
-
-def _check_baudrate(v: int) -> int:
-    if v not in STANDARD_BAUDRATES:
-        raise ValueError(
-            f"{v} is not a standard baud rate ({', '.join(map(str, STANDARD_BAUDRATES))})"
-        )
-    return v
-
-
-def _check_stopbits(v: float) -> float:
-    if v not in (1, 1.5, 2):
-        raise ValueError(f"{v:g} stop bits: must be 1, 1.5 or 2")
-    return v
 
 
 # -------------------------------------------------------------------------------------------------
@@ -75,7 +71,7 @@ class ServerConfig(_Model):
     port: Port = 8000
     # proxies whose X-Forwarded-For / -Proto are believed (addresses or networks); none: the
     # client address is the socket's, whatever the headers say
-    trusted_proxies: list[str] = []
+    trusted_proxies: list[str] = []  # noqa: RUF012 (a pydantic model: defaults are copied)
     # connection limits (app/guard.py, docs/security.md)
     header_timeout_s: float = Field(default=10.0, ge=1.0, le=300.0)
     body_timeout_s: float = Field(default=30.0, ge=1.0, le=3600.0)
@@ -121,194 +117,15 @@ class SatelliteConfig(_Model):
 # sources
 
 
-class _SourceBase(_Model):
-    name: str = Field(pattern=_NAME)
-    role: Role
-    allow_no_checksum: bool = False
-    max_len: int = Field(256, ge=16, le=4096)  # app.nmea.framing.DEFAULT_MAX_LEN
-    no_data_timeout_s: float = Field(10.0, ge=0, le=3600)  # 0 = never recycle a silent link
-
-
-class _SerialParams(_Model):
-    baudrate: int = 4800
-    bytesize: Literal[5, 6, 7, 8] = 8
-    parity: Literal["N", "E", "O", "M", "S"] = "N"
-    stopbits: float = 1
-
-    @field_validator("baudrate")
-    @classmethod
-    def _baud(cls, v: int) -> int:
-        return _check_baudrate(v)
-
-    @field_validator("stopbits")
-    @classmethod
-    def _stop(cls, v: float) -> float:
-        return _check_stopbits(v)
-
-
-class SerialSourceConfig(_SourceBase, _SerialParams):
-    kind: Literal["serial"]
-    device: str = Field(min_length=1)
-    rtscts: bool = False
-    xonxoff: bool = False
-
-
-class TcpSourceConfig(_SourceBase):
-    kind: Literal["tcp"]
-    host: str = Field(min_length=1)
-    port: Port
-
-
-class TcpServerSourceConfig(_SourceBase):
-    kind: Literal["tcp-server"]
-    host: str = "0.0.0.0"
-    port: Port
-    max_peers: int = Field(8, ge=1, le=64)
-
-
-def _host_port(v: str) -> tuple[str, int]:
-    host, sep, port = v.rpartition(":")
-    if not sep or not host or not port.isdigit() or not 0 < int(port) <= 65535:
-        raise ValueError(f"{v!r} is not host:port")
-    return host, int(port)
-
-
-class UdpSourceConfig(_SourceBase):
-    kind: Literal["udp"]
-    port: Port
-    host: str = "0.0.0.0"  # bind address (unicast)
-    group: str | None = None  # IPv4 multicast group to join
-    interface: str = "0.0.0.0"  # interface address for the multicast membership
-    reply_to: str | None = None  # host:port for writes; default: the last sender
-
-    @field_validator("group")
-    @classmethod
-    def _group(cls, v: str | None) -> str | None:
-        if v is not None:
-            try:
-                ok = ipaddress.IPv4Address(v).is_multicast
-            except ValueError:
-                ok = False
-            if not ok:
-                raise ValueError(f"{v!r} is not an IPv4 multicast address (224.0.0.0/4)")
-        return v
-
-    @field_validator("interface")
-    @classmethod
-    def _interface(cls, v: str) -> str:
-        try:
-            ipaddress.IPv4Address(v)
-        except ValueError:
-            raise ValueError(f"{v!r} is not an IPv4 interface address") from None
-        return v
-
-    @field_validator("reply_to")
-    @classmethod
-    def _reply_to(cls, v: str | None) -> str | None:
-        if v is not None:
-            _host_port(v)
-        return v
-
-    @property
-    def reply_address(self) -> tuple[str, int] | None:
-        return None if self.reply_to is None else _host_port(self.reply_to)
-
-
-class GpsdSourceConfig(_SourceBase):
-    kind: Literal["gpsd"]
-    host: str = "127.0.0.1"
-    port: Port = 2947
-    device: str | None = None  # watch only this gpsd device (its path)
-
-    @field_validator("role")
-    @classmethod
-    def _role(cls, v: Role) -> Role:
-        if v == "acu":
-            raise ValueError("a gpsd source gives positions (gps) or headings (compass), not acu")
-        return v
-
-
-class LogSourceConfig(_SourceBase):
-    kind: Literal["log"]
-    role: Role | None = None  # type: ignore[assignment]  # None: play every channel
-    path: str = Field(min_length=1)
-    speed: float = Field(1.0, gt=0, le=10000)
-    loop: bool = False
-
-
-class SeaTelSourceConfig(_SourceBase, _SerialParams):
-    kind: Literal["seatel"]
-    role: Role = "acu"
-    device: str | None = None
-    host: str | None = None
-    port: Port | None = None
-    baudrate: int = 9600
-    poll_hz: float = Field(1.0, gt=0, le=10)
-    reply_timeout_s: float = Field(0.5, gt=0, le=10)
-    lock_threshold: float  # signal level at or above which the antenna counts as locked
-
-    @field_validator("role")
-    @classmethod
-    def _role(cls, v: Role) -> Role:
-        if v != "acu":
-            raise ValueError("a seatel source is an acu")
-        return v
-
-    @model_validator(mode="after")
-    def _where(self) -> SeaTelSourceConfig:
-        if (self.device is None) == (self.host is None or self.port is None):
-            raise ValueError("give either device (serial), or host and port (TCP)")
-        return self
-
-
-class SnmpSourceConfig(_SourceBase):
-    """An ACU behind an SNMP agent (app/devices/snmp.py, docs/devices.md "SNMP ACUs")."""
-
-    kind: Literal["snmp"]
-    role: Role = "acu"
-    host: str = Field(min_length=1)
-    port: Port = 161
-    version: Literal["1", "2c"] = "2c"
-    community: str = Field("public", min_length=1, max_length=64)
-    write_community: str | None = Field(None, min_length=1, max_length=64)
-    model: str = Field("playpen", min_length=1)  # a built-in model name, or a .toml path
-    oids: dict[str, str] = Field(default_factory=dict)  # field -> OID, over the model's
-    poll_hz: float = Field(1.0, gt=0, le=10)
-    timeout_s: float = Field(1.0, gt=0, le=10)
-    lock_threshold: float | None = None  # only for a model without a lock OID
-
-    @field_validator("role")
-    @classmethod
-    def _role(cls, v: Role) -> Role:
-        if v != "acu":
-            raise ValueError("an snmp source is an acu")
-        return v
-
-    @model_validator(mode="after")
-    def _model(self) -> SnmpSourceConfig:
-        from app.devices.acu_snmp import ModelError, load_model
-
-        try:
-            m = load_model(self.model).with_oids(self.oids)
-        except ModelError as e:
-            raise ValueError(str(e)) from None
-        if "lock" not in m.fields and self.lock_threshold is None:
-            raise ValueError(f"model {m.name!r} has no lock OID: give lock_threshold")
-        return self
-
-
-SourceConfig = Annotated[
-    SerialSourceConfig
-    | TcpSourceConfig
-    | TcpServerSourceConfig
-    | UdpSourceConfig
-    | GpsdSourceConfig
-    | LogSourceConfig
-    | SeaTelSourceConfig
-    | SnmpSourceConfig,
-    Field(discriminator="kind"),
-]
-SOURCE_KINDS = ("serial", "tcp", "tcp-server", "udp", "gpsd", "log", "seatel", "snmp")
+# One [[sources]] entry: the model of its kind, chosen by ``kind`` (each kind's model lives in
+# its device module and is listed in DRIVERS). For the type checker, the keys all kinds share.
+if TYPE_CHECKING:
+    SourceConfig = SourceBase
+else:
+    SourceConfig = Annotated[
+        Union[tuple(d.config for d in DRIVERS)],  # noqa: UP007
+        Field(discriminator="kind"),
+    ]
 
 
 # -------------------------------------------------------------------------------------------------
@@ -316,6 +133,14 @@ SOURCE_KINDS = ("serial", "tcp", "tcp-server", "udp", "gpsd", "log", "seatel", "
 
 HeadingSentence = Literal["HDT", "THS"]
 PassThrough = Literal["GGA", "RMC", "VTG", "GNS", "GLL"]
+
+
+# the output kinds come from the output table (app/outputs/kinds.py OUTPUT_KINDS)
+OUTPUT_KIND_NAMES = tuple(k.kind for k in OUTPUT_KINDS)
+if TYPE_CHECKING:
+    OutputKindName = str
+else:
+    OutputKindName = Literal[OUTPUT_KIND_NAMES]
 
 
 def _both_headings() -> list[HeadingSentence]:
@@ -326,7 +151,7 @@ class OutputConfig(_Model):
     """One consumer of the corrected heading."""
 
     name: str = Field(pattern=_NAME)
-    kind: Literal["serial", "udp", "tcp-server"] | None = None
+    kind: OutputKindName | None = None
     to_acu: str | None = None  # instead of kind: write back over the source of this name
     device: str | None = None  # serial
     baudrate: int = 4800
@@ -365,13 +190,10 @@ class OutputConfig(_Model):
                 raise ValueError("give either kind or to_acu, not both")
             return self
         if self.kind is None:
-            raise ValueError("needs a kind (serial, udp, tcp-server) or to_acu")
-        if self.kind == "serial" and not self.device:
-            raise ValueError("a serial output needs device")
-        if self.kind == "udp" and (not self.host or not self.port):
-            raise ValueError("a udp output needs host and port (the destination)")
-        if self.kind == "tcp-server" and self.port is None:
-            raise ValueError("a tcp-server output needs port")
+            raise ValueError(f"needs a kind ({', '.join(OUTPUT_KIND_NAMES)}) or to_acu")
+        problem = output_kind_problem(self)
+        if problem is not None:
+            raise ValueError(problem)
         if not self.sentences and not self.pass_through:
             raise ValueError("sends nothing: sentences and pass_through are both empty")
         return self

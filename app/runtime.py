@@ -100,14 +100,8 @@ from app.engine.events import Result
 from app.engine.evidence import reason_text
 from app.isotime import iso
 from app.nmea.sentences import GGA, GLL, GNS, RMC, VTG
-from app.outputs import (
-    CallbackTransport,
-    Output,
-    SerialTransport,
-    TcpServerTransport,
-    Transport,
-    UdpTransport,
-)
+from app.outputs import CallbackTransport, Output, Transport
+from app.outputs.kinds import output_transport
 from app.store import MAX_PAGE_SIZE, Action, DeviationSample, Proposal, Store, StoreError
 
 log = logging.getLogger("satcompass.runtime")
@@ -573,21 +567,8 @@ class Runtime:
         elif oc.to_acu is not None:
             src = sources[oc.to_acu]
             transport = CallbackTransport(f"to {src.name}", self._writer_to(src))
-        elif oc.kind == "udp":
-            assert oc.host is not None and oc.port is not None
-            transport = UdpTransport(oc.host, oc.port)
-        elif oc.kind == "tcp-server":
-            assert oc.port is not None
-            transport = TcpServerTransport(oc.host or "0.0.0.0", oc.port)
         else:
-            assert oc.device is not None
-            transport = SerialTransport(
-                oc.device,
-                oc.baudrate,
-                bytesize=oc.bytesize,
-                parity=oc.parity,
-                stopbits=oc.stopbits,
-            )
+            transport = output_transport(oc)  # its kind's line in app/outputs/kinds.py
         return Output(
             oc.name,
             transport,

@@ -13,10 +13,15 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-from typing import Any, ClassVar, Protocol
+from collections.abc import Mapping
+from typing import Any, ClassVar, Literal, Protocol
 
+from pydantic import Field, field_validator, model_validator
+
+from app.configbase import Port, SerialParams
 from app.devices.acu_seatel import AcuReply, SeaTelDac
 from app.devices.base import Link, Role, Sink, Source
+from app.devices.driver import Driver, SourceBase
 from app.devices.serial_port import Parity, open_serial, wait_for_node
 from app.devices.tcp import open_tcp
 from app.nmea.build import psats
@@ -191,3 +196,56 @@ def make_poll_protocol(kind: str, **options: Any) -> PollProtocol:
             f"no poll protocol {kind!r} (known: {', '.join(POLL_PROTOCOLS)})"
         ) from None
     return cls(**options)
+
+
+# ------------------------------------------------------------------------------------------------
+# the kinds
+
+
+class SeaTelSourceConfig(SourceBase, SerialParams):
+    kind: Literal["seatel"]
+    role: Role = "acu"
+    device: str | None = None
+    host: str | None = None
+    port: Port | None = None
+    baudrate: int = 9600
+    poll_hz: float = Field(1.0, gt=0, le=10)
+    reply_timeout_s: float = Field(0.5, gt=0, le=10)
+    lock_threshold: float  # signal level at or above which the antenna counts as locked
+
+    @field_validator("role")
+    @classmethod
+    def _role(cls, v: Role) -> Role:
+        if v != "acu":
+            raise ValueError("a seatel source is an acu")
+        return v
+
+    @model_validator(mode="after")
+    def _where(self) -> SeaTelSourceConfig:
+        if (self.device is None) == (self.host is None or self.port is None):
+            raise ValueError("give either device (serial), or host and port (TCP)")
+        return self
+
+
+def _seatel_from_config(
+    cfg: SeaTelSourceConfig, sink: Sink, overrides: Mapping[str, Any]
+) -> PollSource:
+    return PollSource(
+        cfg.name,
+        cfg.role,
+        sink,
+        protocol=make_poll_protocol(cfg.kind, lock_threshold=cfg.lock_threshold),
+        device=cfg.device,
+        host=cfg.host,
+        port=cfg.port,
+        baudrate=cfg.baudrate,
+        bytesize=cfg.bytesize,
+        parity=cfg.parity,
+        stopbits=cfg.stopbits,
+        poll_hz=cfg.poll_hz,
+        reply_timeout_s=cfg.reply_timeout_s,
+        **({"no_data_timeout_s": cfg.no_data_timeout_s} | dict(overrides)),
+    )
+
+
+SEATEL_DRIVER = Driver("seatel", SeaTelSourceConfig, _seatel_from_config, writable=True)

@@ -41,6 +41,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Literal
 
+from app.configbase import Role as Role
 from app.nmea.framing import DEFAULT_MAX_LEN, Framer
 from app.nmea.parse import parse
 from app.nmea.sentences import NoData as NullSentence
@@ -48,7 +49,6 @@ from app.nmea.sentences import ParseResult, Rejected, Unknown
 
 log = logging.getLogger("satcompass.devices")
 
-Role = Literal["compass", "gps", "acu"]
 ROLES: tuple[Role, ...] = ("compass", "gps", "acu")
 State = Literal["connecting", "up", "down", "stopped", "done"]
 

@@ -1,141 +1,48 @@
-"""Configuration -> source objects. The one place that knows every kind."""
+"""Configuration -> source objects, through the table of every source kind.
+
+:data:`DRIVERS` is the one list of kinds (gpsd's driver array): each entry is the
+:class:`~app.devices.driver.Driver` its module declares (name, configuration model,
+``from_config``). The configuration's ``[[sources]]`` union, its list of kinds and the kinds an
+output may write back to are all read from it (``app/config.py``). Adding a device: docs/devices.md
+"Adding a device".
+"""
 
 from __future__ import annotations
 
 import asyncio
 from collections.abc import Iterator, Sequence
-from typing import Any
+from typing import Any, Final
 
-from app.config import (
-    GpsdSourceConfig,
-    LogSourceConfig,
-    SeaTelSourceConfig,
-    SerialSourceConfig,
-    SnmpSourceConfig,
-    SourceConfig,
-    TcpServerSourceConfig,
-    TcpSourceConfig,
-    UdpSourceConfig,
-)
-from app.devices.acu import PollSource, make_poll_protocol
+from app.devices import acu, acu_snmp, gpsd, logreplay, serial_port, tcp, udp
 from app.devices.base import Sink, Source
-from app.devices.gpsd import GpsdSource
-from app.devices.logreplay import LogSource
-from app.devices.serial_port import SerialSource
-from app.devices.tcp import TcpClientSource, TcpServerSource
-from app.devices.udp import UdpSource
+from app.devices.driver import Driver, SourceBase
+
+#: Every source kind, in the order the configuration's messages list them.
+DRIVERS: Final[tuple[Driver[Any], ...]] = (
+    serial_port.DRIVER,
+    tcp.CLIENT_DRIVER,
+    tcp.SERVER_DRIVER,
+    udp.DRIVER,
+    gpsd.DRIVER,
+    logreplay.DRIVER,
+    acu.SEATEL_DRIVER,
+    acu_snmp.DRIVER,
+)
+BY_KIND: Final[dict[str, Driver[Any]]] = {d.kind: d for d in DRIVERS}
+if len(BY_KIND) != len(DRIVERS):  # pragma: no cover
+    raise TypeError("two drivers declare the same kind")
 
 
-def build_source(cfg: SourceConfig, sink: Sink, **overrides: Any) -> Source:
+def build_source(cfg: SourceBase, sink: Sink, **overrides: Any) -> Source:
     """A source for one ``[[sources]]`` entry. ``overrides`` go to the constructor (e.g.
     ``backoff=`` or ``clock=`` in tests)."""
-    line_kw: dict[str, Any] = {
-        "allow_no_checksum": cfg.allow_no_checksum,
-        "max_len": cfg.max_len,
-        "no_data_timeout_s": cfg.no_data_timeout_s,
-    }
-    if isinstance(cfg, SerialSourceConfig):
-        return SerialSource(
-            cfg.name,
-            cfg.role,
-            sink,
-            device=cfg.device,
-            baudrate=cfg.baudrate,
-            bytesize=cfg.bytesize,
-            parity=cfg.parity,
-            stopbits=cfg.stopbits,
-            rtscts=cfg.rtscts,
-            xonxoff=cfg.xonxoff,
-            **(line_kw | overrides),
-        )
-    if isinstance(cfg, TcpSourceConfig):
-        return TcpClientSource(
-            cfg.name, cfg.role, sink, host=cfg.host, port=cfg.port, **(line_kw | overrides)
-        )
-    if isinstance(cfg, TcpServerSourceConfig):
-        return TcpServerSource(
-            cfg.name,
-            cfg.role,
-            sink,
-            host=cfg.host,
-            port=cfg.port,
-            max_peers=cfg.max_peers,
-            **(line_kw | overrides),
-        )
-    if isinstance(cfg, UdpSourceConfig):
-        return UdpSource(
-            cfg.name,
-            cfg.role,
-            sink,
-            port=cfg.port,
-            host=cfg.host,
-            group=cfg.group,
-            interface=cfg.interface,
-            reply_to=cfg.reply_address,
-            **(line_kw | overrides),
-        )
-    if isinstance(cfg, GpsdSourceConfig):
-        assert cfg.role != "acu"
-        return GpsdSource(
-            cfg.name,
-            cfg.role,
-            sink,
-            host=cfg.host,
-            port=cfg.port,
-            device=cfg.device,
-            **({"no_data_timeout_s": cfg.no_data_timeout_s} | overrides),
-        )
-    if isinstance(cfg, LogSourceConfig):
-        return LogSource(
-            cfg.name,
-            cfg.role,
-            sink,
-            path=cfg.path,
-            speed=cfg.speed,
-            loop=cfg.loop,
-            allow_no_checksum=cfg.allow_no_checksum,
-            **overrides,
-        )
-    if isinstance(cfg, SeaTelSourceConfig):
-        return PollSource(
-            cfg.name,
-            cfg.role,
-            sink,
-            protocol=make_poll_protocol(cfg.kind, lock_threshold=cfg.lock_threshold),
-            device=cfg.device,
-            host=cfg.host,
-            port=cfg.port,
-            baudrate=cfg.baudrate,
-            bytesize=cfg.bytesize,
-            parity=cfg.parity,
-            stopbits=cfg.stopbits,
-            poll_hz=cfg.poll_hz,
-            reply_timeout_s=cfg.reply_timeout_s,
-            **({"no_data_timeout_s": cfg.no_data_timeout_s} | overrides),
-        )
-    if isinstance(cfg, SnmpSourceConfig):
-        from app.devices.acu_snmp import load_model
-        from app.devices.snmp import SnmpSource  # pysnmp is imported only when one is used
-
-        return SnmpSource(
-            cfg.name,
-            cfg.role,
-            sink,
-            model=load_model(cfg.model).with_oids(cfg.oids),
-            host=cfg.host,
-            port=cfg.port,
-            community=cfg.community,
-            write_community=cfg.write_community,
-            version=cfg.version,
-            poll_hz=cfg.poll_hz,
-            timeout_s=cfg.timeout_s,
-            lock_threshold=cfg.lock_threshold,
-            **({"no_data_timeout_s": cfg.no_data_timeout_s} | overrides),
-        )
-    raise ValueError(f"source kind {cfg.kind!r} has no transport")  # pragma: no cover
+    driver = BY_KIND.get(cfg.kind)
+    if driver is None or not isinstance(cfg, driver.config):  # pragma: no cover
+        raise ValueError(f"source kind {cfg.kind!r} has no transport")
+    return driver.from_config(cfg, sink, overrides)
 
 
-def build_sources(cfgs: Sequence[SourceConfig], sink: Sink, **overrides: Any) -> list[Source]:
+def build_sources(cfgs: Sequence[SourceBase], sink: Sink, **overrides: Any) -> list[Source]:
     return [build_source(c, sink, **overrides) for c in cfgs]
 
 
@@ -149,7 +56,7 @@ class Sources:
         self._by_name = {s.name: s for s in sources}
 
     @classmethod
-    def from_config(cls, cfgs: Sequence[SourceConfig], sink: Sink, **overrides: Any) -> Sources:
+    def from_config(cls, cfgs: Sequence[SourceBase], sink: Sink, **overrides: Any) -> Sources:
         return cls(build_sources(cfgs, sink, **overrides))
 
     def __iter__(self) -> Iterator[Source]:

@@ -36,9 +36,14 @@ from __future__ import annotations
 
 import json
 import math
-from typing import Any
+from collections.abc import Mapping
+from typing import Any, Literal
 
+from pydantic import field_validator
+
+from app.configbase import Port
 from app.devices.base import Link, Role, Sink, Source
+from app.devices.driver import Driver, SourceBase
 from app.devices.tcp import open_tcp
 from app.nmea.build import format_sentence
 from app.nmea.parse import parse
@@ -250,3 +255,37 @@ class GpsdSource(Source):
                 self._health.error(f"gpsd value not representable: {e}")
                 continue
             self._deliver(line, parse(line))
+
+
+# ------------------------------------------------------------------------------------------------
+# the kind
+
+
+class GpsdSourceConfig(SourceBase):
+    kind: Literal["gpsd"]
+    host: str = "127.0.0.1"
+    port: Port = 2947
+    device: str | None = None  # watch only this gpsd device (its path)
+
+    @field_validator("role")
+    @classmethod
+    def _role(cls, v: Role) -> Role:
+        if v == "acu":
+            raise ValueError("a gpsd source gives positions (gps) or headings (compass), not acu")
+        return v
+
+
+def _from_config(cfg: GpsdSourceConfig, sink: Sink, overrides: Mapping[str, Any]) -> GpsdSource:
+    assert cfg.role != "acu"
+    return GpsdSource(
+        cfg.name,
+        cfg.role,
+        sink,
+        host=cfg.host,
+        port=cfg.port,
+        device=cfg.device,
+        **({"no_data_timeout_s": cfg.no_data_timeout_s} | dict(overrides)),
+    )
+
+
+DRIVER = Driver("gpsd", GpsdSourceConfig, _from_config, writable=False)

@@ -19,11 +19,14 @@ fast as possible, under the log's own clock; see app/replay.py.)
 from __future__ import annotations
 
 import asyncio
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
+
+from pydantic import Field
 
 from app.devices.base import Finished, Link, OnData, Role, Sink, Source
+from app.devices.driver import Driver, SourceBase
 from app.nmea.logfile import SKIPPED_AS, LogError, iter_log
 from app.nmea.parse import parse
 
@@ -130,3 +133,31 @@ class LogSource(Source):
 
     def _on_data(self, data: bytes, key: str) -> None:  # pragma: no cover - not stream based
         raise NotImplementedError
+
+
+# ------------------------------------------------------------------------------------------------
+# the kind
+
+
+class LogSourceConfig(SourceBase):
+    kind: Literal["log"]
+    role: Role | None = None  # type: ignore[assignment]  # None: play every channel
+    path: str = Field(min_length=1)
+    speed: float = Field(1.0, gt=0, le=10000)
+    loop: bool = False
+
+
+def _from_config(cfg: LogSourceConfig, sink: Sink, overrides: Mapping[str, Any]) -> LogSource:
+    return LogSource(
+        cfg.name,
+        cfg.role,
+        sink,
+        path=cfg.path,
+        speed=cfg.speed,
+        loop=cfg.loop,
+        allow_no_checksum=cfg.allow_no_checksum,
+        **overrides,
+    )
+
+
+DRIVER = Driver("log", LogSourceConfig, _from_config, writable=False)

@@ -10,9 +10,14 @@ from __future__ import annotations
 
 import asyncio
 import os
+from collections.abc import Mapping
 from typing import Any, Literal
 
+from pydantic import Field
+
+from app.configbase import SerialParams
 from app.devices.base import LineSource, Link, ProtocolLink, Role, Sink
+from app.devices.driver import Driver, SourceBase, line_options
 
 Parity = Literal["N", "E", "O", "M", "S"]
 
@@ -105,3 +110,33 @@ class SerialSource(LineSource):
 
     async def _wait_retry(self, delay: float) -> None:
         await wait_for_node(self.device, delay)
+
+
+# ------------------------------------------------------------------------------------------------
+# the kind
+
+
+class SerialSourceConfig(SourceBase, SerialParams):
+    kind: Literal["serial"]
+    device: str = Field(min_length=1)
+    rtscts: bool = False
+    xonxoff: bool = False
+
+
+def _from_config(cfg: SerialSourceConfig, sink: Sink, overrides: Mapping[str, Any]) -> SerialSource:
+    return SerialSource(
+        cfg.name,
+        cfg.role,
+        sink,
+        device=cfg.device,
+        baudrate=cfg.baudrate,
+        bytesize=cfg.bytesize,
+        parity=cfg.parity,
+        stopbits=cfg.stopbits,
+        rtscts=cfg.rtscts,
+        xonxoff=cfg.xonxoff,
+        **(line_options(cfg) | dict(overrides)),
+    )
+
+
+DRIVER = Driver("serial", SerialSourceConfig, _from_config, writable=True)

@@ -6,9 +6,14 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import socket
-from typing import Any
+from collections.abc import Mapping
+from typing import Any, Literal
 
+from pydantic import Field
+
+from app.configbase import Port
 from app.devices.base import LineSource, Link, OnData, ProtocolLink, Role, Sink
+from app.devices.driver import Driver, SourceBase, line_options
 
 
 def _tune(transport: asyncio.BaseTransport) -> None:
@@ -186,3 +191,51 @@ class TcpServerSource(LineSource):
     def _session_ended(self) -> None:
         self._listening.clear()
         self._health.detail["peers"] = []
+
+
+# ------------------------------------------------------------------------------------------------
+# the kinds
+
+
+class TcpSourceConfig(SourceBase):
+    kind: Literal["tcp"]
+    host: str = Field(min_length=1)
+    port: Port
+
+
+class TcpServerSourceConfig(SourceBase):
+    kind: Literal["tcp-server"]
+    host: str = "0.0.0.0"
+    port: Port
+    max_peers: int = Field(8, ge=1, le=64)
+
+
+def _client_from_config(
+    cfg: TcpSourceConfig, sink: Sink, overrides: Mapping[str, Any]
+) -> TcpClientSource:
+    return TcpClientSource(
+        cfg.name,
+        cfg.role,
+        sink,
+        host=cfg.host,
+        port=cfg.port,
+        **(line_options(cfg) | dict(overrides)),
+    )
+
+
+def _server_from_config(
+    cfg: TcpServerSourceConfig, sink: Sink, overrides: Mapping[str, Any]
+) -> TcpServerSource:
+    return TcpServerSource(
+        cfg.name,
+        cfg.role,
+        sink,
+        host=cfg.host,
+        port=cfg.port,
+        max_peers=cfg.max_peers,
+        **(line_options(cfg) | dict(overrides)),
+    )
+
+
+CLIENT_DRIVER = Driver("tcp", TcpSourceConfig, _client_from_config, writable=True)
+SERVER_DRIVER = Driver("tcp-server", TcpServerSourceConfig, _server_from_config, writable=True)

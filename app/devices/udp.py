@@ -11,11 +11,17 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import ipaddress
 import socket
 import struct
-from typing import Any
+from collections.abc import Mapping
+from typing import Any, Literal
 
+from pydantic import field_validator
+
+from app.configbase import Port
 from app.devices.base import LineSource, Link, NoData, OnData, Role, Sink
+from app.devices.driver import Driver, SourceBase, line_options
 
 IEC_450_HEADER = b"UdPbC\x00"
 
@@ -174,3 +180,72 @@ class UdpSource(LineSource):
 
     def _session_ended(self) -> None:
         self._bound_event.clear()
+
+
+# ------------------------------------------------------------------------------------------------
+# the kind
+
+
+def _host_port(v: str) -> tuple[str, int]:
+    host, sep, port = v.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) <= 65535:
+        raise ValueError(f"{v!r} is not host:port")
+    return host, int(port)
+
+
+class UdpSourceConfig(SourceBase):
+    kind: Literal["udp"]
+    port: Port
+    host: str = "0.0.0.0"  # bind address (unicast)
+    group: str | None = None  # IPv4 multicast group to join
+    interface: str = "0.0.0.0"  # interface address for the multicast membership
+    reply_to: str | None = None  # host:port for writes; default: the last sender
+
+    @field_validator("group")
+    @classmethod
+    def _group(cls, v: str | None) -> str | None:
+        if v is not None:
+            try:
+                ok = ipaddress.IPv4Address(v).is_multicast
+            except ValueError:
+                ok = False
+            if not ok:
+                raise ValueError(f"{v!r} is not an IPv4 multicast address (224.0.0.0/4)")
+        return v
+
+    @field_validator("interface")
+    @classmethod
+    def _interface(cls, v: str) -> str:
+        try:
+            ipaddress.IPv4Address(v)
+        except ValueError:
+            raise ValueError(f"{v!r} is not an IPv4 interface address") from None
+        return v
+
+    @field_validator("reply_to")
+    @classmethod
+    def _reply_to(cls, v: str | None) -> str | None:
+        if v is not None:
+            _host_port(v)
+        return v
+
+    @property
+    def reply_address(self) -> tuple[str, int] | None:
+        return None if self.reply_to is None else _host_port(self.reply_to)
+
+
+def _from_config(cfg: UdpSourceConfig, sink: Sink, overrides: Mapping[str, Any]) -> UdpSource:
+    return UdpSource(
+        cfg.name,
+        cfg.role,
+        sink,
+        port=cfg.port,
+        host=cfg.host,
+        group=cfg.group,
+        interface=cfg.interface,
+        reply_to=cfg.reply_address,
+        **(line_options(cfg) | dict(overrides)),
+    )
+
+
+DRIVER = Driver("udp", UdpSourceConfig, _from_config, writable=True)
