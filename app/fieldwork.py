@@ -17,7 +17,7 @@ through the runtime's writer thread (writes) or a worker thread (reads), never o
   within 1 ms (the precision of an ISO time), else interpolated circularly between the two
   samples around it (a 359.9° → 0.1° pair interpolates through 0°, never through 180°). No
   valid heading is answered with ``true_deg: null`` and mode ``V``; a time outside the history
-  is bad input (:class:`app.runtime.Invalid` naming ``time``).
+  is bad input (:class:`app.errors.Invalid` naming ``time``).
 * **Installation survey** (where to mount the compass). A survey names one mounting position
   and a list of equipment states; the first is the baseline (default "compass only"). Recording
   a state collects the raw compass heading (true-referenced, uncorrected) for the survey's
@@ -54,10 +54,18 @@ from dataclasses import asdict, dataclass, field
 from typing import TYPE_CHECKING, Any, Final, TypeVar
 
 from app.engine import HeadingOutput
+from app.errors import (
+    Conflict,
+    Invalid,
+    NotFound,
+    StoreError,
+    Unavailable,
+    from_store,
+    is_refusal,
+    store_unavailable,
+)
 from app.geodesy import azimuth_and_distance, wrap180, wrap360
 from app.isotime import iso
-from app.runtime import Conflict, Invalid, NotFound, Unavailable
-from app.store import StoreError
 from app.store.rows import Survey, SurveyReading, Verification, VerificationEntry
 
 if TYPE_CHECKING:
@@ -575,16 +583,6 @@ class Recording:
         }
 
 
-def _store_error(e: StoreError) -> Exception:
-    if e.kind == "not_found":
-        return NotFound(str(e))
-    if e.kind == "conflict":
-        return Conflict(str(e))
-    if e.kind == "invalid":
-        return Invalid(str(e))
-    return Unavailable(f"store: {e}")
-
-
 class _Refusal(Exception):
     """A StoreError the store raised on purpose (not_found, conflict, invalid), carried out of
     the writer thread as a value so that it does not count as a storage failure."""
@@ -650,23 +648,23 @@ class FieldWork:
             try:
                 return fn()
             except StoreError as e:
-                if e.kind in ("not_found", "conflict", "invalid"):
+                if is_refusal(e):
                     return _Refusal(e)
                 raise
 
         try:
             got = await asyncio.wrap_future(self._rt._writer.submit(run))
         except StoreError as e:
-            raise Unavailable(f"store: {e}") from None
+            raise store_unavailable(e) from None
         if isinstance(got, _Refusal):
-            raise _store_error(got.error) from None
+            raise from_store(got.error) from None
         return got
 
     async def _read(self, fn: Callable[[], T]) -> T:
         try:
             return await asyncio.to_thread(fn)
         except StoreError as e:
-            raise _store_error(e) from None
+            raise from_store(e) from None
 
     def _action(
         self, author: str, action: str, target: int | None, value: Any, remote: str | None,

@@ -98,6 +98,8 @@ from app.engine.deviation import DeviationCurve
 from app.engine.deviation import fit as fit_deviation
 from app.engine.events import Result
 from app.engine.evidence import reason_text
+from app.errors import Conflict, Invalid, NotFound, Unavailable, store_unavailable
+from app.fieldwork import FieldWork
 from app.isotime import iso
 from app.nmea.sentences import GGA, GLL, GNS, RMC, VTG
 from app.outputs import (
@@ -133,34 +135,6 @@ DEVIATION_SIGN = (
 )
 
 _PASSTHROUGH_TYPES: dict[type, str] = {GGA: "GGA", RMC: "RMC", VTG: "VTG", GNS: "GNS", GLL: "GLL"}
-
-
-class RuntimeError_(Exception):
-    """Base of the errors the faces map to HTTP answers."""
-
-    status = 400
-    code = "error"
-
-    def __init__(self, message: str, field: str | None = None) -> None:
-        super().__init__(message)
-        self.message = message
-        self.field = field
-
-
-class Conflict(RuntimeError_):
-    status, code = 409, "conflict"
-
-
-class NotFound(RuntimeError_):
-    status, code = 404, "not_found"
-
-
-class Invalid(RuntimeError_):
-    status, code = 422, "invalid"
-
-
-class Unavailable(RuntimeError_):
-    status, code = 503, "unavailable"
 
 
 # --------------------------------------------------------------------------------------------
@@ -365,8 +339,6 @@ class Runtime:
                 log.error("output %s: %s", o.name, e)
         for s in self.sources:
             s.start()
-        from app.fieldwork import FieldWork  # imported here: app.fieldwork imports this module
-
         self.fieldwork = FieldWork(self)
         for o in self.outputs:
             self._arm_output(o)
@@ -1304,14 +1276,14 @@ class Runtime:
             )
             total = self.store.count_proposals(since_t=since, until_t=until, status=status)
         except StoreError as e:
-            raise Unavailable(f"store: {e}") from None
+            raise store_unavailable(e) from None
         return {"items": [self._row(p) for p in items], "total": total}
 
     def correction(self, correction_id: int) -> dict[str, Any] | None:
         try:
             p = self.store.get_proposal(correction_id)
         except StoreError as e:
-            raise Unavailable(f"store: {e}") from None
+            raise store_unavailable(e) from None
         return None if p is None else self._row(p)
 
     def actions(
@@ -1328,7 +1300,7 @@ class Runtime:
             )
             total = self.store.count_actions(since_t=since, until_t=until)
         except StoreError as e:
-            raise Unavailable(f"store: {e}") from None
+            raise store_unavailable(e) from None
         return {"items": [self._row(a) for a in items], "total": total}
 
     def satellites(self) -> list[dict[str, Any]]:
@@ -1377,7 +1349,7 @@ class Runtime:
         try:
             events = self.engine.operator(self._clock(), action)
         except ActionError as e:
-            cls = Conflict if e.http_status == 409 else Invalid
+            cls = Conflict if isinstance(e, Conflict) else Invalid
             raise cls(e.message) from None
         store = self.store
         ops: list[Callable[[], object]] = []

@@ -18,7 +18,8 @@ from fastapi import APIRouter, Depends, Path, Query, Request
 from fastapi.responses import Response
 from pydantic import BaseModel, ConfigDict, Field
 
-from app.api.security import ApiError, Need, Principal, When, remote_of
+from app.api.security import Need, Principal, When, remote_of
+from app.errors import Unavailable
 from app.fieldwork import (
     BATCH_MAX,
     DEFAULT_AVERAGE_S,
@@ -49,7 +50,7 @@ Note = Annotated[str | None, Field(default=None, max_length=MAX_NOTE)]
 def _fw(request: Request) -> Any:
     fw = getattr(request.app.state.runtime, "fieldwork", None)
     if fw is None:
-        raise ApiError(503, "unavailable", "the runtime is not running")
+        raise Unavailable("the runtime is not running")
     return fw
 
 

@@ -22,7 +22,6 @@ from starlette.concurrency import run_in_threadpool
 from app import auth
 from app.api.security import (
     SESSION_COOKIE,
-    ApiError,
     Need,
     Principal,
     When,
@@ -34,6 +33,7 @@ from app.api.security import (
 )
 from app.api.wire import wired
 from app.broadcast import encoded, ws_text
+from app.errors import Invalid, NotFound
 
 router = APIRouter(prefix="/api/v1")
 
@@ -160,7 +160,7 @@ def list_corrections(
 def get_correction(request: Request, correction_id: CorrectionId, _: Read) -> dict[str, Any]:
     found: dict[str, Any] | None = _rt(request).correction(correction_id)
     if found is None:
-        raise ApiError(404, "not_found", f"no correction {correction_id}")
+        raise NotFound(f"no correction {correction_id}")
     return wired(found)
 
 
@@ -245,7 +245,7 @@ async def get_settings(request: Request, _: Admin) -> dict[str, Any]:
 async def put_settings(request: Request, body: SettingsBody, p: Admin) -> dict[str, Any]:
     changes = body.model_dump(exclude_none=True)
     if not changes:
-        raise ApiError(422, "invalid", "no setting given", field="body")
+        raise Invalid("no setting given", field="body")
     result: dict[str, Any] = await _rt(request).put_settings(changes, p.name, remote_of(request))
     return result
 
@@ -256,7 +256,7 @@ async def put_settings(request: Request, body: SettingsBody, p: Admin) -> dict[s
 def _simulator(request: Request) -> Any:
     sim = _rt(request).simulator
     if sim is None:
-        raise ApiError(404, "not_found", "the demo controls exist only in simulate mode")
+        raise NotFound("the demo controls exist only in simulate mode")
     return sim
 
 

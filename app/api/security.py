@@ -18,11 +18,13 @@ from datetime import UTC, datetime
 from typing import Annotated, Any, Literal, TypeVar
 from urllib.parse import urlsplit
 
-from fastapi import HTTPException, Path, Request
+from fastapi import Path, Request
 from pydantic import AfterValidator, Field
 from starlette.concurrency import run_in_threadpool
 
 from app import auth
+from app.errors import ApiError as ApiError  # the console imports it from here
+from app.errors import CsrfRefused, Forbidden, Unauthorized
 
 SESSION_COOKIE = "satcompass_session"
 CSRF_HEADER = "X-CSRF-Token"
@@ -74,21 +76,6 @@ class Principal:
         return auth.allows(self.level, need)
 
 
-class ApiError(HTTPException):
-    """An error answered as JSON: {"error": code, "detail": text, "field"?: name}."""
-
-    def __init__(self, status: int, code: str, detail: str, field: str | None = None) -> None:
-        super().__init__(status_code=status, detail=detail)
-        self.code = code
-        self.field = field
-
-    def body(self) -> dict[str, Any]:
-        out: dict[str, Any] = {"error": self.code, "detail": self.detail}
-        if self.field is not None:
-            out["field"] = self.field
-        return out
-
-
 def remote_of(request: Request) -> str | None:
     return request.client.host if request.client else None
 
@@ -105,10 +92,10 @@ def principal_of(request: Request) -> Principal | None:
     if header is not None:
         scheme, _, value = header.partition(" ")
         if scheme.lower() != "bearer" or not value.strip():
-            raise ApiError(401, "unauthorized", "Authorization must be 'Bearer <token>'")
+            raise Unauthorized("Authorization must be 'Bearer <token>'")
         token = store.verify_token(value.strip())
         if token is None:
-            raise ApiError(401, "unauthorized", "unknown or revoked token")
+            raise Unauthorized("unknown or revoked token")
         found = Principal(token.name, token.scope, "token")
     else:
         cookie = request.cookies.get(SESSION_COOKIE)
@@ -167,14 +154,14 @@ async def authorize(request: Request, need: str) -> Principal:
         if p is not None and p.via == "token":
             _remember_token(request, p)
     if p is None:
-        raise ApiError(401, "unauthorized", "sign in or send 'Authorization: Bearer <token>'")
+        raise Unauthorized("sign in or send 'Authorization: Bearer <token>'")
     if not p.can(need):
-        raise ApiError(403, "forbidden", f"{p.via} {p.name!r} ({p.level}) may not {need}")
+        raise Forbidden(f"{p.via} {p.name!r} ({p.level}) may not {need}")
     if request.method not in SAFE_METHODS and p.via == "session":
         assert p.session is not None
         submitted = await _csrf_submitted(request)
         if not auth.verify_csrf(request.app.state.runtime.session_secret, p.session, submitted):
-            raise ApiError(403, "csrf", "missing or wrong CSRF token")
+            raise CsrfRefused("missing or wrong CSRF token")
     return p
 
 

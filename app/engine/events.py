@@ -10,6 +10,8 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from typing import Any, Literal
 
+from app.errors import Conflict, Invalid, SatcompassError
+
 Role = Literal["compass", "gps", "acu"]
 Approval = Literal["auto", "manual"]
 # Output mode, as THS sends it: A satellite-verified, E stale or estimated, M manual, V not valid.
@@ -266,25 +268,25 @@ class AckAlarm:
 OperatorAction = Accept | Reject | Override | Clear | AckAlarm
 
 
-class ActionError(Exception):
-    """An operator action the engine refuses. ``code`` is a stable key; ``http_status`` is what
-    the API answers (409 conflict with the engine's state, 422 invalid values)."""
+class ActionError(SatcompassError):
+    """An operator action the engine refuses (app/errors.py's tree). ``code`` is a stable key.
+    ``http_status`` is kept for the engine's own readers only: the faces map the class
+    (Conflict 409, Invalid 422) in one table, app/api/errors.py."""
 
     http_status = 400
 
     def __init__(self, code: str, message: str) -> None:
         super().__init__(message)
         self.code = code
-        self.message = message
 
 
-class ActionConflict(ActionError):
+class ActionConflict(ActionError, Conflict):
     """The action does not fit the current state (e.g. accepting a rejected proposal): 409."""
 
     http_status = 409
 
 
-class ActionInvalid(ActionError):
+class ActionInvalid(ActionError, Invalid):
     """The action's values are invalid (e.g. override out of range, missing reason): 422."""
 
     http_status = 422

@@ -5,13 +5,9 @@ from __future__ import annotations
 import sqlite3
 from pathlib import Path
 
+from app.errors import StoreError  # the class lives in the one error tree
 
-class StoreError(Exception):
-    """A store operation failed. `kind` says how; the message is one line, for people."""
-
-    def __init__(self, message: str, kind: str = "error") -> None:
-        super().__init__(message)
-        self.kind = kind
+__all__ = ["StoreError", "kind_of", "translate"]
 
 
 _SQLITE_BUSY, _SQLITE_LOCKED, _SQLITE_NOMEM, _SQLITE_READONLY = 5, 6, 7, 8

@@ -28,8 +28,10 @@ from starlette.concurrency import run_in_threadpool
 from starlette.datastructures import FormData
 
 from app import geodesy
+from app.api.errors import status_of
 from app.api.fieldwork import csv_download
 from app.api.security import RowId
+from app.errors import Conflict, Invalid, NotFound, Unavailable
 from app.fieldwork import DEFAULT_DURATION_S, DEFAULT_STATES, DEFAULT_THRESHOLD_DEG
 from app.web import views
 from app.web.routes import (
@@ -126,12 +128,10 @@ def _number(text: str, what: str) -> tuple[float | None, str | None]:
 
 async def _call(coro: Any) -> tuple[Any, str | None, str | None, int]:
     """Await a field-work call: (result, None, None, 200) or (None, message, field, status)."""
-    from app import runtime as runtime_mod
-
     try:
         result = await coro
-    except runtime_mod.RuntimeError_ as e:
-        return None, _exc_text(e), e.field, e.status
+    except (Invalid, Conflict, NotFound, Unavailable) as e:
+        return None, _exc_text(e), e.field, status_of(e)
     return result, None, None, 200
 
 

@@ -59,6 +59,7 @@ from starlette.concurrency import run_in_threadpool
 from starlette.datastructures import FormData
 
 from app import auth
+from app.api.errors import status_of
 from app.api.security import (
     CSRF_FIELD,
     CSRF_HEADER,
@@ -299,16 +300,12 @@ def _field(form: FormData, name: str) -> str:
 
 async def _runtime_call(coro: Any) -> tuple[dict[str, Any] | None, str | None, int]:
     """Await a runtime action: (result, None, 200) or (None, message, 404/409/422)."""
-    from app import runtime as runtime_mod
+    from app.errors import Conflict, Invalid, NotFound
 
     try:
         result = await coro
-    except runtime_mod.Invalid as e:
-        return None, _exc_text(e), 422
-    except runtime_mod.Conflict as e:
-        return None, _exc_text(e), 409
-    except runtime_mod.NotFound as e:
-        return None, _exc_text(e), 404
+    except (Invalid, Conflict, NotFound) as e:
+        return None, _exc_text(e), status_of(e)
     return (result if isinstance(result, dict) else {}), None, 200
 
 
