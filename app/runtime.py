@@ -99,7 +99,6 @@ from app.engine.deviation import fit as fit_deviation
 from app.engine.events import Result
 from app.engine.evidence import reason_text
 from app.errors import Conflict, Invalid, NotFound, Unavailable, store_unavailable
-from app.fieldwork import FieldWork
 from app.isotime import iso
 from app.nmea.sentences import GGA, GLL, GNS, RMC, VTG
 from app.outputs import CallbackTransport, Output, Transport
@@ -276,7 +275,6 @@ class Runtime:
         self._deviation: tuple[list[DeviationSample], DeviationCurve] | None = None
         self._deviation_refit_at = math.inf
         self._loop: asyncio.AbstractEventLoop | None = None
-        self.fieldwork: Any = None  # app.fieldwork.FieldWork (surveys, verifications, bearings)
         # called with every HeadingOutput after the outputs and the hub (each must be O(1))
         self.heading_listeners: list[Callable[[HeadingOutput], None]] = []
         self.mqtt: Any = None  # app.outputs.mqtt.MqttPublisher when [mqtt] is configured
@@ -333,7 +331,6 @@ class Runtime:
                 log.error("output %s: %s", o.name, e)
         for s in self.sources:
             s.start()
-        self.fieldwork = FieldWork(self)
         for o in self.outputs:
             self._arm_output(o)
         self._arm_ticker()

@@ -1,6 +1,6 @@
 """The console's field-work pages: the installation survey (``/survey``) and the target
 verification (``/verify``). Thin, like app/web/routes.py, whose page helpers, CSRF check and
-confirmation box they use; the work itself is app/fieldwork.py.
+confirmation box they use; the work itself is app/fieldwork/.
 
 - Every page: viewer and up. Every POST: operator, with the session's CSRF token.
 - A survey's or verification's panel (``#survey-panel``, ``#verification-panel``) is an htmx
@@ -47,7 +47,6 @@ from app.web.routes import (
     _prefs,
     _refusal,
     _Refused,
-    _rt,
     _to_login,
     render_fragment,
 )
@@ -136,7 +135,7 @@ async def _call(coro: Any) -> tuple[Any, str | None, str | None, int]:
 
 
 def _fw(request: Request) -> Any:
-    return getattr(_rt(request), "fieldwork", None)
+    return getattr(request.app.state, "fieldwork", None)  # built by app/server.py at start
 
 
 def _not_running(request: Request) -> Response:
