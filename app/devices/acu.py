@@ -1,9 +1,10 @@
 """Poll-based ACU sources: an ACU that answers requests instead of streaming ``$PSATS``.
 
 The protocol itself (what to send, how to read the replies) is a sans-I/O class in its own
-module (``acu_seatel.py`` for Sea Tel DAC); adding another ACU is one module plus one line in
-:data:`POLL_PROTOCOLS`. :class:`PollSource` runs any of them over a serial port or a TCP
-connection: each poll cycle sends the protocol's requests one at a time (waiting for a reply,
+module (``acu_seatel.py`` for Sea Tel DAC); adding another ACU is that module, one line in
+:data:`POLL_PROTOCOLS`, and its kind declared here as ``SEATEL_DRIVER`` is (a configuration
+model and a :class:`~app.devices.driver.Driver`) with its line in ``DRIVERS``.
+:class:`PollSource` runs any of them over a serial port or a TCP connection: each poll cycle sends the protocol's requests one at a time (waiting for a reply,
 at most ``reply_timeout_s``), turns each completed status into a ``$PSATS`` line (so it records
 and replays like an NMEA ACU), and sends the corrected heading with the protocol's own command
 (``write()`` of the runtime's HDT/THS bytes is translated to it).
