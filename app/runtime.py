@@ -99,6 +99,7 @@ from app.engine.deviation import fit as fit_deviation
 from app.engine.events import Result
 from app.engine.evidence import reason_text
 from app.errors import Conflict, Invalid, NotFound, Unavailable, store_unavailable
+from app.fieldwork import FieldWork
 from app.isotime import iso
 from app.nmea.sentences import GGA, GLL, GNS, RMC, VTG
 from app.outputs import CallbackTransport, Output, Transport
@@ -201,6 +202,39 @@ class InlineWriter(_Writer):
         return None
 
 
+class _FieldWorkHost:
+    """The runtime as the field-work service sees it (:class:`app.fieldwork.FieldWorkHost`)."""
+
+    def __init__(self, rt: Runtime) -> None:
+        self._rt = rt
+
+    @property
+    def store(self) -> Store:
+        return self._rt.store
+
+    @property
+    def heading_listeners(self) -> list[Callable[[HeadingOutput], None]] | None:
+        return self._rt.heading_listeners
+
+    def now(self) -> float:
+        return self._rt._clock()
+
+    def latest_heading(self) -> HeadingOutput | None:
+        return self._rt._heading
+
+    def heading(self) -> dict[str, Any]:
+        return self._rt.heading()
+
+    def compass_timeout_s(self) -> float:
+        return float(self._rt.engine.config.compass_timeout_s)
+
+    def submit(self, fn: Callable[[], T]) -> concurrent.futures.Future[T]:
+        return self._rt._writer.submit(fn)
+
+    def own(self, task: asyncio.Task[None]) -> None:
+        self._rt._tasks.append(task)  # the runtime cancels and awaits its tasks on stop
+
+
 # --------------------------------------------------------------------------------------------
 # the runtime
 
@@ -275,6 +309,7 @@ class Runtime:
         self._deviation: tuple[list[DeviationSample], DeviationCurve] | None = None
         self._deviation_refit_at = math.inf
         self._loop: asyncio.AbstractEventLoop | None = None
+        self.fieldwork: Any = None  # app.fieldwork.FieldWork (surveys, verifications, bearings)
         # called with every HeadingOutput after the outputs and the hub (each must be O(1))
         self.heading_listeners: list[Callable[[HeadingOutput], None]] = []
         self.mqtt: Any = None  # app.outputs.mqtt.MqttPublisher when [mqtt] is configured
@@ -331,6 +366,7 @@ class Runtime:
                 log.error("output %s: %s", o.name, e)
         for s in self.sources:
             s.start()
+        self.fieldwork = FieldWork(_FieldWorkHost(self))
         for o in self.outputs:
             self._arm_output(o)
         self._arm_ticker()

@@ -3,14 +3,11 @@ one :class:`app.runtime.Runtime` started and stopped with the server's lifespan.
 
 from __future__ import annotations
 
-import asyncio
-import concurrent.futures
 import contextlib
 import logging
 import os
-from collections.abc import AsyncIterator, Callable, Mapping
+from collections.abc import AsyncIterator, Mapping
 from pathlib import Path
-from typing import Any, TypeVar
 
 from fastapi import FastAPI
 
@@ -21,16 +18,11 @@ from app.api.deviation import router as deviation_api_router
 from app.api.fieldwork import router as fieldwork_api_router
 from app.api.routes import router as api_router
 from app.config import Config, load_config
-from app.engine import HeadingOutput
-from app.fieldwork import FieldWork
 from app.runtime import Runtime
-from app.store import Store
 from app.web.fieldwork import router as fieldwork_web_router
 
 ROOT = Path(__file__).resolve().parent.parent
 log = logging.getLogger("satcompass.server")
-
-T = TypeVar("T")
 
 
 def create_app(
@@ -54,9 +46,6 @@ def create_app(
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         await runtime.start()
-        # the field-work service, against the little it needs of the runtime; built before
-        # anything else runs on the loop, so it sees the sources' first heading
-        application.state.fieldwork = FieldWork(_FieldWorkHost(runtime))
         try:
             yield
         finally:
@@ -81,39 +70,6 @@ def create_app(
     api_contract.install(application)
     _mount_console(application)
     return application
-
-
-class _FieldWorkHost:
-    """The runtime as the field-work service sees it (:class:`app.fieldwork.FieldWorkHost`)."""
-
-    def __init__(self, runtime: Runtime) -> None:
-        self._rt = runtime
-
-    @property
-    def store(self) -> Store:
-        return self._rt.store
-
-    @property
-    def heading_listeners(self) -> list[Callable[[HeadingOutput], None]] | None:
-        return self._rt.heading_listeners
-
-    def now(self) -> float:
-        return self._rt._clock()
-
-    def latest_heading(self) -> HeadingOutput | None:
-        return self._rt._heading
-
-    def heading(self) -> dict[str, Any]:
-        return self._rt.heading()
-
-    def compass_timeout_s(self) -> float:
-        return float(self._rt.engine.config.compass_timeout_s)
-
-    def submit(self, fn: Callable[[], T]) -> concurrent.futures.Future[T]:
-        return self._rt._writer.submit(fn)
-
-    def own(self, task: asyncio.Task[None]) -> None:
-        self._rt._tasks.append(task)
 
 
 def _mount_console(application: FastAPI) -> None:

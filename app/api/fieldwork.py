@@ -48,7 +48,7 @@ Note = Annotated[str | None, Field(default=None, max_length=MAX_NOTE)]
 
 
 def _fw(request: Request) -> Any:
-    fw = getattr(request.app.state, "fieldwork", None)  # built by app/server.py at start
+    fw = getattr(request.app.state.runtime, "fieldwork", None)
     if fw is None:
         raise Unavailable("the runtime is not running")
     return fw

@@ -2,11 +2,11 @@
 
 Theory of operation
 -------------------
-One :class:`FieldWork` object serves the API and the console (``app.state.fieldwork``), built by
-the server when the runtime has started (app/server.py), against :class:`FieldWorkHost`: the
-few things it needs from the runtime. Everything here runs on the runtime's event loop; the
-store is reached through the runtime's writer thread (writes) or a worker thread (reads), never
-on the loop.
+One :class:`FieldWork` object lives in the runtime (``runtime.fieldwork``), built by the
+wiring in ``Runtime.start`` — so that ``satcompass serve`` and ``satcompass replay`` run the same
+pipeline — against :class:`FieldWorkHost`: the few things it needs from the runtime; it imports
+no runtime. Everything here runs on the runtime's event loop; the store is reached through the
+runtime's writer thread (writes) or a worker thread (reads), never on the loop.
 
 * **Heading history.** Every corrected heading the engine emits (one per compass sample) goes
   into a ring buffer of the last :data:`HISTORY_S` seconds (:class:`HeadingRing`), through the

@@ -2,8 +2,8 @@
 history, the store and the runtime's writer thread (the theory of operation is in
 app/fieldwork/__init__.py).
 
-It is built by the server (app/server.py) against :class:`FieldWorkHost`, the few things it
-needs from the runtime, so that it imports no runtime. One class (and some 800 lines), because
+It is built by the runtime's wiring (``Runtime.start``) against :class:`FieldWorkHost`, the few
+things it needs from the runtime, so that it imports no runtime. One class (and some 800 lines), because
 the survey, the verification and the bearing service share the heading history, the recording
 and the store mapping; the arithmetic is in app/engine/fieldwork.py, the history in
 history.py, the CSV in export.py.
@@ -74,7 +74,7 @@ MAX_AVERAGE_S: Final = 10.0
 
 
 class FieldWorkHost(Protocol):
-    """What the service needs from the runtime (app/server.py adapts the runtime to it)."""
+    """What the service needs from the runtime (``app.runtime._FieldWorkHost`` adapts it)."""
 
     @property
     def store(self) -> Store:

@@ -47,6 +47,7 @@ from app.web.routes import (
     _prefs,
     _refusal,
     _Refused,
+    _rt,
     _to_login,
     render_fragment,
 )
@@ -135,7 +136,7 @@ async def _call(coro: Any) -> tuple[Any, str | None, str | None, int]:
 
 
 def _fw(request: Request) -> Any:
-    return getattr(request.app.state, "fieldwork", None)  # built by app/server.py at start
+    return getattr(_rt(request), "fieldwork", None)
 
 
 def _not_running(request: Request) -> Response:
