@@ -98,16 +98,12 @@ from app.engine.deviation import DeviationCurve
 from app.engine.deviation import fit as fit_deviation
 from app.engine.events import Result
 from app.engine.evidence import reason_text
+from app.errors import Conflict, Invalid, NotFound, Unavailable, store_unavailable
+from app.fieldwork import FieldWork
 from app.isotime import iso
 from app.nmea.sentences import GGA, GLL, GNS, RMC, VTG
-from app.outputs import (
-    CallbackTransport,
-    Output,
-    SerialTransport,
-    TcpServerTransport,
-    Transport,
-    UdpTransport,
-)
+from app.outputs import CallbackTransport, Output, Transport
+from app.outputs.kinds import output_transport
 from app.store import MAX_PAGE_SIZE, Action, DeviationSample, Proposal, Store, StoreError
 
 log = logging.getLogger("satcompass.runtime")
@@ -133,34 +129,6 @@ DEVIATION_SIGN = (
 )
 
 _PASSTHROUGH_TYPES: dict[type, str] = {GGA: "GGA", RMC: "RMC", VTG: "VTG", GNS: "GNS", GLL: "GLL"}
-
-
-class RuntimeError_(Exception):
-    """Base of the errors the faces map to HTTP answers."""
-
-    status = 400
-    code = "error"
-
-    def __init__(self, message: str, field: str | None = None) -> None:
-        super().__init__(message)
-        self.message = message
-        self.field = field
-
-
-class Conflict(RuntimeError_):
-    status, code = 409, "conflict"
-
-
-class NotFound(RuntimeError_):
-    status, code = 404, "not_found"
-
-
-class Invalid(RuntimeError_):
-    status, code = 422, "invalid"
-
-
-class Unavailable(RuntimeError_):
-    status, code = 503, "unavailable"
 
 
 # --------------------------------------------------------------------------------------------
@@ -232,6 +200,39 @@ class InlineWriter(_Writer):
 
     def close(self) -> None:
         return None
+
+
+class _FieldWorkHost:
+    """The runtime as the field-work service sees it (:class:`app.fieldwork.FieldWorkHost`)."""
+
+    def __init__(self, rt: Runtime) -> None:
+        self._rt = rt
+
+    @property
+    def store(self) -> Store:
+        return self._rt.store
+
+    @property
+    def heading_listeners(self) -> list[Callable[[HeadingOutput], None]] | None:
+        return self._rt.heading_listeners
+
+    def now(self) -> float:
+        return self._rt._clock()
+
+    def latest_heading(self) -> HeadingOutput | None:
+        return self._rt._heading
+
+    def heading(self) -> dict[str, Any]:
+        return self._rt.heading()
+
+    def compass_timeout_s(self) -> float:
+        return float(self._rt.engine.config.compass_timeout_s)
+
+    def submit(self, fn: Callable[[], T]) -> concurrent.futures.Future[T]:
+        return self._rt._writer.submit(fn)
+
+    def own(self, task: asyncio.Task[None]) -> None:
+        self._rt._tasks.append(task)  # the runtime cancels and awaits its tasks on stop
 
 
 # --------------------------------------------------------------------------------------------
@@ -365,9 +366,7 @@ class Runtime:
                 log.error("output %s: %s", o.name, e)
         for s in self.sources:
             s.start()
-        from app.fieldwork import FieldWork  # imported here: app.fieldwork imports this module
-
-        self.fieldwork = FieldWork(self)
+        self.fieldwork = FieldWork(_FieldWorkHost(self))
         for o in self.outputs:
             self._arm_output(o)
         self._arm_ticker()
@@ -573,21 +572,8 @@ class Runtime:
         elif oc.to_acu is not None:
             src = sources[oc.to_acu]
             transport = CallbackTransport(f"to {src.name}", self._writer_to(src))
-        elif oc.kind == "udp":
-            assert oc.host is not None and oc.port is not None
-            transport = UdpTransport(oc.host, oc.port)
-        elif oc.kind == "tcp-server":
-            assert oc.port is not None
-            transport = TcpServerTransport(oc.host or "0.0.0.0", oc.port)
         else:
-            assert oc.device is not None
-            transport = SerialTransport(
-                oc.device,
-                oc.baudrate,
-                bytesize=oc.bytesize,
-                parity=oc.parity,
-                stopbits=oc.stopbits,
-            )
+            transport = output_transport(oc)  # its kind's line in app/outputs/kinds.py
         return Output(
             oc.name,
             transport,
@@ -1304,14 +1290,14 @@ class Runtime:
             )
             total = self.store.count_proposals(since_t=since, until_t=until, status=status)
         except StoreError as e:
-            raise Unavailable(f"store: {e}") from None
+            raise store_unavailable(e) from None
         return {"items": [self._row(p) for p in items], "total": total}
 
     def correction(self, correction_id: int) -> dict[str, Any] | None:
         try:
             p = self.store.get_proposal(correction_id)
         except StoreError as e:
-            raise Unavailable(f"store: {e}") from None
+            raise store_unavailable(e) from None
         return None if p is None else self._row(p)
 
     def actions(
@@ -1328,7 +1314,7 @@ class Runtime:
             )
             total = self.store.count_actions(since_t=since, until_t=until)
         except StoreError as e:
-            raise Unavailable(f"store: {e}") from None
+            raise store_unavailable(e) from None
         return {"items": [self._row(a) for a in items], "total": total}
 
     def satellites(self) -> list[dict[str, Any]]:
@@ -1377,7 +1363,7 @@ class Runtime:
         try:
             events = self.engine.operator(self._clock(), action)
         except ActionError as e:
-            cls = Conflict if e.http_status == 409 else Invalid
+            cls = Conflict if isinstance(e, Conflict) else Invalid
             raise cls(e.message) from None
         store = self.store
         ops: list[Callable[[], object]] = []

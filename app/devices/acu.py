@@ -1,9 +1,10 @@
 """Poll-based ACU sources: an ACU that answers requests instead of streaming ``$PSATS``.
 
 The protocol itself (what to send, how to read the replies) is a sans-I/O class in its own
-module (``acu_seatel.py`` for Sea Tel DAC); adding another ACU is one module plus one line in
-:data:`POLL_PROTOCOLS`. :class:`PollSource` runs any of them over a serial port or a TCP
-connection: each poll cycle sends the protocol's requests one at a time (waiting for a reply,
+module (``acu_seatel.py`` for Sea Tel DAC); adding another ACU is that module, one line in
+:data:`POLL_PROTOCOLS`, and its kind declared here as ``SEATEL_DRIVER`` is (a configuration
+model and a :class:`~app.devices.driver.Driver`) with its line in ``DRIVERS``.
+:class:`PollSource` runs any of them over a serial port or a TCP connection: each poll cycle sends the protocol's requests one at a time (waiting for a reply,
 at most ``reply_timeout_s``), turns each completed status into a ``$PSATS`` line (so it records
 and replays like an NMEA ACU), and sends the corrected heading with the protocol's own command
 (``write()`` of the runtime's HDT/THS bytes is translated to it).
@@ -13,10 +14,15 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-from typing import Any, ClassVar, Protocol
+from collections.abc import Mapping
+from typing import Any, ClassVar, Literal, Protocol
 
+from pydantic import Field, field_validator, model_validator
+
+from app.configbase import Port, SerialParams
 from app.devices.acu_seatel import AcuReply, SeaTelDac
 from app.devices.base import Link, Role, Sink, Source
+from app.devices.driver import Driver, SourceBase
 from app.devices.serial_port import Parity, open_serial, wait_for_node
 from app.devices.tcp import open_tcp
 from app.nmea.build import psats
@@ -191,3 +197,56 @@ def make_poll_protocol(kind: str, **options: Any) -> PollProtocol:
             f"no poll protocol {kind!r} (known: {', '.join(POLL_PROTOCOLS)})"
         ) from None
     return cls(**options)
+
+
+# ------------------------------------------------------------------------------------------------
+# the kinds
+
+
+class SeaTelSourceConfig(SourceBase, SerialParams):
+    kind: Literal["seatel"]
+    role: Role = "acu"
+    device: str | None = None
+    host: str | None = None
+    port: Port | None = None
+    baudrate: int = 9600
+    poll_hz: float = Field(1.0, gt=0, le=10)
+    reply_timeout_s: float = Field(0.5, gt=0, le=10)
+    lock_threshold: float  # signal level at or above which the antenna counts as locked
+
+    @field_validator("role")
+    @classmethod
+    def _role(cls, v: Role) -> Role:
+        if v != "acu":
+            raise ValueError("a seatel source is an acu")
+        return v
+
+    @model_validator(mode="after")
+    def _where(self) -> SeaTelSourceConfig:
+        if (self.device is None) == (self.host is None or self.port is None):
+            raise ValueError("give either device (serial), or host and port (TCP)")
+        return self
+
+
+def _seatel_from_config(
+    cfg: SeaTelSourceConfig, sink: Sink, overrides: Mapping[str, Any]
+) -> PollSource:
+    return PollSource(
+        cfg.name,
+        cfg.role,
+        sink,
+        protocol=make_poll_protocol(cfg.kind, lock_threshold=cfg.lock_threshold),
+        device=cfg.device,
+        host=cfg.host,
+        port=cfg.port,
+        baudrate=cfg.baudrate,
+        bytesize=cfg.bytesize,
+        parity=cfg.parity,
+        stopbits=cfg.stopbits,
+        poll_hz=cfg.poll_hz,
+        reply_timeout_s=cfg.reply_timeout_s,
+        **({"no_data_timeout_s": cfg.no_data_timeout_s} | dict(overrides)),
+    )
+
+
+SEATEL_DRIVER = Driver("seatel", SeaTelSourceConfig, _seatel_from_config, writable=True)
