@@ -1,4 +1,4 @@
-"""Fault soak: the CI fault tests (``tests/test_faults_devices.py``) repeated many times on one
+"""Fault soak: the CI fault tests (``tests/runtime/test_faults_devices.py``) repeated many times on one
 real server, to see what one cycle cannot: slow recovery now and then, leaked file descriptors,
 growing memory.
 
@@ -55,8 +55,8 @@ import httpx
 
 from bench._common import ROOT, VAR, rss_bytes, satcompass, summary_ms, toml, write_result
 
-sys.path.insert(0, str(ROOT / "tests"))
-from test_faults_devices import Consumer, Devices
+sys.path.insert(0, str(ROOT))  # tests.runtime.test_faults_devices: the CI fault test's devices
+from tests.runtime.test_faults_devices import Consumer, Devices
 
 
 def _fds(pid: int) -> int:

@@ -49,14 +49,14 @@ from app.nmea.parse import parse
 from app.replay import _Reader, replay
 
 TARGET = 1.2
-_TESTS = Path(__file__).resolve().parent.parent / "tests"
+_ROOT = Path(__file__).resolve().parent.parent
 
 
 def make_log() -> list[str]:
     """The bench log (generated, deterministic)."""
-    if str(_TESTS) not in sys.path:
-        sys.path.insert(0, str(_TESTS))
-    from loggen import Deployment, Scenario, generate  # the test suite's generator
+    if str(_ROOT) not in sys.path:
+        sys.path.insert(0, str(_ROOT))
+    from tests.loggen import Deployment, Scenario, generate  # the test suite's generator
 
     def deviation(h: float) -> float:
         return 2.0 + 1.5 * math.sin(math.radians(h)) - 0.8 * math.cos(math.radians(2 * h))

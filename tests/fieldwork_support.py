@@ -1,8 +1,8 @@
 """Shared by the field-work tests (API, field check, browser): the simulated scenarios — one
 site at Gangneung, Koreasat 5, quick ACU — a server running one, and the angle wraps.
 
-Imported as ``fieldwork_support`` from tests/ and as ``tests.fieldwork_support`` from
-tests/browser/ (the repository root is on the path, tests/ is not there)."""
+Imported as ``tests.fieldwork_support`` everywhere, tests/browser/ included (the repository
+root is on the path)."""
 
 from __future__ import annotations
 

@@ -21,8 +21,7 @@ from app.devices.gpsd import GpsdSource
 from app.devices.serial_port import SerialSource
 from app.devices.tcp import TcpClientSource
 from app.satellites import DEFAULT_SATELLITE
-
-ROOT = Path(__file__).resolve().parent.parent
+from tests.conftest import ROOT
 
 
 @pytest.fixture(autouse=True)

@@ -1,7 +1,7 @@
 """The API's response models: what /openapi.json promises, one class per shape.
 
 These document the answers (the routes still build them as dicts from the runtime, and
-app/api/wire.py applies the times-and-numbers rule); tests/test_api_schemathesis.py checks
+app/api/wire.py applies the times-and-numbers rule); tests/api/test_api_schemathesis.py checks
 every answer of a real server against them. Every model allows fields it does not name
 (``additionalProperties``): a new optional field is an allowed addition to the contract, and a
 reader must ignore what it does not know.

@@ -40,7 +40,7 @@ Decimal times and positions are converted with one exact integer division, so a 
 by :mod:`app.nmea.build` reads back bit-for-bit.
 
 Why one file (for now): the full decoders and the whole-line fast paths must agree field for
-field (tests/test_nmea_parse_fast.py holds them to each other); keeping both in one module
+field (tests/nmea/test_nmea_parse_fast.py holds them to each other); keeping both in one module
 keeps each fast path beside the decoder it shortcuts. A split by sentence family is possible
 once the fast paths settle (issue #17).
 """
@@ -668,7 +668,7 @@ def _txt(t: str, f: list[str]) -> TXT:
 # to 128 characters. Left to the decoder: an empty time (PSATS may send one) or position (no
 # fix), whole minutes of arc, 4+ decimals of a second, station ids 1000-1023. The checksum is
 # the XOR of the whole line folded as in parse(), against a table that takes '$', '*' and hh
-# out. tests/test_nmea_parse_fast.py holds the fast paths to the decoders.
+# out. tests/nmea/test_nmea_parse_fast.py holds the fast paths to the decoders.
 
 _TALKER = "([A-OQ-Z0-9][A-Z0-9])"  # a ttSSS talker (a leading P would make it proprietary)
 _TIME = r"((?:[01]\d|2[0-3])[0-5]\d)([0-5]\d)(?:\.(\d{1,3}))?"  # hhmm, ss, fraction

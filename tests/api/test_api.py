@@ -13,7 +13,8 @@ from pathlib import Path
 
 import httpx
 import pytest
-from serving import ADMIN_PASSWORD, Server, serve, wait_until
+
+from tests.serving import ADMIN_PASSWORD, Server, serve, wait_until
 
 PASSWORDS = {"viewer1": "viewer-password-1", "operator1": "operator-password-1"}
 

@@ -8,7 +8,8 @@ from typing import Any
 
 import httpx
 import pytest
-from serving import serve
+
+from tests.serving import serve
 
 ERROR_REF = {"$ref": "#/components/schemas/Error"}
 

@@ -7,7 +7,8 @@ from pathlib import Path
 
 import httpx
 import pytest
-from serving import serve
+
+from tests.serving import serve
 
 
 def test_the_documented_answers_are_the_servers(tmp_path: Path) -> None:

@@ -9,7 +9,8 @@ from pathlib import Path
 
 import httpx
 import pytest
-from serving import serve
+
+from tests.serving import serve
 
 METHODS = ("get", "post", "put", "patch", "delete")
 

@@ -16,7 +16,8 @@ from schemathesis.checks import (
     response_schema_conformance,
     status_code_conformance,
 )
-from serving import serve
+
+from tests.serving import serve
 
 CHECKS = [
     not_a_server_error,

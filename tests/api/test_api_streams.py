@@ -13,7 +13,8 @@ from typing import Any
 
 import httpx
 import pytest
-from serving import Server, serve
+
+from tests.serving import Server, serve
 
 SseEvent = dict[str, Any]
 

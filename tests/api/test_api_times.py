@@ -12,9 +12,9 @@ from typing import Any
 
 import httpx
 import pytest
-from serving import serve
 
 from app.api.wire import wire
+from tests.serving import serve
 
 ISO_MS_Z = re.compile(r"^\d{4}-\d\d-\d\dT\d\d:\d\d:\d\d\.\d{3}Z$")
 TIME_KEY = re.compile(r"^(t|time|since|last_sent|t_.+|.+_t|.+_at)$")

@@ -21,9 +21,9 @@ from pathlib import Path
 
 import httpx
 import pytest
-from serving import ADMIN_PASSWORD, Server, serve, wait_until
 
 from app.store import Store
+from tests.serving import ADMIN_PASSWORD, Server, serve, wait_until
 
 K = (0.9, 1.7, -1.2, 0.6, 0.4)
 HEADINGS = [8.0 + 29.0 * i for i in range(12)]

@@ -15,9 +15,10 @@ from typing import Any
 
 import httpx
 import pytest
-from fieldwork_support import near_radar, serving_scenario, wrap180, wrap360
 from geographiclib.geodesic import Geodesic
-from serving import Server, wait_until
+
+from tests.fieldwork_support import near_radar, serving_scenario, wrap180, wrap360
+from tests.serving import Server, wait_until
 
 SCENARIO = near_radar(
     "fieldwork-api",

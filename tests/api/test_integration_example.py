@@ -12,7 +12,8 @@ from pathlib import Path
 
 import httpx
 import pytest
-from serving import ROOT, serve
+
+from tests.serving import ROOT, serve
 
 CLIENT = ROOT / "examples" / "fire_control_client.py"
 

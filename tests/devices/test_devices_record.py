@@ -12,8 +12,7 @@ from pathlib import Path
 
 from app.nmea.build import encode_line, hdg, hdt
 from app.nmea.logfile import LogRecord, iter_log
-
-ROOT = Path(__file__).resolve().parent.parent
+from tests.conftest import ROOT
 
 
 def run(coro: Callable[[], Awaitable[None]]) -> None:

@@ -11,7 +11,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from loggen import Deployment, Scenario, generate, run_engine, truth_for, typed_events
 
 from app.engine import (
     AlarmRaised,
@@ -28,6 +27,7 @@ from app.nmea.parse import parse
 from app.sim.models import deviation_deg
 from app.sim.scenario import parse_scenario
 from app.sim.simulator import Simulator
+from tests.loggen import Deployment, Scenario, generate, run_engine, truth_for, typed_events
 
 K = (1.2, 2.0, -1.5, 0.8, -0.6)  # A..E of the correction as a function of compass heading
 

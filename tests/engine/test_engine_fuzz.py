@@ -140,7 +140,7 @@ def test_arbitrary_values_never_raise_and_never_give_a_nan_correction(
 def test_non_finite_fields_in_a_good_log_are_ignored_not_used() -> None:
     """A calibration with NaN altitudes, geoid separations and elevations, and NaN variation
     fields mixed in: still right, never NaN."""
-    from loggen import Deployment, Log, Scenario, generate, run_engine
+    from tests.loggen import Deployment, Log, Scenario, generate, run_engine
 
     log = generate(Scenario([Deployment(38.2, 128.6, 40.0)], compass_kind="HDG", seed=5))
     records = []

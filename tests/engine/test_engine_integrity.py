@@ -13,7 +13,6 @@ import json
 import math
 
 import pytest
-from loggen import AcuTarget, Deployment, Log, Run, Scenario, generate, look, run_engine
 
 from app.cli import main
 from app.engine import (
@@ -28,6 +27,7 @@ from app.engine import (
 from app.engine.evidence import RULES, Change, classify, reason_text
 from app.geodesy import wrap180
 from app.nmea.sentences import GGA, HDT, PSATS
+from tests.loggen import AcuTarget, Deployment, Log, Run, Scenario, generate, look, run_engine
 
 SITE = (38.2, 128.6)
 TTA_S = 2.0  # time-to-alert

@@ -5,7 +5,6 @@ from __future__ import annotations
 import math
 
 import pytest
-from loggen import Deployment, Scenario, generate, run_engine
 
 from app.engine import (
     Accept,
@@ -26,6 +25,7 @@ from app.engine import (
 )
 from app.nmea.sentences import HDT
 from app.satellites import resolve
+from tests.loggen import Deployment, Scenario, generate, run_engine
 
 
 def _log(heading: float = 100.0, deviation: float = 3.0, duration: float = 150.0):
@@ -151,7 +151,7 @@ def test_alarms_are_acknowledged_by_an_author() -> None:
 
 
 def test_a_condition_alarm_acknowledged_stays_until_its_condition_ends() -> None:
-    from loggen import AcuTarget
+    from tests.loggen import AcuTarget
 
     deps = [Deployment(38.2, 128.6, heading_deg=10.0, acu=AcuTarget(116.0, "KS6", 116.0))]
     run = run_engine(generate(Scenario(deps, seed=79)))

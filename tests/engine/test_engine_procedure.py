@@ -11,7 +11,12 @@ import math
 from statistics import fmean
 
 import pytest
-from loggen import (
+
+from app.engine import CorrectionConfirmed, Engine, EngineConfig, HeadingOutput
+from app.geodesy import wrap180
+from app.nmea.sentences import GGA, HDT, PSATS, RMC
+from app.satellites import resolve
+from tests.loggen import (
     AcuTarget,
     Deployment,
     Log,
@@ -22,11 +27,6 @@ from loggen import (
     run_engine,
     truth_for,
 )
-
-from app.engine import CorrectionConfirmed, Engine, EngineConfig, HeadingOutput
-from app.geodesy import wrap180
-from app.nmea.sentences import GGA, HDT, PSATS, RMC
-from app.satellites import resolve
 
 SOKCHO = (38.2, 128.6)
 

@@ -5,10 +5,10 @@ from __future__ import annotations
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from loggen import Deployment, Scenario, generate, run_engine
 
 from app.engine import CorrectionApplied, CorrectionConfirmed, CorrectionProposed
 from app.geodesy import wrap180
+from tests.loggen import Deployment, Scenario, generate, run_engine
 
 _SETTINGS = settings(
     max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True

@@ -9,7 +9,6 @@ import random
 from dataclasses import dataclass
 
 import pytest
-from loggen import Deployment, Scenario, generate, run_engine
 
 from app.engine import CorrectionApplied, Engine, EngineConfig, HeadingOutput, StateChanged
 from app.engine import protection as pl
@@ -17,6 +16,7 @@ from app.geodesy import look_angle, wrap180, wrap360
 from app.nmea.sentences import GGA, HDT, PSATS, XDR
 from app.satellites import DEFAULT_SATELLITE
 from app.sim.models import vehicle_pointing
+from tests.loggen import Deployment, Scenario, generate, run_engine
 
 SAT = DEFAULT_SATELLITE  # Koreasat 5, 113.0°E
 

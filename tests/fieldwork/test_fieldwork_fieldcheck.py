@@ -13,8 +13,9 @@ from typing import Any
 
 import httpx
 import pytest
-from fieldwork_support import scenario, serving_scenario, wrap180
-from serving import Server, wait_until
+
+from tests.fieldwork_support import scenario, serving_scenario, wrap180
+from tests.serving import Server, wait_until
 
 STAY_S = 10  # per heading; the heading is satellite-verified about 5 s after the vehicle stops
 HEADINGS = (30.0, 150.0, 270.0)

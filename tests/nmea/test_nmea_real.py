@@ -9,7 +9,7 @@ sentences it took, echoed, and its TPV/ATT objects); ``other_parsers.nmea`` hold
 sentences of pynmea2, go-nmea and the Rust ``nmea`` crate. Its README.md names every source and
 carries the licences. Lines starting with ``#`` are comments (as in gpsd's logs and our recorded
 logs); every other line is one sentence. What we decided about them is ours and is here:
-``tests/nmea_real_expected.toml``.
+``tests/nmea/nmea_real_expected.toml``.
 
 What is checked:
 
@@ -21,7 +21,7 @@ What is checked:
 * position, time, speed and course agree with gpsd's TPV objects, and headings with its ATT
   objects (tolerances below).
 
-Run it as a script for the figures: ``.venv/bin/python tests/test_nmea_real.py``.
+Run it as a script for the figures: ``.venv/bin/python tests/nmea/test_nmea_real.py``.
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ from pathlib import Path
 import pytest
 
 if __name__ == "__main__":  # run as a script from the repository root
-    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from app.devices.base import HealthTracker
 from app.nmea import (
@@ -55,8 +55,8 @@ from app.nmea import (
     Unknown,
     parse,
 )
+from tests.conftest import ROOT
 
-ROOT = Path(__file__).resolve().parent.parent
 EXPECTED = Path(__file__).parent / "nmea_real_expected.toml"
 OTHERS = "other_parsers.nmea"
 

@@ -8,8 +8,8 @@ is left out so rewording it does not churn the files), or ``{"line": n, "log_err
 
 After a deliberate change to the codec, regenerate and review the diff before committing:
 
-    .venv/bin/python tests/test_nmea_regression.py            # rewrites every tests/logs/*.chk
-    .venv/bin/python tests/test_nmea_regression.py NAME.log   # just one
+    .venv/bin/python tests/nmea/test_nmea_regression.py            # rewrites every tests/logs/*.chk
+    .venv/bin/python tests/nmea/test_nmea_regression.py NAME.log   # just one
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ import pytest
 from app.nmea import Rejected, parse
 from app.nmea.logfile import LogError, iter_log
 
-LOGS = Path(__file__).parent / "logs"
+LOGS = Path(__file__).resolve().parents[1] / "logs"
 
 
 def decode(log_text: str) -> list[str]:

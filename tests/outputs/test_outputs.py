@@ -11,10 +11,10 @@ import socket
 import tty
 
 import pynmea2
-import pynmea2_ths  # noqa: F401  (teaches pynmea2 THS)
 import pytest
 
 from app.outputs import Output, SerialTransport, TcpServerTransport, UdpTransport
+from tests import pynmea2_ths  # noqa: F401  (teaches pynmea2 THS)
 
 
 class FakeClock:

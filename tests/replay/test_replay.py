@@ -8,9 +8,9 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from loggen import AcuTarget, Deployment, Log, Scenario, generate
 
 from app.cli import main
+from tests.loggen import AcuTarget, Deployment, Log, Scenario, generate
 
 KEYS = {"sentences", "rejected", "elapsed_s", "rate_per_s", "corrections", "final"}
 ADDED_KEYS = {"lines", "skipped"}  # added to the DESIGN.md object; nothing above changed

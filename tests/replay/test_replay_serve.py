@@ -18,12 +18,12 @@ import time
 from pathlib import Path
 
 import pytest
-from loggen import Deployment, Scenario, generate
-from serving import serve, wait_until
 
 from app.cli import main
 from app.nmea.logfile import LogRecord, iter_log
 from app.store import Store
+from tests.loggen import Deployment, Scenario, generate
+from tests.serving import serve, wait_until
 
 ENGINE = {"settle_s": 1.0, "window_samples": 5, "results_required": 2}
 

@@ -10,7 +10,8 @@ from pathlib import Path
 
 import httpx
 import pytest
-from serving import serve, wait_until
+
+from tests.serving import serve, wait_until
 
 
 def test_nothing_acknowledged_is_lost_on_sigkill(tmp_path: Path) -> None:

@@ -20,8 +20,6 @@ import math
 import socket
 from pathlib import Path
 
-from loggen import Deployment, Scenario, generate
-
 from app.config import Config
 from app.devices import Received
 from app.engine import (
@@ -34,6 +32,7 @@ from app.engine import (
 from app.nmea import GGA, PSATS, RMC, parse
 from app.nmea.build import gga, hdt, psats, rmc
 from app.runtime import Runtime
+from tests.loggen import Deployment, Scenario, generate
 
 T0 = 1_796_083_200.0  # 2026-12-01T00:00:00Z
 

@@ -31,11 +31,11 @@ from pathlib import Path
 from typing import Any
 
 import httpx
-from loggen import look
-from serving import Server, free_port, serve, wait_until
 
 from app.nmea.build import gga, hdt, psats, rmc
 from app.nmea.sentences import GGA, PSATS, RMC
+from tests.loggen import look
+from tests.serving import Server, free_port, serve, wait_until
 
 LAT, LON, ALT = 37.7720, 128.9470, 15.0
 TRUE_HEADING = 100.0

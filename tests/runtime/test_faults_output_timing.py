@@ -15,7 +15,7 @@ The output is driven as the runtime drove it when these were found (``offer_head
 compass sample, ``tick`` from a ~20 ms ticker) on an injected clock, in integer microseconds;
 the bytes go through a real ``CallbackTransport``. Jitter is seeded: the same run every time.
 The runtime now ticks each output by a timer when ``Output.next_tick_in`` says something is due
-(tests/test_runtime_cpu.py); ``tick`` at any other moment changes nothing that matters, so a
+(tests/runtime/test_runtime_cpu.py); ``tick`` at any other moment changes nothing that matters, so a
 periodic ticker, the harsher drive, must still meet every rule here.
 """
 

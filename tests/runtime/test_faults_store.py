@@ -23,8 +23,8 @@ from pathlib import Path
 
 import httpx
 import pytest
-from serving import serve, wait_until
-from test_faults_devices import (
+
+from tests.runtime.test_faults_devices import (
     COMPASS_ERROR,
     FAST_ENGINE,
     MAX_GAP_S,
@@ -36,6 +36,7 @@ from test_faults_devices import (
     tcp_sources,
     wait_applied,
 )
+from tests.serving import serve, wait_until
 
 LOCKER = """
 import sqlite3, sys

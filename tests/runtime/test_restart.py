@@ -9,7 +9,7 @@ SIGTERM or killed with SIGKILL, then started again on the same database.
 - A proposal waiting for an operator and an alarm nobody acknowledged survive, and accepting
   or acknowledging them after the restart works.
 
-The scenario tests/restart.toml has a compass and a GPS but an antenna that never locks, so no
+The scenario tests/runtime/restart.toml has a compass and a GPS but an antenna that never locks, so no
 satellite result changes what was restored; tests/browser/fast.toml locks within seconds and
 makes the proposal. Every wait is on a condition with a generous limit. The engine's side
 (restore, restore_proposal, restore_alarm) is tested first, without a server.
@@ -27,8 +27,6 @@ from typing import Any
 
 import httpx
 import pytest
-from loggen import Deployment, Scenario, generate, run_engine
-from serving import ROOT, Server, serve, wait_until
 
 from app.engine import (
     Accept,
@@ -41,8 +39,10 @@ from app.engine import (
     HeadingOutput,
 )
 from app.nmea.sentences import HDT
+from tests.loggen import Deployment, Scenario, generate, run_engine
+from tests.serving import Server, serve, wait_until
 
-NO_LOCK = ROOT / "tests" / "restart.toml"
+NO_LOCK = Path(__file__).with_name("restart.toml")
 MANUAL = {"SATCOMPASS_APPROVAL": "manual"}
 # the simulated compass is ~1.6° off at this heading: above 0.5° a result is only proposed, with
 # the latched alarm correction_too_large

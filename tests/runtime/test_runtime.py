@@ -9,11 +9,11 @@ import socket
 from pathlib import Path
 
 import pynmea2
-import pynmea2_ths  # noqa: F401  (teaches pynmea2 THS)
 
 from app.config import Config
 from app.nmea.build import encode_line, hdt
 from app.runtime import Runtime
+from tests import pynmea2_ths  # noqa: F401  (teaches pynmea2 THS)
 
 
 def config(compass_port: int, udp_port: int) -> Config:

@@ -16,9 +16,7 @@ from pathlib import Path
 
 import httpx
 import pynmea2
-import pynmea2_ths  # noqa: F401  (teaches pynmea2 THS)
 import pytest
-from serving import serve
 
 from app.broadcast import Hub, encoded, ws_text
 from app.config import Config
@@ -27,6 +25,8 @@ from app.nmea.build import encode_line, hdt
 from app.nmea.parse import parse
 from app.outputs import CallbackTransport, Output
 from app.runtime import OUTPUT_TIMER_SLACK_S, Runtime
+from tests import pynmea2_ths  # noqa: F401  (teaches pynmea2 THS)
+from tests.serving import serve
 
 # ------------------------------------------------------------------------------ the runtime
 

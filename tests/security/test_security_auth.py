@@ -18,7 +18,9 @@ from pathlib import Path
 
 import httpx
 import pytest
-from serving import ADMIN_PASSWORD, Server, serve, wait_until
+
+from tests.conftest import ROOT
+from tests.serving import ADMIN_PASSWORD, Server, serve, wait_until
 
 PASSWORD = "shelter-password-1"
 USERS = ("burst1", "slow1", "slow2", "unlock1", "lift1", "quit1", "quit2", "quit3", "ws1", "ws2")
@@ -498,7 +500,7 @@ def test_every_run_time_range_holds_its_default_and_is_documented() -> None:
 
     defaults = EngineConfig()
     names = {f.name for f in fields(EngineConfig)}
-    doc = (Path(__file__).resolve().parents[1] / "docs" / "configuration.md").read_text()
+    doc = (ROOT / "docs" / "configuration.md").read_text()
     for key, (low, high) in SETTING_RANGES.items():
         assert key in names, key
         assert low <= getattr(defaults, key) <= high, key

@@ -20,7 +20,8 @@ from pathlib import Path
 
 import httpx
 import pytest
-from serving import ROOT, Server, serve, wait_until
+
+from tests.serving import ROOT, Server, serve, wait_until
 
 # generous everywhere: the machine may be busy; the deadlines under test are short
 TIMEOUTS = """

@@ -30,8 +30,8 @@ from app.nmea.parse import parse
 from app.nmea.sentences import PSATS, Rejected
 from app.sim.serve import SimulatorServer
 from app.sim.simulator import ROLES, Simulator
+from tests.conftest import ROOT
 
-ROOT = Path(__file__).resolve().parent.parent
 DEADLINE_S = 120.0  # a limit on conditions, generous: the machine may be busy
 
 

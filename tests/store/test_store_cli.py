@@ -13,8 +13,7 @@ import pytest
 
 from app.cli import main
 from app.store import Store
-
-ROOT = Path(__file__).resolve().parent.parent
+from tests.conftest import ROOT
 
 
 def run(*args: str, stdin: str = "", cwd: Path | None = None) -> subprocess.CompletedProcess[str]:

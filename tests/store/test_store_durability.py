@@ -16,8 +16,7 @@ from pathlib import Path
 import pytest
 
 from app.store import Store, StoreError
-
-ROOT = Path(__file__).resolve().parent.parent
+from tests.conftest import ROOT
 
 CHILD = textwrap.dedent(
     """

@@ -18,8 +18,7 @@ from pathlib import Path
 import pytest
 
 from app.store import MIGRATIONS_DIR, Store, StoreError, load_migrations
-
-ROOT = Path(__file__).resolve().parent.parent
+from tests.conftest import ROOT
 
 
 class Clock:
