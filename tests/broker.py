@@ -19,15 +19,11 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
+from tests.conftest import free_port
+
 MOSQUITTO = shutil.which("mosquitto") or "/usr/sbin/mosquitto"
 USER = "truck"
 PASSWORD = "broker-password-1"
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 class Broker:

@@ -1,5 +1,5 @@
 """Shared by the field-work tests (API, field check, browser): the simulated scenarios — one
-site at Gangneung, Koreasat 5, quick ACU — a server running one, and the angle wraps.
+site at Gangneung, Koreasat 5, quick ACU — and a server running one.
 
 Imported as ``tests.fieldwork_support`` everywhere, tests/browser/ included (the repository
 root is on the path)."""
@@ -14,15 +14,6 @@ import pytest
 from tests.serving import Server, serve
 
 SETTLE_ENV: Mapping[str, str] = {"SATCOMPASS_ENGINE__SETTLE_S": "1"}
-
-
-def wrap360(x: float) -> float:
-    return x % 360.0
-
-
-def wrap180(x: float) -> float:
-    r = x % 360.0
-    return r - 360.0 if r > 180.0 else r
 
 
 def _value(v: object) -> str:

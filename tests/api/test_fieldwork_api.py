@@ -17,7 +17,8 @@ import httpx
 import pytest
 from geographiclib.geodesic import Geodesic
 
-from tests.fieldwork_support import near_radar, serving_scenario, wrap180, wrap360
+from app.geodesy import wrap180, wrap360
+from tests.fieldwork_support import near_radar, serving_scenario
 from tests.serving import Server, wait_until
 
 SCENARIO = near_radar(

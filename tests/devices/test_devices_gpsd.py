@@ -8,10 +8,9 @@ import asyncio
 import contextlib
 import os
 import shutil
-import socket
 import time
 import tty
-from collections.abc import AsyncIterator, Awaitable, Callable
+from collections.abc import AsyncIterator
 
 import pytest
 
@@ -19,6 +18,7 @@ from app.devices.base import Received
 from app.devices.gpsd import GpsdMapper, GpsdSource
 from app.nmea.build import gga, hdt, rmc
 from app.nmea.sentences import GGA, HDG, HDT, RMC
+from tests.conftest import free_port, run, until
 
 pytestmark = pytest.mark.gpsd
 
@@ -31,25 +31,6 @@ def need_gpsd() -> str:
             pytest.fail("gpsd is not installed (Debian package gpsd; make system-deps)")
         pytest.skip("gpsd is not installed")
     return GPSD
-
-
-async def until(cond: Callable[[], bool], within: float = 3.0, step: float = 0.01) -> float:
-    t0 = time.monotonic()
-    while not cond():
-        if time.monotonic() - t0 > within:
-            raise AssertionError(f"condition not met within {within} s")
-        await asyncio.sleep(step)
-    return time.monotonic() - t0
-
-
-def run(coro: Callable[[], Awaitable[None]]) -> None:
-    asyncio.run(asyncio.wait_for(coro(), timeout=12))
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 class Gps:
@@ -163,7 +144,7 @@ def test_gpsd_tpv_becomes_gga_and_rmc_values() -> None:
         assert h["state"] == "up" and h["rejected_total"] == 0
         assert h["detail"]["gpsd_version"]
 
-    run(main)
+    run(main, timeout=12)
 
 
 def test_gpsd_att_heading_becomes_hdt_and_source_survives_a_gpsd_restart() -> None:
@@ -195,7 +176,7 @@ def test_gpsd_att_heading_becomes_hdt_and_source_survives_a_gpsd_restart() -> No
         assert all(r.role == "compass" for r in got)
         assert h["connects"] == 2
 
-    run(main)
+    run(main, timeout=12)
 
 
 def test_gpsd_source_never_writes_to_gpsd() -> None:
@@ -204,7 +185,7 @@ def test_gpsd_source_never_writes_to_gpsd() -> None:
         assert await src.write(b"?DEVICE\n") is False
         assert src.health()["writes_dropped"] == 1
 
-    run(main)
+    run(main, timeout=12)
 
 
 def test_mapper_without_gpsd_handles_no_fix_sky_mheading_and_junk() -> None:

@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import asyncio
 import time
-from collections.abc import Awaitable, Callable
 from pathlib import Path
 
 from app.config import LogSourceConfig
@@ -14,20 +12,7 @@ from app.devices.logreplay import LogSource
 from app.nmea.build import hdg, psats
 from app.nmea.logfile import format_log_line
 from app.nmea.sentences import HDG, PSATS, Rejected
-
-
-async def until(cond: Callable[[], bool], within: float = 3.0, step: float = 0.01) -> float:
-    t0 = time.monotonic()
-    while not cond():
-        if time.monotonic() - t0 > within:
-            raise AssertionError(f"condition not met within {within} s")
-        await asyncio.sleep(step)
-    return time.monotonic() - t0
-
-
-def run(coro: Callable[[], Awaitable[None]]) -> None:
-    asyncio.run(asyncio.wait_for(coro(), timeout=8))
-
+from tests.conftest import run, until
 
 STATUS = PSATS(None, "T", True, "KS5", 113.0, 45.0, None, None, 43.0, 9.0)
 

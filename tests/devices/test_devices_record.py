@@ -7,16 +7,11 @@ import os
 import signal
 import sys
 import time
-from collections.abc import Awaitable, Callable
 from pathlib import Path
 
 from app.nmea.build import encode_line, hdg, hdt
 from app.nmea.logfile import LogRecord, iter_log
-from tests.conftest import ROOT
-
-
-def run(coro: Callable[[], Awaitable[None]]) -> None:
-    asyncio.run(asyncio.wait_for(coro(), timeout=15))
+from tests.conftest import ROOT, run
 
 
 class Talker:
@@ -122,7 +117,7 @@ def test_record_for_a_duration_writes_a_replayable_log(tmp_path: Path) -> None:
         assert out.read_text().startswith("# satcompass record")
         assert b"lines (acu " in err and str(out).encode() in err
 
-    run(main)
+    run(main, timeout=15)
 
 
 def test_record_flushes_as_it_goes_and_stops_cleanly_on_ctrl_c(tmp_path: Path) -> None:
@@ -149,7 +144,7 @@ def test_record_flushes_as_it_goes_and_stops_cleanly_on_ctrl_c(tmp_path: Path) -
         assert b"Traceback" not in err
         assert len(records(out)) >= 5
 
-    run(main)
+    run(main, timeout=15)
 
 
 def test_record_bad_config_is_a_one_line_error_naming_the_key(tmp_path: Path) -> None:
@@ -175,4 +170,4 @@ def test_record_bad_config_is_a_one_line_error_naming_the_key(tmp_path: Path) ->
         _, err = await asyncio.wait_for(proc.communicate(), 120)
         assert proc.returncode == 2 and b"--duration" in err
 
-    run(main)
+    run(main, timeout=15)

@@ -6,9 +6,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import os
-import time
 import tty
-from collections.abc import Awaitable, Callable
 
 import pytest
 
@@ -19,20 +17,7 @@ from app.devices.acu_seatel import FakeDac, SeaTelDac
 from app.devices.base import Received
 from app.nmea.build import encode_line, hdt, psats, ths
 from app.nmea.sentences import PSATS
-
-
-async def until(cond: Callable[[], bool], within: float = 3.0, step: float = 0.01) -> float:
-    t0 = time.monotonic()
-    while not cond():
-        if time.monotonic() - t0 > within:
-            raise AssertionError(f"condition not met within {within} s")
-        await asyncio.sleep(step)
-    return time.monotonic() - t0
-
-
-def run(coro: Callable[[], Awaitable[None]]) -> None:
-    asyncio.run(asyncio.wait_for(coro(), timeout=8))
-
+from tests.conftest import run, until
 
 # ------------------------------------------------------------------------------------------------
 # sans-I/O

@@ -10,13 +10,13 @@ import json
 import os
 import time
 import tty
-from collections.abc import Awaitable, Callable
 from pathlib import Path
 
 from app.devices.base import Backoff, Received
 from app.devices.serial_port import SerialSource
 from app.nmea.build import hdg, hdt
 from app.nmea.sentences import HDG, Rejected
+from tests.conftest import run, until
 
 
 class Pty:
@@ -39,20 +39,6 @@ class Pty:
         for fd in (self.master, self.slave):
             with contextlib.suppress(OSError):
                 os.close(fd)
-
-
-async def until(cond: Callable[[], bool], within: float = 3.0, step: float = 0.01) -> float:
-    """Wait until cond() holds; returns the time it took. Fails the test at the timeout."""
-    t0 = time.monotonic()
-    while not cond():
-        if time.monotonic() - t0 > within:
-            raise AssertionError(f"condition not met within {within} s")
-        await asyncio.sleep(step)
-    return time.monotonic() - t0
-
-
-def run(coro: Callable[[], Awaitable[None]]) -> None:
-    asyncio.run(asyncio.wait_for(coro(), timeout=8))
 
 
 def line(h: float) -> bytes:

@@ -4,8 +4,7 @@ net-snmp ``snmpd`` (Debian's) serving the values a test sets (tests/snmp_agent.p
 from __future__ import annotations
 
 import asyncio
-import time
-from collections.abc import Awaitable, Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 
 import httpx
@@ -18,6 +17,7 @@ from app.devices.base import Received, Source
 from app.nmea.build import encode_line, hdt
 from app.nmea.sentences import PSATS
 from tests import loggen
+from tests.conftest import run, until
 from tests.serving import serve, wait_until
 from tests.snmp_agent import FIELD_OIDS, SNMPD, AcuAgent, tracking
 
@@ -171,18 +171,6 @@ def test_config_takes_an_snmp_source_and_refuses_bad_ones_in_one_line(tmp_path: 
 pytestmark_snmpd = pytest.mark.skipif(not Path(SNMPD).exists(), reason="needs Debian's snmpd")
 
 
-async def until(cond: Callable[[], bool], within: float = 30.0, step: float = 0.02) -> None:
-    deadline = time.monotonic() + within
-    while not cond():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"condition not met within {within} s")
-        await asyncio.sleep(step)
-
-
-def run(coro: Callable[[], Awaitable[None]], within: float = 90.0) -> None:
-    asyncio.run(asyncio.wait_for(coro(), timeout=within))
-
-
 @pytest.fixture
 def agent() -> Iterator[AcuAgent]:
     a = AcuAgent()
@@ -215,13 +203,15 @@ def test_the_source_delivers_the_agents_state_and_follows_its_changes(agent: Acu
         src = _source(agent, got)
         src.start()
         try:
-            await until(lambda: len(got) >= 2)
+            await until(lambda: len(got) >= 2, within=30)
             r = got[-1]
             assert r.role == "acu" and r.source_name == "acu"
             assert r.raw_line.startswith("$PSATS,,T,1,KS5,113.00,123.40,213.40,90.00,43.00,2000.0*")
             assert isinstance(r.result, PSATS) and r.result.pointing_rel_deg == 123.4
             agent.set(**tracking(mode=2, lock=0, signal=300))  # lock lost: searching
-            await until(lambda: isinstance(got[-1].result, PSATS) and not got[-1].result.locked)
+            await until(
+                lambda: isinstance(got[-1].result, PSATS) and not got[-1].result.locked, within=30
+            )
             last = got[-1].result
             assert isinstance(last, PSATS) and last.mode == "S" and last.signal == 300.0
             h = src.health()
@@ -230,7 +220,7 @@ def test_the_source_delivers_the_agents_state_and_follows_its_changes(agent: Acu
         finally:
             await src.stop()
 
-    run(main)
+    run(main, timeout=90)
 
 
 @pytestmark_snmpd
@@ -242,15 +232,15 @@ def test_values_the_model_cannot_read_are_counted_and_dropped(agent: AcuAgent) -
         src = _source(agent, got)
         src.start()
         try:
-            await until(lambda: src.health()["rejected"].get("snmp.mode", 0) >= 2)
+            await until(lambda: src.health()["rejected"].get("snmp.mode", 0) >= 2, within=30)
             assert got == []
             assert "mode: raw value '42' is not mapped" in src.health()["last_error"]
             agent.set(**tracking())
-            await until(lambda: len(got) >= 1)
+            await until(lambda: len(got) >= 1, within=30)
         finally:
             await src.stop()
 
-    run(main)
+    run(main, timeout=90)
 
 
 @pytestmark_snmpd
@@ -261,7 +251,7 @@ def test_the_corrected_heading_is_set_on_the_acu(agent: AcuAgent) -> None:
         src = _source(agent, got)
         src.start()
         try:
-            await until(lambda: len(got) >= 1)
+            await until(lambda: len(got) >= 1, within=30)
             assert await src.write(encode_line(hdt(201.37)))
             assert agent.sets()[-1] == (FIELD_OIDS["heading"][0], "2014")
             # the ACU reports the heading it now uses back in the next status
@@ -270,7 +260,7 @@ def test_the_corrected_heading_is_set_on_the_acu(agent: AcuAgent) -> None:
         finally:
             await src.stop()
 
-    run(main)
+    run(main, timeout=90)
 
 
 @pytestmark_snmpd
@@ -283,18 +273,18 @@ def test_a_silent_agent_is_recycled_and_the_source_recovers_when_it_is_back(
         src = _source(agent, got, no_data_timeout_s=1.0)
         src.start()
         try:
-            await until(lambda: len(got) >= 1)
+            await until(lambda: len(got) >= 1, within=30)
             await asyncio.to_thread(agent.stop)
-            await until(lambda: "no SNMP answer" in (src.health()["last_error"] or ""))
+            await until(lambda: "no SNMP answer" in (src.health()["last_error"] or ""), within=30)
             assert src.health()["detail"]["timeouts"] >= 1
             n = len(got)
             await asyncio.to_thread(agent.start)
-            await until(lambda: len(got) > n)
+            await until(lambda: len(got) > n, within=30)
             assert src.health()["state"] == "up"
         finally:
             await src.stop()
 
-    run(main)
+    run(main, timeout=90)
 
 
 @pytestmark_snmpd
@@ -305,7 +295,7 @@ def test_a_wrong_community_gets_no_data_and_says_so(agent: AcuAgent) -> None:
         src = _source(agent, got, community="wrong")
         src.start()
         try:
-            await until(lambda: src.health()["detail"]["timeouts"] >= 2)
+            await until(lambda: src.health()["detail"]["timeouts"] >= 2, within=30)
             assert got == []
             assert "timed out" in src.health()["last_error"].lower() or "no snmp response" in (
                 src.health()["last_error"].lower()
@@ -313,7 +303,7 @@ def test_a_wrong_community_gets_no_data_and_says_so(agent: AcuAgent) -> None:
         finally:
             await src.stop()
 
-    run(main)
+    run(main, timeout=90)
 
 
 # ------------------------------------------------------------------------------------------------

@@ -3,33 +3,13 @@
 from __future__ import annotations
 
 import asyncio
-import socket
 import time
-from collections.abc import Awaitable, Callable
 
 from app.devices.base import Received
 from app.devices.tcp import TcpClientSource, TcpServerSource
 from app.nmea.build import encode_line, hdt
 from app.nmea.sentences import HDT
-
-
-async def until(cond: Callable[[], bool], within: float = 3.0, step: float = 0.01) -> float:
-    t0 = time.monotonic()
-    while not cond():
-        if time.monotonic() - t0 > within:
-            raise AssertionError(f"condition not met within {within} s")
-        await asyncio.sleep(step)
-    return time.monotonic() - t0
-
-
-def run(coro: Callable[[], Awaitable[None]]) -> None:
-    asyncio.run(asyncio.wait_for(coro(), timeout=8))
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+from tests.conftest import free_port, run, until
 
 
 class DeviceServer:

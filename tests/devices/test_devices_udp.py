@@ -6,8 +6,6 @@ from __future__ import annotations
 import asyncio
 import socket
 import struct
-import time
-from collections.abc import Awaitable, Callable
 
 import pytest
 
@@ -15,20 +13,7 @@ from app.devices.base import Received
 from app.devices.udp import UdpSource, unwrap_datagram
 from app.nmea.build import hdt, psats
 from app.nmea.sentences import HDT, PSATS
-
-
-async def until(cond: Callable[[], bool], within: float = 3.0, step: float = 0.01) -> float:
-    t0 = time.monotonic()
-    while not cond():
-        if time.monotonic() - t0 > within:
-            raise AssertionError(f"condition not met within {within} s")
-        await asyncio.sleep(step)
-    return time.monotonic() - t0
-
-
-def run(coro: Callable[[], Awaitable[None]]) -> None:
-    asyncio.run(asyncio.wait_for(coro(), timeout=8))
-
+from tests.conftest import run, until
 
 STATUS = PSATS(None, "T", True, "KS5", 113.0, 45.0, 135.0, 90.0, 43.0, 12.5)
 

@@ -14,7 +14,8 @@ from typing import Any
 import httpx
 import pytest
 
-from tests.fieldwork_support import scenario, serving_scenario, wrap180
+from app.geodesy import wrap180
+from tests.fieldwork_support import scenario, serving_scenario
 from tests.serving import Server, wait_until
 
 STAY_S = 10  # per heading; the heading is satellite-verified about 5 s after the vehicle stops

@@ -34,8 +34,9 @@ import httpx
 
 from app.nmea.build import gga, hdt, psats, rmc
 from app.nmea.sentences import GGA, PSATS, RMC
+from tests.conftest import free_port
 from tests.loggen import look
-from tests.serving import Server, free_port, serve, wait_until
+from tests.serving import Server, serve, wait_until
 
 LAT, LON, ALT = 37.7720, 128.9470, 15.0
 TRUE_HEADING = 100.0

@@ -14,14 +14,7 @@ from argon2 import PasswordHasher
 
 from app import auth
 from app.store import Store
-
-
-class Clock:
-    def __init__(self, t: float = 1_800_000_000.0) -> None:
-        self.t = t
-
-    def __call__(self) -> float:
-        return self.t
+from tests.conftest import Clock
 
 
 @pytest.fixture

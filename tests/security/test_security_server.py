@@ -21,6 +21,7 @@ from pathlib import Path
 import httpx
 import pytest
 
+from tests.conftest import free_port
 from tests.serving import ROOT, Server, serve, wait_until
 
 # generous everywhere: the machine may be busy; the deadlines under test are short
@@ -257,19 +258,13 @@ def _serve_once(tmp: Path, *args: str, env: dict[str, str] | None = None) -> tup
     return p.returncode, p.stderr
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 @pytest.mark.parametrize(
     "case",
     ["not-utf8", "bad-engine", "short-admin-password", "port-in-use", "bad-host", "bad-proxy"],
 )
 def test_a_bad_start_is_one_line_exit_2_and_nothing_created(tmp_path: Path, case: str) -> None:
     cfg = tmp_path / "c.toml"
-    port = str(_free_port())
+    port = str(free_port())
     args: list[str] = ["--host", "127.0.0.1", "--port", port]
     env: dict[str, str] = {}
     holder = None
@@ -377,7 +372,7 @@ def test_serve_raises_its_descriptor_limit_to_the_hard_limit_and_keeps_the_cap_b
     _, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
     if hard == resource.RLIM_INFINITY or hard < 1024:
         pytest.skip(f"hard descriptor limit {hard}")
-    port = _free_port()
+    port = free_port()
     log = tmp_path / "serve.log"
     with log.open("wb") as out:
         p = subprocess.Popen(

@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 
 from app.store import MIGRATIONS_DIR, Store, StoreError, load_migrations
+from tests.conftest import Clock
 
 TABLES = {
     "schema_version",
@@ -23,16 +24,6 @@ TABLES = {
     "alarms",
     "audit",
 }
-
-
-class Clock:
-    """A settable clock for the store (times are data here, not waits)."""
-
-    def __init__(self, t: float = 1_800_000_000.0) -> None:
-        self.t = t
-
-    def __call__(self) -> float:
-        return self.t
 
 
 @pytest.fixture

@@ -18,15 +18,7 @@ from pathlib import Path
 import pytest
 
 from app.store import MIGRATIONS_DIR, Store, StoreError, load_migrations
-from tests.conftest import ROOT
-
-
-class Clock:
-    def __init__(self, t: float = 1_800_000_000.0) -> None:
-        self.t = t
-
-    def __call__(self) -> float:
-        return self.t
+from tests.conftest import ROOT, Clock
 
 
 @pytest.fixture
