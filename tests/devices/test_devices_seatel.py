@@ -1,5 +1,6 @@
 """Sea Tel DAC poll protocol: the sans-I/O part, then the poll source against a fake DAC peer
-over a real TCP connection and over a real pty."""
+over a real TCP connection and over a real pty (its recycling when the DAC stops answering is a
+device-contract test, in test_devices_contract.py)."""
 
 from __future__ import annotations
 
@@ -109,7 +110,6 @@ class FakeDacServer:
         self.fake = fake
         self.server: asyncio.Server | None = None
         self.writers: list[asyncio.StreamWriter] = []
-        self.silent = False
 
     async def start(self) -> int:
         self.server = await asyncio.start_server(self._conn, "127.0.0.1", 0)
@@ -118,8 +118,7 @@ class FakeDacServer:
     async def _conn(self, r: asyncio.StreamReader, w: asyncio.StreamWriter) -> None:
         self.writers.append(w)
         while data := await r.read(64):
-            if not self.silent:
-                w.write(self.fake.respond(data))
+            w.write(self.fake.respond(data))
 
     async def close(self) -> None:
         assert self.server is not None
@@ -168,39 +167,6 @@ def test_poll_source_over_tcp_gives_psats_and_sends_heading_as_b_code() -> None:
         last = got[-1].result
         assert isinstance(last, PSATS) and last.mode == "S" and not last.locked
         assert h["kind"] == "seatel" and h["rejected_total"] == 0 and h["detail"]["replies"] > 6
-
-    run(main)
-
-
-def test_poll_source_unanswered_polls_recycle_and_recover() -> None:
-    async def main() -> None:
-        fake = FakeDac()
-        peer = FakeDacServer(fake)
-        port = await peer.start()
-        got: list[Received] = []
-        src = PollSource(
-            "acu",
-            "acu",
-            got.append,
-            protocol=SeaTelDac(lock_threshold=100),
-            host="127.0.0.1",
-            port=port,
-            poll_hz=10,
-            reply_timeout_s=0.05,
-            no_data_timeout_s=0.3,
-        )
-        src.start()
-        try:
-            await until(lambda: len(got) >= 1)
-            peer.silent = True  # the DAC hangs: connected, but it stops answering
-            await until(lambda: len(peer.writers) >= 2, within=2)
-            assert src.health()["last_error"] == "no data for 0.3 s"
-            peer.silent = False
-            n = len(got)
-            await until(lambda: len(got) > n, within=2)
-        finally:
-            await src.stop()
-            await peer.close()
 
     run(main)
 

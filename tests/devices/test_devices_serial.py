@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import json
 import os
 import time
 import tty
@@ -15,7 +14,7 @@ from pathlib import Path
 from app.devices.base import Backoff, Received
 from app.devices.serial_port import SerialSource
 from app.nmea.build import hdg, hdt
-from app.nmea.sentences import HDG, Rejected
+from app.nmea.sentences import HDG
 from tests.conftest import run, until
 
 
@@ -45,7 +44,9 @@ def line(h: float) -> bytes:
     return (hdg(h, 0.0, None, "II") + "\r\n").encode()
 
 
-def test_serial_delivers_lines_split_across_reads_with_role_and_counts() -> None:
+def test_serial_delivers_lines_split_across_reads_of_the_pty_with_its_settings() -> None:
+    """What a serial port adds to the contract (framing and counts: test_devices_contract.py)."""
+
     async def main() -> None:
         pty = Pty()
         got: list[Received] = []
@@ -66,18 +67,11 @@ def test_serial_delivers_lines_split_across_reads_with_role_and_counts() -> None
             "$IIHDG,1.0,,,,*00",
             hdg(102.0, 0.0, None, "II"),
         ]
-        first = got[0]
-        assert first.role == "compass" and first.source_name == "compass"
-        assert isinstance(first.result, HDG) and first.result.heading_deg == 101.5
-        assert isinstance(got[1].result, Rejected) and got[1].result.reason == "checksum"
-        assert abs(first.t_received - time.time()) < 5
+        assert got[0].role == "compass" and got[0].source_name == "compass"
+        assert isinstance(got[0].result, HDG) and got[0].result.heading_deg == 101.5
         h = src.health()
-        assert json.loads(json.dumps(h)) == h
-        assert h["accepted"] == 2
         assert h["rejected"] == {"checksum": 1, "framing.garbage": 1}
-        assert h["rejected_total"] == 2
-        assert h["state"] == "stopped"
-        assert h["last_sentence_t"] is not None
+        assert h["bytes_in"] == len(b"noise") + 2 * len(a) + len(b"$IIHDG,1.0,,,,*00\r\n")
         assert h["detail"]["settings"] == "38400 8N1"
 
     run(main)

@@ -193,30 +193,3 @@ def test_tcp_server_refuses_peers_beyond_max_peers() -> None:
             await src.stop()
 
     run(main)
-
-
-def test_a_failing_sink_is_counted_and_the_source_carries_on() -> None:
-    async def main() -> None:
-        dev = DeviceServer()
-        port = await dev.start()
-        got: list[Received] = []
-
-        def sink(r: Received) -> None:
-            if not got:
-                got.append(r)
-                raise RuntimeError("runtime bug")
-            got.append(r)
-
-        src = TcpClientSource("gyro", "compass", sink, host="127.0.0.1", port=port)
-        src.start()
-        try:
-            await until(lambda: len(dev.writers) == 1)
-            dev.send(encode_line(hdt(1.0, "HE")) + encode_line(hdt(2.0, "HE")))
-            await until(lambda: len(got) == 2)
-            h = src.health()
-        finally:
-            await src.stop()
-            await dev.kill()
-        assert h["sink_errors"] == 1 and h["state"] == "up" and h["connects"] == 1
-
-    run(main)
