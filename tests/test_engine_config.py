@@ -6,7 +6,7 @@ import dataclasses
 
 import pytest
 
-from app.engine import DECISIONS, GATES, STEPS, EngineConfig, gate_text
+from app.engine import ALARMS, DECISIONS, GATES, STEPS, EngineConfig, gate_text
 
 
 def test_published_defaults() -> None:
@@ -69,10 +69,5 @@ def test_every_gate_has_a_plain_language_reason_with_the_configured_values() -> 
     for key in GATES:
         assert "{" not in gate_text(key, c)
     assert [s for s, _ in STEPS][-1] == "measuring"
-    assert [d for _, d, _ in DECISIONS] == [
-        "confirm",
-        "propose_too_large",
-        "propose_override",
-        "fresh",
-        "disturbed",
-    ]
+    for row in DECISIONS:  # the decision table's alarms are alarms with words
+        assert row.alarm is None or row.alarm in ALARMS

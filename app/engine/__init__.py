@@ -3,6 +3,7 @@ docstring names the parts and what state each owns)."""
 
 from app.engine.config import ALARMS, GATES, LATCHED_ALARMS, STEPS, EngineConfig, gate_text
 from app.engine.core import Engine, EngineState
+from app.engine.decisions import DECISIONS
 from app.engine.deviation import DeviationCurve, FitLimits
 from app.engine.events import (
     Accept,
@@ -33,7 +34,6 @@ from app.engine.events import (
     StateChanged,
     VariationSource,
 )
-from app.engine.life import DECISIONS
 from app.engine.magnetic import Declination, MagneticModel
 
 __all__ = [

@@ -41,15 +41,23 @@ applied / confirmed / rejected, an alarm). No I/O, no clock: time is whatever th
    ``settle_s`` without motion. A correction larger than ``max_correction_deg`` is only proposed,
    with an alarm, never applied automatically.
 
-4. The correction's life (the decision table :data:`DECISIONS` below), on each new correction:
+4. The correction's life. On each new correction the engine walks the decision table
+   (:data:`app.engine.decisions.DECISIONS`: rows of condition -> action -> the words the
+   operator reads; first match wins; nothing else decides), in short:
      within follow_threshold of applied-> confirm (the applied one is verified again: mode A);
                                           auto approval and more than refine_threshold
-                                          (0.1°) off -> the new one replaces it (refined)
+                                          (0.1°) off -> the new one replaces it (refined),
+                                          unless the evidence puts the change on the antenna
      too large                         -> propose + alarm correction_too_large
      override in force                 -> propose (the operator decides)
      nothing applied in this deployment-> apply (auto) / propose (manual); an estimated
                                           correction (item 6) counts as nothing applied
+     the evidence says the antenna moved-> reject: never applied, alarm pointing_jump
+     restored, disagreeing             -> apply (auto) / propose (manual), no alarm
      otherwise                         -> alarm compass_disturbed, and apply (auto) / propose
+   The engine walks two tables, each with one job: :data:`app.engine.evidence.RULES` says
+   which sensor moved (on an ACU sample out of line, and on a new correction against the one
+   in use), :data:`DECISIONS` what a new correction does (it asks the first).
    Operators accept / reject proposals (with a reason), override (value + reason: mode M),
    clear (back to the uncorrected compass). Refused actions raise :class:`ActionConflict` (409)
    or :class:`ActionInvalid` (422).
@@ -146,6 +154,7 @@ from app.engine.config import (
     _stale_text,
     gate_text,
 )
+from app.engine.decisions import DECISIONS
 from app.engine.events import (
     Accept,
     AckAlarm,
@@ -164,7 +173,7 @@ from app.engine.events import (
     Role,
     StateChanged,
 )
-from app.engine.life import DECISIONS, LifePart
+from app.engine.life import LifePart
 from app.engine.magnetic import MagneticModel, parse_date
 from app.engine.motion import MotionPart
 from app.engine.results import ResultsPart

@@ -15,12 +15,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Final, Literal
+from typing import TYPE_CHECKING, Any
 
 from app.engine import evidence as _evidence
 from app.engine import protection as _protection
 from app.engine.angles import _wrap180
 from app.engine.config import _MOVING_HOLD_S, EngineConfig, _stale_text
+from app.engine.decisions import Applied, Situation, decide
 from app.engine.deviation import DeviationCurve
 from app.engine.events import (
     ActionConflict,
@@ -38,32 +39,6 @@ from app.engine.events import (
     Result,
 )
 from app.engine.magnetic import VariationSelector
-
-Decision = Literal["confirm", "propose_too_large", "propose_override", "fresh", "disturbed"]
-# (condition, decision, what happens); evaluated top to bottom by Engine._decide.
-DECISIONS: Final[tuple[tuple[str, Decision, str], ...]] = (
-    (
-        "|c - applied| <= follow_threshold_deg, same deployment, not an override",
-        "confirm",
-        "applied correction verified: mode A; with auto approval and |c - applied| > "
-        "refine_threshold_deg, c replaces it (refined, no alarm)",
-    ),
-    ("|c| > max_correction_deg", "propose_too_large", "propose; alarm correction_too_large"),
-    ("an override is in force", "propose_override", "propose"),
-    (
-        "nothing applied in this deployment (an estimate from the deviation curve counts as "
-        "nothing)",
-        "fresh",
-        "apply (auto) / propose (manual)",
-    ),
-    (
-        "otherwise (and the evidence says the compass moved; a pointing move is rejected: "
-        "app/engine/evidence.py)",
-        "disturbed",
-        "alarm compass_disturbed; apply (auto) / propose (manual)",
-    ),
-)
-
 
 # --------------------------------------------------------------------------------------------
 # Internal records
@@ -122,80 +97,66 @@ class LifePart:
     def _decide(
         self, t: float, value: float, inputs: CorrectionInputs, events: list[Event]
     ) -> None:
-        cfg = self.config
+        """Walk the decision table (app/engine/decisions.py) on a new correction and carry out
+        the row that matches."""
         a = self._applied
-        # an estimate from the deviation curve counts as nothing applied in this deployment
-        same_site = (
-            a is not None
-            and a.deployment == self._deployment
-            and a.source != "override"
-            and a.source != "estimated"
-        )
-        if (
-            a is not None
-            and same_site
-            and abs(_wrap180(value - a.value_deg)) <= cfg.follow_threshold_deg
-        ):
-            self._withdraw(t, "the applied correction was confirmed", events)
-            if (
-                self.approval == "auto"
-                and abs(_wrap180(value - a.value_deg)) > cfg.refine_threshold_deg
-                # only from results that agree this closely among themselves: three results
-                # spread over a run of small compass steps would blend them
-                and inputs.spread_deg <= cfg.refine_threshold_deg
-            ):
-                if self._repointed(t, value, inputs, a, events):
-                    return  # the change is the antenna's, not the compass's: never applied
-                self._apply(
-                    t, self._new_id(), value, "satellite", "engine", "refined", inputs, events
-                )
-                return
-            a.stale = None
-            a.t_verified = t
-            # the correction kept is not the one just measured: its error can be the measured
-            # one's plus the gap between them (up to follow_threshold_deg), a systematic part
-            gap = abs(_wrap180(value - a.value_deg))
-            a.uncertainty_deg = inputs.uncertainty_deg + gap
-            a.bias_deg = self._bias_of(inputs) + gap
-            self._ev.loss = None  # three new results agree: the evidence is back
-            events.append(CorrectionConfirmed(t, a.id, a.value_deg, value, inputs))
-            return
-        if abs(value) > cfg.max_correction_deg:
-            self._count("correction_too_large")
-            self._raise(
-                t,
-                "correction_too_large",
-                events,
-                detail=f"measured {value:+.2f}°, limit ±{cfg.max_correction_deg:g}°",
-            )
-            self._propose(t, value, inputs, "correction_too_large", events)
-            return
-        if a is not None and a.source == "override":
-            self._propose(t, value, inputs, "override in force", events)
-            return
-        if a is None or not same_site:
-            if self.approval == "auto":
-                self._withdraw(t, "superseded by an applied correction", events)
-                self._apply(t, self._new_id(), value, "satellite", "engine", None, inputs, events)
-            else:
-                self._propose(t, value, inputs, "manual approval", events)
-            return
-        if self._repointed(t, value, inputs, a, events):
-            return  # the change is the antenna's, not the compass's: never applied
-        if a.source != "restored":
-            self._raise(
-                t,
-                "compass_disturbed",
-                events,
-                detail=f"measured {value:+.2f}°, applied {a.value_deg:+.2f}°",
-            )
-        reason = "compass_disturbed" if a.source != "restored" else "restored not confirmed"
-        if self.approval == "auto":
-            self._withdraw(t, "superseded by an applied correction", events)
-            self._apply(t, self._new_id(), value, "satellite", "engine", reason, inputs, events)
+        kind: Applied
+        if a is None:
+            kind = "none"
+        elif a.source == "override":
+            kind = "override"
+        elif a.deployment != self._deployment:
+            kind = "elsewhere"
         else:
-            a.stale = "disagrees"
-            self._propose(t, value, inputs, reason, events)
+            kind = a.source
+        moved = None
+        if a is not None and (kind == "satellite" or kind == "restored"):
+            moved = self._pointing_change(inputs, a)
+        situation = Situation(
+            value_deg=value,
+            applied=kind,
+            gap_deg=abs(_wrap180(value - a.value_deg)) if a is not None else math.inf,
+            spread_deg=inputs.spread_deg,
+            auto=self.approval == "auto",
+            pointing_moved=moved is not None,
+        )
+        row = decide(situation, self.config)
+        if row.count is not None:
+            self._count(row.count)
+        if row.alarm is not None:
+            cfg = self.config
+            applied = a.value_deg if a is not None else math.nan
+            detail = row.detail.format(value=value, applied=applied, **cfg.as_dict())
+            self._raise(t, row.alarm, events, detail=detail)
+        if row.withdraw is not None:
+            self._withdraw(t, row.withdraw, events)
+        if row.stale is not None and a is not None:
+            a.stale = row.stale
+        if row.action == "confirm":
+            assert a is not None  # a confirmation has a correction in use
+            self._confirm(t, a, value, inputs, events)
+        elif row.action == "apply":
+            self._apply(t, self._new_id(), value, "satellite", "engine", row.reason, inputs, events)
+        elif row.action == "propose":
+            assert row.reason is not None  # every proposal says why
+            self._propose(t, value, inputs, row.reason, events)
+        else:  # reject: the change is the antenna's, not the compass's: never applied
+            assert a is not None and moved is not None
+            self._reject_change(t, value, a, moved, events)
+
+    def _confirm(
+        self, t: float, a: _Applied, value: float, inputs: CorrectionInputs, events: list[Event]
+    ) -> None:
+        """New results agree with the correction in use: it is verified again."""
+        a.stale = None
+        a.t_verified = t
+        # the correction kept is not the one just measured: its error can be the measured
+        # one's plus the gap between them (up to follow_threshold_deg), a systematic part
+        gap = abs(_wrap180(value - a.value_deg))
+        a.uncertainty_deg = inputs.uncertainty_deg + gap
+        a.bias_deg = self._bias_of(inputs) + gap
+        self._ev.loss = None  # three new results agree: the evidence is back
+        events.append(CorrectionConfirmed(t, a.id, a.value_deg, value, inputs))
 
     def _propose(
         self, t: float, value: float, inputs: CorrectionInputs, reason: str, events: list[Event]
@@ -311,14 +272,15 @@ class LifePart:
         if a is not None and a.source in ("satellite", "restored"):
             self._end_verified("repointed")
 
-    def _repointed(
-        self, t: float, value: float, inputs: CorrectionInputs, a: _Applied, events: list[Event]
-    ) -> bool:
+    def _pointing_change(
+        self, inputs: CorrectionInputs, a: _Applied
+    ) -> tuple[_evidence.Rule, _evidence.Change] | None:
         """Walk the evidence rules on a new correction against the one in use (same site):
-        True when the change is not the compass's (the antenna re-pointed): rejected."""
+        the rule and the change when the change is not the compass's (the antenna
+        re-pointed), else None. No side effects: :meth:`_reject_change` carries it out."""
         old = a.inputs
         if old is None or (old.pitch_deg is None) != (inputs.pitch_deg is None):
-            return False  # nothing to compare with (restored), or another pointing frame
+            return None  # nothing to compare with (restored), or another pointing frame
         cfg = self.config
         change = _evidence.Change(
             compass_deg=_wrap180(inputs.compass_deg - old.compass_deg),
@@ -328,14 +290,25 @@ class LifePart:
         )
         rule = _evidence.classify(change)
         if rule.action in ("none", "recorrect"):
-            return False
+            return None
+        return rule, change
+
+    def _reject_change(
+        self,
+        t: float,
+        value: float,
+        a: _Applied,
+        moved: tuple[_evidence.Rule, _evidence.Change],
+        events: list[Event],
+    ) -> None:
+        """A new correction whose change the evidence puts on the antenna: never applied."""
+        rule, change = moved
         self._count("pointing_jump")
         text = _evidence.rule_text(_evidence.RULES_BY_KEY["repointed"], change)
         if rule.key != "repointed":
             text = _evidence.rule_text(_evidence.RULES_BY_KEY["unexplained"], change)
         text = f"{text} (measured {value:+.2f}°, applied {a.value_deg:+.2f}°)"
         self._reject_repointing(t, text, events)
-        return True
 
     def _maybe_estimate(self, t: float, events: list[Event]) -> None:
         """Apply the deviation curve's correction at the compass heading now, as an estimate,
