@@ -18,7 +18,7 @@ import json
 import os
 import re
 import tomllib
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, NamedTuple
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 from pydantic_settings import (
@@ -653,7 +653,97 @@ SETTING_RANGES: dict[str, tuple[float, float]] = {
     "deviation_max_condition": (1.0, 1_000_000.0),
     "deviation_max_rms_deg": (0.01, 45.0),
     "attitude_max_age_s": (0.1, 600.0),
+    "assumed_tilt_deg": (0.0, 10.0),
+    "attitude_accuracy_deg": (0.0, 5.0),
+    "max_level_elevation_deg": (1.0, 90.0),
+    "max_protection_deg": (0.01, 10.0),
+    "protection_max_results": (1, 1000),
+    "deviation_min_headings": (5, 36),
+    "hold_s": (1.0, 3600.0),
+    "pointing_jump_deg": (0.01, 45.0),
+    "pointing_step_deg": (0.01, 45.0),
+    "compass_jump_deg": (0.01, 45.0),
+    "compass_fast_s": (0.1, 60.0),
+    "signal_drop": (0.01, 10_000.0),
 }
+
+
+class SettingInfo(NamedTuple):
+    """What an engine setting is, in words: the Settings page, the settings errors of the API
+    and the table in docs/configuration.md all read it from :data:`SETTING_INFO`."""
+
+    group: str
+    label: str  # a plain name, without the unit
+    unit: str  # "°", "s", "m", "kn", "days", or a count's noun; "" for a plain number
+    help: str  # one line
+
+
+_PROC, _GATES, _WATCH = "Procedure", "Safety gates", "Following and ageing"
+_UNC, _DEV, _PROT, _EVID = "Uncertainty", "Deviation curve", "Attitude and protection", "Evidence"
+
+SETTING_INFO: dict[str, SettingInfo] = {
+    "window_samples": SettingInfo(_PROC, "Samples per pointing window", "samples", "ACU samples averaged into one measurement of where the antenna points."),
+    "window_tolerance_deg": SettingInfo(_PROC, "Window tolerance", "°", "Every sample of a window must lie within ± this of the window's mean."),
+    "results_required": SettingInfo(_PROC, "Results per correction", "results", "Agreeing window results needed before a correction is proposed or applied."),
+    "result_tolerance_deg": SettingInfo(_PROC, "Result tolerance", "°", "Every result must lie within ± this of the results' mean."),
+    "fix_max_age_s": SettingInfo(_GATES, "Oldest usable GPS fix", "s", "An older position holds the procedure (GPS fix old)."),
+    "max_sog_kn": SettingInfo(_GATES, "Top speed counted as parked", "kn", "Faster over ground and the vehicle counts as moving."),
+    "max_drift_m": SettingInfo(_GATES, "Largest drift counted as parked", "m", "Further from where it stopped and the vehicle counts as moving."),
+    "max_compass_spread_deg": SettingInfo(_GATES, "Largest compass spread in a window", "°", "A wider spread of the compass in one window means the heading is changing."),
+    "settle_s": SettingInfo(_GATES, "Settling time after a move", "s", "Time standing still after motion before a window may start."),
+    "max_elevation_error_deg": SettingInfo(_GATES, "Largest antenna elevation error", "°", "The ACU's elevation must be within this of the expected one (else: wrong satellite or tilt)."),
+    "max_correction_deg": SettingInfo(_GATES, "Largest automatic correction", "°", "A larger correction is only proposed, with an alarm, and waits for an operator."),
+    "follow_threshold_deg": SettingInfo(_WATCH, "Change that counts as a new correction", "°", "A new correction further than this from the applied one is re-applied or proposed, with an alarm."),
+    "refine_threshold_deg": SettingInfo(_WATCH, "Quiet refinement step", "°", "Automatic approval: a confirming correction further than this replaces the applied one quietly (no alarm)."),
+    "compass_step_deg": SettingInfo(_WATCH, "Compass step inside a window", "°", "A window whose two halves' compass means differ by more is discarded (the compass shifted)."),
+    "max_pointing_spikes": SettingInfo(_WATCH, "Pointing spikes a window may drop", "samples", "Isolated out-of-line ACU samples a full window drops instead of sliding on (0: slide as published)."),
+    "result_step_deg": SettingInfo(_WATCH, "Step between results", "°", "A result further than this from the ones before it drops them (the error changed)."),
+    "max_correction_age_s": SettingInfo(_WATCH, "Longest time without re-verification", "s", "A correction not verified again for longer becomes stale."),
+    "compass_timeout_s": SettingInfo(_WATCH, "Compass silence before no heading", "s", "No compass sentence for longer: the output is no heading (mode V)."),
+    "acu_gap_s": SettingInfo(_WATCH, "ACU silence that restarts a window", "s", "ACU samples further apart than this restart the pointing window."),
+    "variation_hold_s": SettingInfo(_WATCH, "Magnetic variation kept for", "s", "How long a variation source counts as available after it was last seen."),
+    "pointing_uncertainty_deg": SettingInfo(_UNC, "Antenna pointing uncertainty", "°", "One standard deviation: the ACU's resolution and beam-peak offset."),
+    "stale_uncertainty_deg": SettingInfo(_UNC, "Stale correction uncertainty", "°", "One standard deviation of a correction nothing verifies now."),
+    "uncorrected_uncertainty_deg": SettingInfo(_UNC, "Uncorrected compass uncertainty", "°", "One standard deviation of the bare installed compass, with no correction."),
+    "override_uncertainty_deg": SettingInfo(_UNC, "Manual correction uncertainty", "°", "One standard deviation of an operator's manual correction."),
+    "deviation_max_age_days": SettingInfo(_DEV, "Oldest deviation sample used", "days", "Older samples are left out of the deviation curve's fit."),
+    "deviation_min_samples": SettingInfo(_DEV, "Samples for a good curve", "samples", "A deviation curve needs at least this many samples."),
+    "deviation_min_quadrants": SettingInfo(_DEV, "Compass quadrants for a good curve", "quadrants", "The samples must cover this many 90° quadrants of compass heading."),
+    "deviation_max_condition": SettingInfo(_DEV, "Worst fit conditioning", "", "The fit's design matrix may be no worse conditioned than this (1 is perfect)."),
+    "deviation_max_rms_deg": SettingInfo(_DEV, "Largest curve residual", "°", "A good curve's residual standard error is no larger."),
+    "deviation_min_headings": SettingInfo(_DEV, "Distinct headings for a good curve", "headings", "A good curve needs samples at this many distinct 10° headings."),
+    "attitude_max_age_s": SettingInfo(_PROT, "Oldest usable pitch and roll", "s", "Older attitude and the vehicle is taken as level."),
+    "assumed_tilt_deg": SettingInfo(_PROT, "Assumed unreported tilt", "°", "Without attitude the tilt is taken as at most this; its error (tilt × tan elevation) is in the bound."),
+    "attitude_accuracy_deg": SettingInfo(_PROT, "Attitude sensor accuracy", "°", "The pitch/roll source's own error, used with fresh attitude."),
+    "max_level_elevation_deg": SettingInfo(_PROT, "Highest satellite without attitude", "°", "Above this elevation, without attitude, nothing is satellite-verified."),
+    "max_protection_deg": SettingInfo(_PROT, "Widest protection level applied", "°", "A correction with a wider 99 % bound is not applied or confirmed; the engine measures on."),
+    "protection_max_results": SettingInfo(_PROT, "Results pooled while measuring on", "results", "A correction may be taken over at most this many results (at least the results per correction)."),
+    "hold_s": SettingInfo(_EVID, "Hold after evidence is lost", "s", "A verified correction is held (estimated) this long after its evidence ends, then goes stale."),
+    "pointing_jump_deg": SettingInfo(_EVID, "Antenna pointing jump", "°", "An ACU sample this far from the site's pointing is out of line; two in a row are a jump."),
+    "pointing_step_deg": SettingInfo(_EVID, "Antenna pointing moved", "°", "A new correction whose pointing is this far from the applied one's: the antenna moved."),
+    "compass_jump_deg": SettingInfo(_EVID, "Compass jump", "°", "Floor of the fast compass test; a new correction's compass this far off: the compass moved."),
+    "compass_fast_s": SettingInfo(_EVID, "Fast compass test span", "s", "The fast compass test compares the last this-many seconds with the window."),
+    "signal_drop": SettingInfo(_EVID, "Signal drop that is suspect", "", "A lock this far below the site's signal level (the ACU's own units, dB or counts) is suspect."),
+    "wmm_date": SettingInfo(_WATCH, "Magnetic model date", "", "YYYY-MM-DD for logs whose times are not UNIX time; set in the configuration file."),
+}  # fmt: skip
+
+
+def setting_number(value: float, unit: str = "") -> str:
+    """``10``, ``0.3°``, ``3600 s``: a setting's value as the page and the errors write it."""
+    text = str(int(value)) if float(value).is_integer() and abs(value) < 1e15 else f"{value:g}"
+    if not unit:
+        return text
+    return text + unit if unit == "°" else f"{text} {unit}"
+
+
+def setting_range_text(key: str) -> str | None:
+    """``2 – 1000 samples``, or None for a setting without a run-time range."""
+    bounds = SETTING_RANGES.get(key)
+    if bounds is None:
+        return None
+    info = SETTING_INFO.get(key)
+    unit = info.unit if info else ""
+    return f"{setting_number(bounds[0])} – {setting_number(bounds[1], unit)}"
 
 
 def setting_range_problem(key: str, value: object) -> str | None:
@@ -664,5 +754,10 @@ def setting_range_problem(key: str, value: object) -> str | None:
         return None
     low, high = bounds
     if not low <= value <= high:
-        return f"{key} {value!r}: must be between {low:g} and {high:g}"
+        info = SETTING_INFO.get(key)
+        unit, label = (info.unit, f" ({info.label.lower()})") if info else ("", "")
+        return (
+            f"{key} {value!r}: must be between {setting_number(low)} and "
+            f"{setting_number(high, unit)}{label}"
+        )
     return None
