@@ -678,7 +678,7 @@ class SettingInfo(NamedTuple):
     help: str  # one line
 
 
-_PROC, _GATES, _WATCH = "Procedure", "Safety gates", "Following and ageing"
+_PROC, _GATES, _WATCH = "Windows and results", "Safety gates", "Following and ageing"
 _UNC, _DEV, _PROT, _EVID = "Uncertainty", "Deviation curve", "Attitude and protection", "Evidence"
 
 SETTING_INFO: dict[str, SettingInfo] = {

@@ -147,6 +147,7 @@ ENV.filters.update(
     reason_words=views.reason_words,
     action_words=views.action_words,
     num=views.num,
+    setting_groups=views.setting_groups,
 )
 
 

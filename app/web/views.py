@@ -11,6 +11,8 @@ import re
 from datetime import UTC, datetime
 from typing import Any, Final
 
+from app.config import SETTING_INFO, setting_number, setting_range_text
+
 MILS_PER_CIRCLE: Final = 6400.0
 
 MODE_WORDS: Final[dict[str, str]] = {
@@ -290,3 +292,30 @@ def action_words(action: Any, target: Any = None) -> str:
     if a == "ack_alarm":
         return f"{text} “{alarm_title(t)}”"
     return f"{text} #{t}" if t.isdigit() else f"{text} {t}"
+
+
+def setting_groups(thresholds: Any) -> list[tuple[str, list[dict[str, Any]]]]:
+    """The engine settings for the Settings page, in the order and groups of
+    ``app.config.SETTING_INFO``, each with its words, unit, range and kind (number, flag or
+    text); a setting the table does not know comes last, under its key."""
+    values: dict[str, Any] = thresholds if isinstance(thresholds, dict) else {}
+    order = {k: i for i, k in enumerate(SETTING_INFO)}
+    groups: dict[str, list[dict[str, Any]]] = {}
+    for key in sorted(values, key=lambda k: (order.get(k, len(order)), k)):
+        v = values[key]
+        info = SETTING_INFO.get(key)
+        unit = info.unit if info else ""
+        kind = "flag" if isinstance(v, bool) else "number" if num(v) is not None else "text"
+        groups.setdefault(info.group if info else "Other", []).append(
+            {
+                "key": key,
+                "label": info.label if info else key.replace("_", " "),
+                "unit": unit,
+                "help": info.help if info else "",
+                "range": setting_range_text(key),
+                "kind": kind,
+                "value": v,
+                "shown": setting_number(v, unit) if kind == "number" else ("—" if v is None else v),
+            }
+        )
+    return list(groups.items())

@@ -1,0 +1,52 @@
+"""The console's smaller promises, in a real Chromium against the shared server (conftest.py):
+settings in words with units, ranges and help; a confirmation that names the heading it will
+send; toasts that cover nothing; the simulator's arrival time; angles in mils with the
+uncertainty and the elevations left in degrees."""
+
+from __future__ import annotations
+
+import re
+
+import pytest
+from console_support import login
+from playwright.sync_api import Page, expect
+
+from app.config import SETTING_INFO, SETTING_RANGES, setting_range_text
+
+pytestmark = pytest.mark.browser
+
+
+def test_every_setting_shows_its_label_unit_range_and_help(page: Page) -> None:
+    login(page)
+    page.goto("/settings")
+    rows = page.locator("form .thr[data-key]")
+    expect(rows.first).to_be_visible()
+    keys = rows.evaluate_all("rs => rs.map(r => r.getAttribute('data-key'))")
+    assert set(keys) >= set(SETTING_RANGES), set(SETTING_RANGES) - set(keys)
+    for key in keys:
+        info = SETTING_INFO[key]
+        row = page.locator(f'form .thr[data-key="{key}"]')
+        label = row.locator("label, .thr-label").first
+        # the label is words, the key only in its tooltip and behind "Key"
+        expect(label).to_contain_text(info.label)
+        assert key not in (label.text_content() or ""), key
+        expect(label).to_have_attribute("title", f"Key: {key}")
+        expect(row.locator("details code")).to_have_text(key)
+        if info.unit:
+            expect(label).to_contain_text(f"({info.unit})")
+        help_ = row.locator(".thr-help")
+        expect(help_).to_contain_text(info.help)
+        if key in SETTING_RANGES:
+            expect(help_).to_contain_text(f"Range {setting_range_text(key)}.")
+    # the field is described by its help, and a refused value names the setting in words
+    field = page.get_by_label(re.compile(r"^Samples per pointing window \(samples\)"))
+    assert field.get_attribute("aria-describedby") == "thr-window_samples-help"
+    field.fill("1")
+    page.get_by_role("button", name="Save settings").click()
+    error = page.locator("#thr-window_samples-error")
+    expect(error).to_have_text(
+        "Window_samples 1: must be between 2 and 1000 samples (samples per pointing window)."
+    )
+    expect(page.get_by_label(re.compile(r"^Samples per pointing window"))).to_have_attribute(
+        "aria-invalid", "true"
+    )
