@@ -731,6 +731,7 @@ async def accept(request: Request, proposal_id: RowId) -> Response:
             me,
             title=f"Apply correction #{proposal_id}?",
             lines=[
+                views.heading_after(rt.heading(), p.get("value_deg"), units),
                 f"New correction: {views.signed(p.get('value_deg'), units)}.",
                 *_current_summary(rt, units),
                 "Fire control, the ACU and the radar will receive the corrected heading at once.",
@@ -832,6 +833,7 @@ async def override(request: Request) -> Response:
             me,
             title="Set a manual correction?",
             lines=[
+                views.heading_after(rt.heading(), value, units),
                 f"Manual correction: {views.signed(value, units)} — reason: “{reason}”.",
                 *_current_summary(rt, units),
                 "The output mode becomes M (manual) and fire control receives the new heading at once.",
@@ -870,6 +872,7 @@ async def clear(request: Request) -> Response:
             me,
             title="Clear the correction?",
             lines=[
+                views.heading_after(rt.heading(), None, units),
                 *_current_summary(rt, units),
                 "Fire control will receive the uncorrected compass heading until the next "
                 "correction.",

@@ -12,6 +12,7 @@ from datetime import UTC, datetime
 from typing import Any, Final
 
 from app.config import SETTING_INFO, setting_number, setting_range_text
+from app.geodesy import wrap360
 
 MILS_PER_CIRCLE: Final = 6400.0
 
@@ -319,3 +320,21 @@ def setting_groups(thresholds: Any) -> list[tuple[str, list[dict[str, Any]]]]:
             }
         )
     return list(groups.items())
+
+
+def heading_after(h: Any, correction: Any, units: str = "deg") -> str:
+    """What a confirmation box says will be sent once it is confirmed: the compass heading now
+    with ``correction`` (None: uncorrected), the sum the engine itself makes (raw + correction,
+    wrapped), e.g. "Heading after Confirm: 203.4° (compass 201.2° +2.2°)."""
+    hd: dict[str, Any] = h if isinstance(h, dict) else {}
+    raw = num(hd.get("heading_raw_deg"))
+    if raw is None:
+        return "Heading after Confirm: none while there is no compass heading."
+    c = num(correction)
+    if c is None:
+        return f"Heading after Confirm: {bearing(raw, units)} (the compass, uncorrected)."
+    after = wrap360(raw + c)
+    return (
+        f"Heading after Confirm: {bearing(after, units)} "
+        f"(compass {bearing(raw, units)} {signed(c, units)})."
+    )

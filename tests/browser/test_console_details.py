@@ -50,3 +50,27 @@ def test_every_setting_shows_its_label_unit_range_and_help(page: Page) -> None:
     expect(page.get_by_label(re.compile(r"^Samples per pointing window"))).to_have_attribute(
         "aria-invalid", "true"
     )
+
+
+def test_the_override_confirmation_names_the_heading_it_will_send(page: Page) -> None:
+    login(page)
+    expect(page.locator("#link-state")).to_have_text(re.compile("^live"), timeout=15_000)
+    expect(page.locator("#ro-raw")).to_have_text(re.compile(r"^\d{3}\.\d°$"), timeout=15_000)
+    page.get_by_label("Correction, degrees").fill("2.5")
+    page.get_by_label("Reason (required)").fill("confirmation check")
+    page.get_by_role("button", name="Apply override…").click()
+    result = page.locator("#confirm-result")
+    expect(result).to_have_text(
+        re.compile(r"^Heading after Confirm: \d{3}\.\d° \(compass \d{3}\.\d° \+2\.5°\)\.$")
+    )
+    text = result.text_content() or ""
+    after, compass = (float(x) for x in re.findall(r"(\d{3}\.\d)°", text))
+    assert abs(((after - compass - 2.5 + 180) % 360) - 180) <= 0.1, text
+    expect(page.locator("#confirm-lines")).to_contain_text("Manual correction: +2.5°")
+    page.locator("#confirm-cancel").click()  # nothing is set
+    expect(page.locator("#confirm-result")).to_have_count(0)
+    page.get_by_role("button", name="Clear correction…").click()
+    expect(page.locator("#confirm-result")).to_have_text(
+        re.compile(r"^Heading after Confirm: \d{3}\.\d° \(the compass, uncorrected\)\.$")
+    )
+    page.locator("#confirm-cancel").click()
