@@ -74,3 +74,44 @@ def test_the_override_confirmation_names_the_heading_it_will_send(page: Page) ->
         re.compile(r"^Heading after Confirm: \d{3}\.\d° \(the compass, uncorrected\)\.$")
     )
     page.locator("#confirm-cancel").click()
+
+
+# every text node (and control) whose box meets the toast's
+COVERED_JS = """
+() => {
+  const t = document.querySelector('#flash .flash');
+  if (!t) return null;
+  const f = t.getBoundingClientRect();
+  const meets = b => b.width > 0 && b.height > 0 && b.left < f.right && b.right > f.left
+    && b.top < f.bottom && b.bottom > f.top;
+  const hits = [];
+  const walk = document.createTreeWalker(document.body, NodeFilter.SHOW_TEXT);
+  while (walk.nextNode()) {
+    const n = walk.currentNode;
+    if (!n.textContent.trim() || n.parentElement.closest('#flash')) continue;
+    const r = document.createRange();
+    r.selectNodeContents(n);
+    for (const b of r.getClientRects()) if (meets(b)) hits.push(n.textContent.trim().slice(0, 40));
+  }
+  for (const el of document.querySelectorAll('input, select, button, textarea')) {
+    if (!el.closest('#flash') && meets(el.getBoundingClientRect())) hits.push(el.outerHTML.slice(0, 60));
+  }
+  return hits;
+}
+"""
+PLACE_JS = "s => { const b = document.querySelector(s).getBoundingClientRect(); return [b.left, b.top + window.scrollY]; }"
+
+
+@pytest.mark.parametrize("size", [(1280, 800), (1024, 600)])
+def test_a_toast_covers_no_page_text_and_moves_nothing(page: Page, size: tuple[int, int]) -> None:
+    page.set_viewport_size({"width": size[0], "height": size[1]})
+    login(page)
+    expect(page.locator("#link-state")).to_have_text(re.compile("^live"), timeout=15_000)
+    before = [page.evaluate(PLACE_JS, s) for s in ("#ro-heading", "#proposal-panel h2")]
+    page.get_by_role("button", name="Radar off").click()
+    expect(page.locator("#flash .flash")).to_have_text("Radar off.")
+    assert page.evaluate(COVERED_JS) == [], size
+    after = [page.evaluate(PLACE_JS, s) for s in ("#ro-heading", "#proposal-panel h2")]
+    assert after == before, (size, before, after)
+    width = page.evaluate("document.documentElement.scrollWidth")
+    assert width <= size[0], width
