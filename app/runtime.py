@@ -1475,7 +1475,7 @@ class Runtime:
         )  # fmt: skip
 
     async def put_settings(
-        self, changes: dict[str, Any], author: str, remote: str | None
+        self, changes: dict[str, Any], author: str, remote: str | None, role: str | None = None
     ) -> dict[str, Any]:
         """Validate every change first (nothing applied if one is bad), then apply and persist."""
         new_sat = None
@@ -1518,8 +1518,8 @@ class Runtime:
                 for k, v in changes.items():
                     store.put_setting(k, v, by=author)
                 store.record_action(
-                    author=author, action="settings", value=changes, remote_addr=remote,
-                    t=self._clock(),
+                    author=author, action="settings", role=role, value=changes,
+                    remote_addr=remote, t=self._clock(),
                 )  # fmt: skip
 
         try:
@@ -1530,7 +1530,7 @@ class Runtime:
         return self.settings()
 
     async def sim_action(
-        self, what: str, author: str, remote: str | None, **params: Any
+        self, what: str, author: str, remote: str | None, role: str | None = None, **params: Any
     ) -> dict[str, Any]:
         sim = self.simulator
         if sim is None:
@@ -1553,7 +1553,7 @@ class Runtime:
         store = self.store
         self._writer.fire(
             lambda: store.record_action(
-                author=author, action=f"sim.{what}", value=params, remote_addr=remote,
+                author=author, action=f"sim.{what}", role=role, value=params, remote_addr=remote,
                 t=self._clock(),
             )
         )  # fmt: skip

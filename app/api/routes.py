@@ -246,7 +246,9 @@ async def put_settings(request: Request, body: SettingsBody, p: Admin) -> dict[s
     changes = body.model_dump(exclude_none=True)
     if not changes:
         raise ApiError(422, "invalid", "no setting given", field="body")
-    result: dict[str, Any] = await _rt(request).put_settings(changes, p.name, remote_of(request))
+    result: dict[str, Any] = await _rt(request).put_settings(
+        changes, p.name, remote_of(request), role=p.role
+    )
     return result
 
 
@@ -272,6 +274,7 @@ async def sim_drive(request: Request, body: DriveBody, p: Operate) -> dict[str, 
         "drive",
         p.name,
         remote_of(request),
+        role=p.role,
         heading_deg=body.heading_deg,
         distance_m=body.distance_m,
     )
@@ -281,7 +284,7 @@ async def sim_drive(request: Request, body: DriveBody, p: Operate) -> dict[str, 
 @router.post("/sim/radar", summary="Radar power on/off (simulate mode only)")
 async def sim_radar(request: Request, body: RadarBody, p: Operate) -> dict[str, Any]:
     result: dict[str, Any] = await _rt(request).sim_action(
-        "radar", p.name, remote_of(request), on=body.on
+        "radar", p.name, remote_of(request), role=p.role, on=body.on
     )
     return result
 
@@ -289,7 +292,7 @@ async def sim_radar(request: Request, body: RadarBody, p: Operate) -> dict[str, 
 @router.post("/sim/satellite", summary="Lose or restore the satellite (simulate mode only)")
 async def sim_satellite(request: Request, body: SatelliteBody, p: Operate) -> dict[str, Any]:
     result: dict[str, Any] = await _rt(request).sim_action(
-        "satellite", p.name, remote_of(request), available=body.available
+        "satellite", p.name, remote_of(request), role=p.role, available=body.available
     )
     return result
 

@@ -954,7 +954,9 @@ async def sim_control(request: Request, what: str) -> Response:
         done = "Satellite restored." if available else "Satellite lost."
     else:
         return _refusal(request, 404, f"No demo control {what!r}.")
-    _, err, code = await _runtime_call(rt.sim_action(what, me.name, remote_of(request), **kwargs))
+    _, err, code = await _runtime_call(
+        rt.sim_action(what, me.name, remote_of(request), role=me.role, **kwargs)
+    )
     if err:
         return _sim_response(request, error=err, status_code=code)
     return _sim_response(request, message=done)
@@ -1408,7 +1410,9 @@ async def settings_post(request: Request) -> Response:
             del changes[key]
     if not changes:
         return _settings_page(request, me, message="Nothing changed.")
-    _, err, code = await _runtime_call(rt.put_settings(changes, me.name, remote_of(request)))
+    _, err, code = await _runtime_call(
+        rt.put_settings(changes, me.name, remote_of(request), role=me.role)
+    )
     if err:
         return _settings_page(request, me, errors={"form": err}, status_code=code, form=plain_form)
     return _settings_page(request, me, message=f"Settings saved by {me.name}.")
