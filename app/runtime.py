@@ -1241,11 +1241,7 @@ class Runtime:
             "store": self._store_health(),
             "engine_errors": self._engine_errors,
             "mqtt": self.mqtt.health() if self.mqtt is not None else None,
-            "simulate": (
-                {"scenario": self.simulate, "truth": self.simulator.status()}
-                if self.simulator is not None
-                else None
-            ),
+            "simulate": (self._sim_status() if self.simulator is not None else None),
         }
 
     def _applied_dict(self, applied: dict[str, Any] | None) -> dict[str, Any] | None:
@@ -1557,7 +1553,24 @@ class Runtime:
                 t=self._clock(),
             )
         )  # fmt: skip
-        return {"ok": True, "result": result, "truth": sim.status()}
+        truth = sim.status()
+        if isinstance(result, dict) and isinstance(result.get("arrive_t"), int | float):
+            # simulated seconds -> wall clock, at the pace the simulator is served
+            left = max(0.0, (result["arrive_t"] - truth["t"]) / self._sim_speed)
+            result = result | {
+                "arrive_in_s": round(left, 3),
+                "arrive_at": iso(self._clock() + left),
+            }
+        return {"ok": True, "result": result, "truth": truth}
+
+    def _sim_status(self) -> dict[str, Any]:
+        """The simulator's truth for /status, with when (wall clock) a drive arrives."""
+        truth = self.simulator.status()
+        until = truth.get("driving_until")
+        arrive = None
+        if isinstance(until, int | float) and isinstance(truth.get("t"), int | float):
+            arrive = self._clock() + max(0.0, (until - truth["t"]) / self._sim_speed)
+        return {"scenario": self.simulate, "truth": truth, "arrive_at": arrive}
 
     # ------------------------------------------------------------------------ metrics
 

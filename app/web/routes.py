@@ -954,12 +954,12 @@ async def sim_control(request: Request, what: str) -> Response:
         done = "Satellite restored." if available else "Satellite lost."
     else:
         return _refusal(request, 404, f"No demo control {what!r}.")
-    _, err, code = await _runtime_call(
+    got, err, code = await _runtime_call(
         rt.sim_action(what, me.name, remote_of(request), role=me.role, **kwargs)
     )
     if err:
         return _sim_response(request, error=err, status_code=code)
-    return _sim_response(request, message=done)
+    return _sim_response(request, message=done + views.arrival_words(got))
 
 
 def _sim_response(

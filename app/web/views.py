@@ -338,3 +338,15 @@ def heading_after(h: Any, correction: Any, units: str = "deg") -> str:
         f"Heading after Confirm: {bearing(after, units)} "
         f"(compass {bearing(raw, units)} {signed(c, units)})."
     )
+
+
+def arrival_words(answer: Any) -> str:
+    """`` Arrives in about 62 s (20:31:12 UTC).`` for a simulator drive's answer (its
+    ``arrive_in_s`` is wall-clock seconds, converted from simulated ones), else ``""``."""
+    res = answer.get("result") if isinstance(answer, dict) else None
+    left = num(res.get("arrive_in_s")) if isinstance(res, dict) else None
+    if left is None or not isinstance(res, dict):
+        return ""
+    at = parse_time(res.get("arrive_at"))
+    when = f" ({at.strftime('%H:%M:%S')} UTC)" if at is not None else ""
+    return f" Arrives in about {left:.0f} s{when}."

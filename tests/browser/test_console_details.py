@@ -115,3 +115,21 @@ def test_a_toast_covers_no_page_text_and_moves_nothing(page: Page, size: tuple[i
     assert after == before, (size, before, after)
     width = page.evaluate("document.documentElement.scrollWidth")
     assert width <= size[0], width
+
+
+def test_drive_to_a_new_site_says_when_the_vehicle_arrives(page: Page) -> None:
+    login(page)
+    page.get_by_label("New heading").fill("120")
+    page.get_by_role("button", name="Drive to a new site").click()
+    toast = page.locator("#flash .flash")
+    expect(toast).to_have_text(
+        re.compile(
+            r"^Driving to a new site, heading 120\.0°\. "
+            r"Arrives in about \d+ s \(\d\d:\d\d:\d\d UTC\)\.$"
+        )
+    )
+    seconds = int(re.findall(r"about (\d+) s", toast.text_content() or "")[0])
+    assert 5 <= seconds <= 600, seconds  # wall-clock seconds at the simulator's pace
+    expect(page.locator("#sim-arrival")).to_have_text(
+        re.compile(r"^driving, arrives about \d{4}-\d\d-\d\d \d\d:\d\d:\d\d UTC$"), timeout=10_000
+    )
