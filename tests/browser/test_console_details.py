@@ -133,3 +133,20 @@ def test_drive_to_a_new_site_says_when_the_vehicle_arrives(page: Page) -> None:
     expect(page.locator("#sim-arrival")).to_have_text(
         re.compile(r"^driving, arrives about \d{4}-\d\d-\d\d \d\d:\d\d:\d\d UTC$"), timeout=10_000
     )
+
+
+def test_in_mils_the_uncertainty_and_the_elevations_stay_in_degrees(page: Page) -> None:
+    login(page)
+    page.get_by_role("link", name="mil").click()
+    try:
+        expect(page.locator("#ro-raw")).to_have_text(re.compile(r"^\d{4} mil$"), timeout=15_000)
+        expect(page.locator("#ro-unc")).to_have_text(re.compile(r"^±\d+\.\d\d°$"), timeout=15_000)
+        facts = page.locator("#status-panel .facts")
+        expect(facts).to_contain_text(re.compile(r"Reference azimuth\s*\d{4} mil"))
+        expect(facts).to_contain_text(re.compile(r"Expected elevation\s*\d+\.\d°"))
+        expect(facts).to_contain_text(re.compile(r"el \d+\.\d°"), timeout=15_000)
+        # after live headings have repainted the readouts: still degrees
+        expect(page.locator("#rate")).to_have_attribute("data-hz", re.compile(r"^[1-9]"))
+        expect(page.locator("#ro-unc")).to_have_text(re.compile(r"^±\d+\.\d\d°$"))
+    finally:
+        page.get_by_role("link", name="°").click()
