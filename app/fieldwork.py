@@ -966,7 +966,12 @@ class FieldWork:
         d["finished_at_iso"] = iso(s.finished_at)
         d["report"] = survey_report(s, readings)
         d["readings"] = [
-            asdict(r) | {"started_at_iso": iso(r.started_at), "ended_at_iso": iso(r.ended_at)}
+            asdict(r)
+            | {
+                "started_at_iso": iso(r.started_at),
+                "ended_at_iso": iso(r.ended_at),
+                "created_at_iso": iso(r.created_at),
+            }
             for r in readings
         ]
         d["recording"] = (

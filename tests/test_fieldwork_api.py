@@ -198,7 +198,7 @@ def test_bearing_batch_one_picture(clients: dict[str, httpx.Client]) -> None:
     assert r.status_code == 200, r.text
     got = r.json()["items"]
     assert len(got) == 4
-    # /heading is rounded to 0.001° (docs/api.md), the bearings are not
+    # /heading and the bearings are rounded to 0.001° (docs/api.md)
     assert got[0]["true_deg"] == pytest.approx(h["heading_deg"], abs=0.0005)
     assert got[1]["true_deg"] == pytest.approx(wrap360(got[1]["heading_deg"] + 90.0))
     assert got[2]["true_deg"] == pytest.approx(wrap360(h["heading_deg"] + 359.9), abs=0.0005)
@@ -256,10 +256,11 @@ def test_verification_by_azimuth_and_by_position(clients: dict[str, httpx.Client
     assert e["average_s"] == 1.0 and 1 <= e["samples"] <= 13
     if e["correction_id"] == stable["correction_id"]:  # (not refined in the last second)
         assert e["samples"] >= 7  # 1 s of a 10 Hz compass, one correction throughout
-    assert e["true_deg"] == pytest.approx(wrap360(e["heading_deg"] + relative))
+    # (answers carry 0.001°, docs/api.md: sums of rounded values agree to that)
+    assert e["true_deg"] == pytest.approx(wrap360(e["heading_deg"] + relative), abs=0.001)
     assert e["error_deg"] == pytest.approx(wrap180(e["true_deg"] - 100.0))
     assert e["compass_error_deg"] == pytest.approx(
-        wrap180(wrap360(e["heading_raw_deg"] + relative) - 100.0)
+        wrap180(wrap360(e["heading_raw_deg"] + relative) - 100.0), abs=0.001
     )
     assert abs(e["error_deg"]) < 0.5  # the corrected heading is right to a few tenths
     # a single heading at a given time: exactly that sample's
@@ -284,7 +285,7 @@ def test_verification_by_azimuth_and_by_position(clients: dict[str, httpx.Client
     assert got.status_code == 200 and got.headers["content-type"].startswith("text/csv")
     rows = list(csv.DictReader(io.StringIO(got.text)))
     assert [int(row["entry_id"]) for row in rows] == [e["id"], e2["id"]]
-    assert float(rows[0]["error_deg"]) == pytest.approx(e["error_deg"])
+    assert float(rows[0]["error_deg"]) == pytest.approx(e["error_deg"], abs=0.001)
     assert rows[1]["excluded"] == "yes"
     # finished: no more entries
     assert c.post(f"/api/v1/verifications/{vid}/finish").status_code == 200
@@ -411,7 +412,9 @@ def test_survey_sees_the_radar_power_up(clients: dict[str, httpx.Client]) -> Non
     print("survey:", [(r["state"], r["samples"], r["std_deg"], r["shift_deg"]) for r in rows])
     assert shifts == pytest.approx(EXPECTED_SHIFTS, abs=0.4), shifts
     for row in rows[1:]:  # the report's shift is the wrap-aware difference of the means
-        assert row["shift_deg"] == pytest.approx(wrap180(row["mean_deg"] - rows[0]["mean_deg"]))
+        assert row["shift_deg"] == pytest.approx(
+            wrap180(row["mean_deg"] - rows[0]["mean_deg"]), abs=0.002
+        )  # each figure carries 0.001°
     rep = s["report"]
     assert rep["max_error_deg"] == pytest.approx(10.6, abs=0.4)
     assert rep["worst_state"] == "radiating" and rep["verdict"] == "relocate"
@@ -423,7 +426,7 @@ def test_survey_sees_the_radar_power_up(clients: dict[str, httpx.Client]) -> Non
     assert "attachment" in got.headers["content-disposition"]
     table = list(csv.DictReader(io.StringIO(got.text)))
     assert [row["state"] for row in table] == s["states"]
-    assert [float(row["shift_deg"]) for row in table[1:]] == pytest.approx(shifts)
+    assert [float(row["shift_deg"]) for row in table[1:]] == pytest.approx(shifts, abs=0.001)
     assert {row["verdict"] for row in table} == {"relocate"}
     everything = list(csv.DictReader(io.StringIO(c.get("/api/v1/surveys.csv").text)))
     assert sum(1 for row in everything if int(row["survey_id"]) == sid) == 4

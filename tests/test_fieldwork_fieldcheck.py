@@ -72,13 +72,17 @@ def test_field_check_from_three_headings(server: Server) -> None:
     for e, heading in zip(entries, HEADINGS, strict=True):
         assert abs(wrap180(e["heading_deg"] - heading)) < 0.5, e
         assert e["mode"] == "A"
-        assert e["true_deg"] == pytest.approx((e["heading_deg"] + e["relative_deg"]) % 360.0)
+        assert e["true_deg"] == pytest.approx(
+            (e["heading_deg"] + e["relative_deg"]) % 360.0, abs=0.001
+        )  # each figure carries 0.001° (docs/api.md)
     assert max(abs(x) for x in errors) < 0.5, errors
     sm = v["summary"]
     assert sm["headings"] == 3 and sm["used"] == 3
-    assert sm["max_abs_error_deg"] == pytest.approx(max(abs(x) for x in errors))
-    assert sm["rms_error_deg"] == pytest.approx(math.sqrt(sum(x * x for x in errors) / 3))
-    assert sm["compass_max_abs_error_deg"] == pytest.approx(max(abs(x) for x in compass))
+    assert sm["max_abs_error_deg"] == pytest.approx(max(abs(x) for x in errors), abs=0.001)
+    assert sm["rms_error_deg"] == pytest.approx(
+        math.sqrt(sum(x * x for x in errors) / 3), abs=0.001
+    )
+    assert sm["compass_max_abs_error_deg"] == pytest.approx(max(abs(x) for x in compass), abs=0.001)
     # the correction beats the bare compass
     assert sm["max_abs_error_deg"] < sm["compass_max_abs_error_deg"]
     assert sm["compass_max_abs_error_deg"] > 1.0

@@ -43,6 +43,20 @@ ANSWERS: Final[dict[tuple[str, str], Any]] = {
     ("post", f"{P}/bearing"): m.Bearing,
     ("get", f"{P}/healthz"): m.Health,
     ("get", f"{P}/readyz"): m.Ready,
+    ("post", f"{P}/bearing/batch"): m.BearingBatch,
+    ("get", f"{P}/surveys"): m.SurveyList,
+    ("post", f"{P}/surveys"): m.Survey,
+    ("get", f"{P}/surveys/{{survey_id}}"): m.Survey,
+    ("post", f"{P}/surveys/{{survey_id}}/record"): m.Survey,
+    ("post", f"{P}/surveys/{{survey_id}}/finish"): m.Survey,
+    ("get", f"{P}/verifications"): m.VerificationList,
+    ("post", f"{P}/verifications"): m.Verification,
+    ("get", f"{P}/verifications/{{verification_id}}"): m.Verification,
+    ("post", f"{P}/verifications/{{verification_id}}/entries"): m.Verification,
+    ("post", f"{P}/verifications/{{verification_id}}/entries/{{entry_id}}/exclude"): m.Verification,
+    ("post", f"{P}/verifications/{{verification_id}}/finish"): m.Verification,
+    ("get", f"{P}/deviation"): m.Deviation,
+    ("post", f"{P}/deviation/reset"): m.DeviationReset,
 }
 READ_POSTS: Final = frozenset({f"{P}/bearing", f"{P}/bearing/batch"})  # change nothing
 STORE_READS: Final = frozenset({f"{P}/corrections", f"{P}/actions", f"{P}/readyz"})
@@ -139,7 +153,8 @@ def build(app: FastAPI) -> dict[str, Any]:
             responses = op.setdefault("responses", {})
             answer = ANSWERS.get((method, route.path_format))
             if answer is not None:
-                ok = responses.setdefault("200", {"description": "OK"})
+                code = str(getattr(route, "status_code", None) or 200)  # 201, 202 too
+                ok = responses.setdefault(code, {"description": "OK"})
                 ok["content"] = {"application/json": {"schema": _schema_of(answer, defs)}}
             if route.path_format == f"{P}/stream":
                 responses["200"] = {

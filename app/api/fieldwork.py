@@ -19,6 +19,7 @@ from fastapi.responses import Response
 from pydantic import BaseModel, ConfigDict, Field
 
 from app.api.security import ApiError, Need, Principal, When, remote_of
+from app.api.wire import wired
 from app.fieldwork import (
     BATCH_MAX,
     DEFAULT_AVERAGE_S,
@@ -59,9 +60,9 @@ def _by(request: Request, p: Principal) -> dict[str, Any]:
 
 
 async def _answer(call: Awaitable[Any]) -> dict[str, Any]:
-    """A field-work call's answer (a JSON object)."""
+    """A field-work call's answer (a JSON object), by the API's times-and-numbers rule."""
     result: dict[str, Any] = await call
-    return result
+    return wired(result)
 
 
 def _epoch(t: datetime | None) -> float | None:
@@ -165,13 +166,13 @@ async def bearing(request: Request, body: BearingBody, _: Read) -> dict[str, Any
     answer is 200 with `true_deg: null` and `mode: "V"`. A `time` outside the last 60 s is 422
     naming `time`. Async on purpose: it reads the heading history on the event loop."""
     result: dict[str, Any] = _fw(request).bearing(body.relative_deg, _epoch(body.time))
-    return result
+    return wired(result)
 
 
 @router.post("/bearing/batch", summary=f"Up to {BATCH_MAX} bearings against one heading picture")
 async def bearing_batch(request: Request, body: BatchBody, _: Read) -> dict[str, Any]:
     items = _fw(request).bearings([(i.relative_deg, _epoch(i.time)) for i in body.items])
-    return {"items": items, "count": len(items)}
+    return wired({"items": items, "count": len(items)})
 
 
 # ------------------------------------------------------------------------------------ surveys

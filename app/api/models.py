@@ -263,10 +263,12 @@ class Action(_Model):
     t: float
     t_iso: IsoTime
     author: str
-    role: str | None
+    role: str | None = Field(description="viewer, operator or admin (a token: its scope's role)")
     action: str
     target_id: int | str | None = Field(description="the correction id or alarm key acted on")
-    value: float | str | None
+    value: float | str | dict[str, Any] | list[Any] | None = Field(
+        description="what was set: a correction, or the changes (settings, simulator controls)"
+    )
     reason: str | None
     remote_addr: str | None
 
@@ -321,3 +323,241 @@ class Bearing(_Model):
     uncertainty_deg: float | None
     relative_deg: float
     time: IsoTime | None
+
+
+class BearingBatch(_Model):
+    items: list[Bearing]
+    count: int
+
+
+# ------------------------------------------------------------------------------------ field work
+
+
+class SurveyRow(_Model):
+    """One equipment state of a survey: its newest reading, and its shift from the baseline."""
+
+    state: str
+    baseline: bool
+    recorded: bool
+    reading_id: int | None
+    samples: int | None
+    mean_deg: float | None = Field(description="circular mean of the raw compass")
+    std_deg: float | None
+    max_dev_deg: float | None
+    started_at: IsoTime | None
+    ended_at: IsoTime | None
+    recorded_by: str | None
+    shift_deg: float | None = Field(description="mean against the baseline state's mean")
+    exceeds: bool = Field(description="the shift is larger than the survey's threshold")
+
+
+class SurveyReport(_Model):
+    baseline: str
+    rows: list[SurveyRow]
+    max_error_deg: float | None
+    worst_state: str | None
+    missing: list[str]
+    complete: bool
+    verdict: str = Field(description="incomplete, keep or relocate")
+    recommendation: str
+
+
+class SurveyReading(_Model):
+    """A stored recording. `started_at`, `ended_at`, `created_at` are UNIX seconds, with ISO
+    twins."""
+
+    id: int
+    survey_id: int
+    state: str
+    started_at: float
+    ended_at: float
+    started_at_iso: IsoTime
+    ended_at_iso: IsoTime
+    samples: int
+    mean_deg: float | None
+    std_deg: float | None
+    max_dev_deg: float | None
+    recorded_by: str
+    created_at: float
+    created_at_iso: IsoTime
+
+
+class Recording(_Model):
+    """The recording under way (answers at once; the reading is stored at its end)."""
+
+    survey_id: int
+    position: str
+    state: str
+    started_at: IsoTime
+    ends_at: IsoTime
+    duration_s: float
+    elapsed_s: float
+    samples: int
+    mean_deg: float | None
+    std_deg: float | None
+    by: str
+
+
+class Survey(_Model):
+    """An installation survey of one mounting position. `created_at`, `finished_at` are UNIX
+    seconds, with ISO twins."""
+
+    id: int
+    position: str
+    states: list[str]
+    duration_s: float
+    threshold_deg: float
+    note: str | None
+    status: str = Field(description="open or finished")
+    created_by: str
+    created_at: float
+    created_at_iso: IsoTime
+    finished_by: str | None
+    finished_at: float | None
+    finished_at_iso: IsoTime | None
+    report: SurveyReport
+    readings: list[SurveyReading]
+    recording: Recording | None
+    last_recording_error: str | None
+
+
+class SurveyList(_Model):
+    items: list[Survey]
+    total: int
+
+
+class VerificationEntry(_Model):
+    """One radar bearing to the target. `t`, `created_at` are UNIX seconds, with ISO twins."""
+
+    id: int
+    verification_id: int
+    t: float
+    t_iso: IsoTime
+    relative_deg: float
+    heading_deg: float | None
+    heading_raw_deg: float | None
+    average_s: float
+    samples: int
+    correction_deg: float | None
+    correction_id: int | None
+    mode: Mode
+    uncertainty_deg: float | None
+    true_deg: float | None
+    known_az_deg: float | None
+    error_deg: float | None = Field(description="true bearing − the target's known azimuth")
+    compass_error_deg: float | None = Field(description="the same with the bare compass")
+    lat: float | None
+    lon: float | None
+    distance_m: float | None
+    note: str | None
+    recorded_by: str
+    created_at: float
+    created_at_iso: IsoTime
+    excluded: bool
+    excluded_reason: str | None
+    short_range: bool
+
+
+class VerificationSummary(_Model):
+    entries: int
+    used: int
+    excluded: int
+    headings: int
+    max_abs_error_deg: float | None
+    rms_error_deg: float | None
+    mean_error_deg: float | None
+    compass_max_abs_error_deg: float | None
+    compass_rms_error_deg: float | None
+    compass_mean_error_deg: float | None
+    published_max_error_deg: float
+    published_compass_error_deg: float
+    within_published: bool | None
+    verdict: str
+    summary: str
+
+
+class Verification(_Model):
+    """A target verification. `created_at`, `finished_at` are UNIX seconds, with ISO twins."""
+
+    id: int
+    target: str
+    azimuth_deg: float | None
+    target_lat: float | None
+    target_lon: float | None
+    note: str | None
+    status: str
+    created_by: str
+    created_at: float
+    created_at_iso: IsoTime
+    finished_by: str | None
+    finished_at: float | None
+    finished_at_iso: IsoTime | None
+    by_position: bool
+    entries: list[VerificationEntry]
+    summary: VerificationSummary
+
+
+class VerificationList(_Model):
+    items: list[Verification]
+    total: int
+
+
+# ------------------------------------------------------------------------------------ deviation
+
+
+class DeviationLimits(_Model):
+    min_samples: int
+    min_quadrants: int
+    max_condition: float
+    max_rms_deg: float
+    min_headings: int
+
+
+class DeviationSample(_Model):
+    """A satellite-verified correction at a compass heading. `t` is UNIX seconds (`t_iso`)."""
+
+    id: int
+    t: float
+    t_iso: IsoTime
+    compass_deg: float
+    correction_deg: float
+    predicted_deg: float | None
+    residual_deg: float | None
+    deployment_id: str | None
+    proposal_id: int | None
+
+
+class DeviationPoint(_Model):
+    compass_deg: float
+    correction_deg: float
+    uncertainty_deg: float | None = None
+    interval_deg: float | None = None
+
+
+class Deviation(_Model):
+    """The learned deviation curve: correction = true − compass heading, as a function of the
+    compass heading (docs/deviation.md)."""
+
+    quality: str = Field(description="good, poor or insufficient")
+    reason: str | None
+    n: int
+    quadrants: int
+    condition: float | None
+    coefficients: dict[str, float] | None = Field(description="A, B, C, D, E")
+    rms_deg: float | None
+    sigma_deg: float | None
+    headings: int
+    dof: int
+    model: str
+    sign_convention: str
+    max_age_days: float
+    limits: DeviationLimits
+    samples: list[DeviationSample]
+    curve: list[DeviationPoint]
+    estimate_in_force: dict[str, Any] | None
+
+
+class DeviationReset(_Model):
+    action: Action
+    excluded: int = Field(description="samples left out of the fit")
+    deviation: Deviation
