@@ -1227,11 +1227,7 @@ class Runtime:
             "store": self._store_health(),
             "engine_errors": self._engine_errors,
             "mqtt": self.mqtt.health() if self.mqtt is not None else None,
-            "simulate": (
-                {"scenario": self.simulate, "truth": self.simulator.status()}
-                if self.simulator is not None
-                else None
-            ),
+            "simulate": (self._sim_status() if self.simulator is not None else None),
         }
 
     def _applied_dict(self, applied: dict[str, Any] | None) -> dict[str, Any] | None:
@@ -1461,7 +1457,7 @@ class Runtime:
         )  # fmt: skip
 
     async def put_settings(
-        self, changes: dict[str, Any], author: str, remote: str | None
+        self, changes: dict[str, Any], author: str, remote: str | None, role: str | None = None
     ) -> dict[str, Any]:
         """Validate every change first (nothing applied if one is bad), then apply and persist."""
         new_sat = None
@@ -1504,8 +1500,8 @@ class Runtime:
                 for k, v in changes.items():
                     store.put_setting(k, v, by=author)
                 store.record_action(
-                    author=author, action="settings", value=changes, remote_addr=remote,
-                    t=self._clock(),
+                    author=author, action="settings", role=role, value=changes,
+                    remote_addr=remote, t=self._clock(),
                 )  # fmt: skip
 
         try:
@@ -1516,7 +1512,7 @@ class Runtime:
         return self.settings()
 
     async def sim_action(
-        self, what: str, author: str, remote: str | None, **params: Any
+        self, what: str, author: str, remote: str | None, role: str | None = None, **params: Any
     ) -> dict[str, Any]:
         sim = self.simulator
         if sim is None:
@@ -1539,11 +1535,28 @@ class Runtime:
         store = self.store
         self._writer.fire(
             lambda: store.record_action(
-                author=author, action=f"sim.{what}", value=params, remote_addr=remote,
+                author=author, action=f"sim.{what}", role=role, value=params, remote_addr=remote,
                 t=self._clock(),
             )
         )  # fmt: skip
-        return {"ok": True, "result": result, "truth": sim.status()}
+        truth = sim.status()
+        if isinstance(result, dict) and isinstance(result.get("arrive_t"), int | float):
+            # simulated seconds -> wall clock, at the pace the simulator is served
+            left = max(0.0, (result["arrive_t"] - truth["t"]) / self._sim_speed)
+            result = result | {
+                "arrive_in_s": round(left, 3),
+                "arrive_at": iso(self._clock() + left),
+            }
+        return {"ok": True, "result": result, "truth": truth}
+
+    def _sim_status(self) -> dict[str, Any]:
+        """The simulator's truth for /status, with when (wall clock) a drive arrives."""
+        truth = self.simulator.status()
+        until = truth.get("driving_until")
+        arrive = None
+        if isinstance(until, int | float) and isinstance(truth.get("t"), int | float):
+            arrive = self._clock() + max(0.0, (until - truth["t"]) / self._sim_speed)
+        return {"scenario": self.simulate, "truth": truth, "arrive_at": arrive}
 
     # ------------------------------------------------------------------------ metrics
 

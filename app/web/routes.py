@@ -148,6 +148,7 @@ ENV.filters.update(
     reason_words=views.reason_words,
     action_words=views.action_words,
     num=views.num,
+    setting_groups=views.setting_groups,
 )
 
 
@@ -727,6 +728,7 @@ async def accept(request: Request, proposal_id: RowId) -> Response:
             me,
             title=f"Apply correction #{proposal_id}?",
             lines=[
+                views.heading_after(rt.heading(), p.get("value_deg"), units),
                 f"New correction: {views.signed(p.get('value_deg'), units)}.",
                 *_current_summary(rt, units),
                 "Fire control, the ACU and the radar will receive the corrected heading at once.",
@@ -828,6 +830,7 @@ async def override(request: Request) -> Response:
             me,
             title="Set a manual correction?",
             lines=[
+                views.heading_after(rt.heading(), value, units),
                 f"Manual correction: {views.signed(value, units)} — reason: “{reason}”.",
                 *_current_summary(rt, units),
                 "The output mode becomes M (manual) and fire control receives the new heading at once.",
@@ -866,6 +869,7 @@ async def clear(request: Request) -> Response:
             me,
             title="Clear the correction?",
             lines=[
+                views.heading_after(rt.heading(), None, units),
                 *_current_summary(rt, units),
                 "Fire control will receive the uncorrected compass heading until the next "
                 "correction.",
@@ -947,10 +951,12 @@ async def sim_control(request: Request, what: str) -> Response:
         done = "Satellite restored." if available else "Satellite lost."
     else:
         return _refusal(request, 404, f"No demo control {what!r}.")
-    _, err, code = await _runtime_call(rt.sim_action(what, me.name, remote_of(request), **kwargs))
+    got, err, code = await _runtime_call(
+        rt.sim_action(what, me.name, remote_of(request), role=me.role, **kwargs)
+    )
     if err:
         return _sim_response(request, error=err, status_code=code)
-    return _sim_response(request, message=done)
+    return _sim_response(request, message=done + views.arrival_words(got))
 
 
 def _sim_response(
@@ -1401,7 +1407,9 @@ async def settings_post(request: Request) -> Response:
             del changes[key]
     if not changes:
         return _settings_page(request, me, message="Nothing changed.")
-    _, err, code = await _runtime_call(rt.put_settings(changes, me.name, remote_of(request)))
+    _, err, code = await _runtime_call(
+        rt.put_settings(changes, me.name, remote_of(request), role=me.role)
+    )
     if err:
         return _settings_page(request, me, errors={"form": err}, status_code=code, form=plain_form)
     return _settings_page(request, me, message=f"Settings saved by {me.name}.")

@@ -11,6 +11,9 @@ import re
 from datetime import UTC, datetime
 from typing import Any, Final
 
+from app.config import SETTING_INFO, setting_number, setting_range_text
+from app.geodesy import wrap360
+
 MILS_PER_CIRCLE: Final = 6400.0
 
 MODE_WORDS: Final[dict[str, str]] = {
@@ -290,3 +293,60 @@ def action_words(action: Any, target: Any = None) -> str:
     if a == "ack_alarm":
         return f"{text} “{alarm_title(t)}”"
     return f"{text} #{t}" if t.isdigit() else f"{text} {t}"
+
+
+def setting_groups(thresholds: Any) -> list[tuple[str, list[dict[str, Any]]]]:
+    """The engine settings for the Settings page, in the order and groups of
+    ``app.config.SETTING_INFO``, each with its words, unit, range and kind (number, flag or
+    text); a setting the table does not know comes last, under its key."""
+    values: dict[str, Any] = thresholds if isinstance(thresholds, dict) else {}
+    order = {k: i for i, k in enumerate(SETTING_INFO)}
+    groups: dict[str, list[dict[str, Any]]] = {}
+    for key in sorted(values, key=lambda k: (order.get(k, len(order)), k)):
+        v = values[key]
+        info = SETTING_INFO.get(key)
+        unit = info.unit if info else ""
+        kind = "flag" if isinstance(v, bool) else "number" if num(v) is not None else "text"
+        groups.setdefault(info.group if info else "Other", []).append(
+            {
+                "key": key,
+                "label": info.label if info else key.replace("_", " "),
+                "unit": unit,
+                "help": info.help if info else "",
+                "range": setting_range_text(key),
+                "kind": kind,
+                "value": v,
+                "shown": setting_number(v, unit) if kind == "number" else ("—" if v is None else v),
+            }
+        )
+    return list(groups.items())
+
+
+def heading_after(h: Any, correction: Any, units: str = "deg") -> str:
+    """What a confirmation box says will be sent once it is confirmed: the compass heading now
+    with ``correction`` (None: uncorrected), the sum the engine itself makes (raw + correction,
+    wrapped), e.g. "Heading after Confirm: 203.4° (compass 201.2° +2.2°)."""
+    hd: dict[str, Any] = h if isinstance(h, dict) else {}
+    raw = num(hd.get("heading_raw_deg"))
+    if raw is None:
+        return "Heading after Confirm: none while there is no compass heading."
+    c = num(correction)
+    if c is None:
+        return f"Heading after Confirm: {bearing(raw, units)} (the compass, uncorrected)."
+    after = wrap360(raw + c)
+    return (
+        f"Heading after Confirm: {bearing(after, units)} "
+        f"(compass {bearing(raw, units)} {signed(c, units)})."
+    )
+
+
+def arrival_words(answer: Any) -> str:
+    """`` Arrives in about 62 s (20:31:12 UTC).`` for a simulator drive's answer (its
+    ``arrive_in_s`` is wall-clock seconds, converted from simulated ones), else ``""``."""
+    res = answer.get("result") if isinstance(answer, dict) else None
+    left = num(res.get("arrive_in_s")) if isinstance(res, dict) else None
+    if left is None or not isinstance(res, dict):
+        return ""
+    at = parse_time(res.get("arrive_at"))
+    when = f" ({at.strftime('%H:%M:%S')} UTC)" if at is not None else ""
+    return f" Arrives in about {left:.0f} s{when}."
