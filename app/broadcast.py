@@ -26,7 +26,7 @@ import asyncio
 import json
 import time
 from collections import deque
-from collections.abc import AsyncIterator, Iterable
+from collections.abc import AsyncIterator, Iterable, Mapping
 from types import TracebackType
 from typing import Any
 
@@ -46,7 +46,7 @@ class Published(dict[str, Any]):
 
     __slots__ = ("_compact", "_spaced", "event_id")
 
-    def __init__(self, data: dict[str, Any], event_id: str | None = None) -> None:
+    def __init__(self, data: Mapping[str, Any], event_id: str | None = None) -> None:
         super().__init__(data)
         self._compact: str | None = None
         self._spaced: str | None = None
@@ -207,7 +207,7 @@ class Hub:
             seq = 0
         return [(event, data) for s, event, data in self._kept if s > seq]
 
-    def publish(self, event: str, data: dict[str, Any]) -> None:
+    def publish(self, event: str, data: Mapping[str, Any]) -> None:
         self.published += 1
         coalesce = event in self._coalesced
         if coalesce:

@@ -49,7 +49,7 @@ import itertools
 import logging
 import math
 from collections import deque
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import TYPE_CHECKING, Any, Final, TypeVar
 
@@ -690,7 +690,7 @@ class FieldWork:
         at: float | None = None,
         *,
         field_name: str = "time",
-        current: dict[str, Any] | None = None,
+        current: Mapping[str, Any] | None = None,
     ) -> dict[str, Any]:
         """The true bearing of a radar bearing ``relative_deg`` (clockwise from the bow), with
         the heading sent now (``current``: the runtime's heading() already taken) or, given

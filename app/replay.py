@@ -225,7 +225,7 @@ class ReplayReport:
     lines: int = 0
     skipped: dict[str, int] = field(default_factory=dict)
     outputs: dict[str, Any] = field(default_factory=dict)  # not in the JSON contract
-    deviation: dict[str, Any] = field(default_factory=dict)  # not in the JSON contract
+    deviation: Mapping[str, Any] = field(default_factory=dict)  # not in the JSON contract
     # CPU seconds (time.process_time) of the parts: start, records (first to last), stop
     timings: dict[str, float] = field(default_factory=dict)  # not in the JSON contract
 

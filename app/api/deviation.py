@@ -22,6 +22,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from app.api.security import Need, Principal, remote_of
 from app.api.wire import wired
+from app.runtime.protocol import Service, service_of
 
 router = APIRouter(prefix="/api/v1")
 
@@ -42,8 +43,8 @@ class ResetBody(BaseModel):
         return v.strip()
 
 
-def _rt(request: Request) -> Any:
-    return request.app.state.runtime
+def _rt(request: Request) -> Service:
+    return service_of(request)
 
 
 @router.get("/deviation", summary="The learned compass deviation curve, its samples and quality")
@@ -52,7 +53,7 @@ def get_deviation(
     _: Read,
     step_deg: Annotated[float, Query(ge=1.0, le=90.0)] = 5.0,
 ) -> dict[str, Any]:
-    result: dict[str, Any] = _rt(request).deviation(step_deg)
+    result = _rt(request).deviation(step_deg)
     return wired(result)
 
 
@@ -61,7 +62,7 @@ def get_deviation(
     summary="Exclude every deviation sample (the compass was moved or replaced)",
 )
 async def reset_deviation(request: Request, body: ResetBody, p: Operate) -> dict[str, Any]:
-    result: dict[str, Any] = await _rt(request).deviation_reset(
+    result = await _rt(request).deviation_reset(
         body.reason, p.name, remote_of(request), role=p.role
     )
     return wired(result)

@@ -28,7 +28,9 @@ from app.fieldwork import (
     MAX_NAME,
     MAX_NOTE,
     MAX_STATES,
+    FieldWork,
 )
+from app.runtime.protocol import service_of
 
 router = APIRouter(prefix="/api/v1")
 
@@ -47,8 +49,8 @@ Relative = Annotated[
 Note = Annotated[str | None, Field(default=None, max_length=MAX_NOTE)]
 
 
-def _fw(request: Request) -> Any:
-    fw = getattr(request.app.state.runtime, "fieldwork", None)
+def _fw(request: Request) -> FieldWork:
+    fw = service_of(request).fieldwork
     if fw is None:
         raise Unavailable("the runtime is not running")
     return fw

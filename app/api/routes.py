@@ -34,6 +34,7 @@ from app.api.security import (
 from app.api.wire import wired
 from app.broadcast import encoded, ws_text
 from app.errors import Invalid, NotFound
+from app.runtime.protocol import Service, service_of
 
 router = APIRouter(prefix="/api/v1")
 
@@ -52,8 +53,8 @@ STREAM_SEND_TIMEOUT_S = 5.0
 STREAM_RETRY_MS = 2000  # SSE `retry:`: a client reconnects after 2 s
 
 
-def _rt(request: Request) -> Any:
-    return request.app.state.runtime
+def _rt(request: Request) -> Service:
+    return service_of(request)
 
 
 # ------------------------------------------------------------------------------------ bodies
@@ -132,8 +133,7 @@ async def get_heading(request: Request, _: Read) -> JSONResponse:
 
 @router.get("/status", summary="Procedure state, gates, device and output health")
 async def get_status(request: Request, _: Read) -> dict[str, Any]:
-    result: dict[str, Any] = _rt(request).status()
-    return wired(result)
+    return wired(_rt(request).status())
 
 
 @router.get("/corrections", summary="Proposals and corrections, newest first")
@@ -146,7 +146,7 @@ def list_corrections(
     until: When | None = None,
     status: Literal["proposed", "applied", "rejected", "superseded"] | None = None,
 ) -> dict[str, Any]:
-    result: dict[str, Any] = _rt(request).corrections(
+    result = _rt(request).corrections(
         limit=limit,
         offset=offset,
         since=since.timestamp() if since else None,
@@ -158,7 +158,7 @@ def list_corrections(
 
 @router.get("/corrections/{correction_id}", summary="One correction with all its inputs")
 def get_correction(request: Request, correction_id: CorrectionId, _: Read) -> dict[str, Any]:
-    found: dict[str, Any] | None = _rt(request).correction(correction_id)
+    found = _rt(request).correction(correction_id)
     if found is None:
         raise NotFound(f"no correction {correction_id}")
     return wired(found)
@@ -173,7 +173,7 @@ def list_actions(
     since: When | None = None,
     until: When | None = None,
 ) -> dict[str, Any]:
-    result: dict[str, Any] = _rt(request).actions(
+    result = _rt(request).actions(
         limit=limit,
         offset=offset,
         since=since.timestamp() if since else None,
@@ -184,8 +184,7 @@ def list_actions(
 
 @router.get("/satellites", summary="The satellite catalog")
 def list_satellites(request: Request, _: Read) -> list[dict[str, Any]]:
-    result: list[dict[str, Any]] = _rt(request).satellites()
-    return result
+    return _rt(request).satellites()
 
 
 # ------------------------------------------------------------------------------------ actions
@@ -193,9 +192,7 @@ def list_satellites(request: Request, _: Read) -> list[dict[str, Any]]:
 
 @router.post("/corrections/{correction_id}/accept", summary="Accept a proposed correction")
 async def accept(request: Request, correction_id: CorrectionId, p: Operate) -> dict[str, Any]:
-    result: dict[str, Any] = await _rt(request).accept(
-        correction_id, p.name, remote_of(request), role=p.role
-    )
+    result = await _rt(request).accept(correction_id, p.name, remote_of(request), role=p.role)
     return wired(result)
 
 
@@ -203,7 +200,7 @@ async def accept(request: Request, correction_id: CorrectionId, p: Operate) -> d
 async def reject(
     request: Request, correction_id: CorrectionId, body: RejectBody, p: Operate
 ) -> dict[str, Any]:
-    result: dict[str, Any] = await _rt(request).reject(
+    result = await _rt(request).reject(
         correction_id, p.name, body.reason, remote_of(request), role=p.role
     )
     return wired(result)
@@ -211,7 +208,7 @@ async def reject(
 
 @router.post("/corrections/override", summary="Set a manual correction (output mode M)")
 async def override(request: Request, body: OverrideBody, p: Operate) -> dict[str, Any]:
-    result: dict[str, Any] = await _rt(request).override(
+    result = await _rt(request).override(
         body.value_deg, p.name, body.reason, remote_of(request), role=p.role
     )
     return wired(result)
@@ -219,7 +216,7 @@ async def override(request: Request, body: OverrideBody, p: Operate) -> dict[str
 
 @router.post("/corrections/clear", summary="Clear the correction (heading uncorrected)")
 async def clear(request: Request, p: Operate, body: ClearBody | None = None) -> dict[str, Any]:
-    result: dict[str, Any] = await _rt(request).clear(
+    result = await _rt(request).clear(
         p.name, (body.reason if body else None), remote_of(request), role=p.role
     )
     return wired(result)
@@ -229,16 +226,13 @@ async def clear(request: Request, p: Operate, body: ClearBody | None = None) -> 
 async def ack_alarm(
     request: Request, alarm: Annotated[str, Path(max_length=64)], p: Operate
 ) -> dict[str, Any]:
-    result: dict[str, Any] = await _rt(request).ack_alarm(
-        alarm, p.name, remote_of(request), role=p.role
-    )
+    result = await _rt(request).ack_alarm(alarm, p.name, remote_of(request), role=p.role)
     return wired(result)
 
 
 @router.get("/settings", summary="Satellite, method, approval mode, thresholds")
 async def get_settings(request: Request, _: Admin) -> dict[str, Any]:
-    result: dict[str, Any] = _rt(request).settings()
-    return result
+    return dict(_rt(request).settings())
 
 
 @router.put("/settings", summary="Change settings (admin)")
@@ -246,52 +240,41 @@ async def put_settings(request: Request, body: SettingsBody, p: Admin) -> dict[s
     changes = body.model_dump(exclude_none=True)
     if not changes:
         raise Invalid("no setting given", field="body")
-    result: dict[str, Any] = await _rt(request).put_settings(changes, p.name, remote_of(request))
-    return result
+    return dict(await _rt(request).put_settings(changes, p.name, remote_of(request)))
 
 
 # ------------------------------------------------------------------------------------ simulator
 
 
-def _simulator(request: Request) -> Any:
-    sim = _rt(request).simulator
-    if sim is None:
-        raise NotFound("the demo controls exist only in simulate mode")
-    return sim
-
-
 @router.get("/sim", summary="Simulator truth (simulate mode only)")
 async def sim_status(request: Request, _: Read) -> dict[str, Any]:
-    result: dict[str, Any] = _simulator(request).status()
-    return result
+    return _rt(request).sim_status()
 
 
 @router.post("/sim/drive", summary="Drive to a new site and heading (simulate mode only)")
 async def sim_drive(request: Request, body: DriveBody, p: Operate) -> dict[str, Any]:
-    result: dict[str, Any] = await _rt(request).sim_action(
+    result = await _rt(request).sim_action(
         "drive",
         p.name,
         remote_of(request),
         heading_deg=body.heading_deg,
         distance_m=body.distance_m,
     )
-    return result
+    return dict(result)
 
 
 @router.post("/sim/radar", summary="Radar power on/off (simulate mode only)")
 async def sim_radar(request: Request, body: RadarBody, p: Operate) -> dict[str, Any]:
-    result: dict[str, Any] = await _rt(request).sim_action(
-        "radar", p.name, remote_of(request), on=body.on
-    )
-    return result
+    result = await _rt(request).sim_action("radar", p.name, remote_of(request), on=body.on)
+    return dict(result)
 
 
 @router.post("/sim/satellite", summary="Lose or restore the satellite (simulate mode only)")
 async def sim_satellite(request: Request, body: SatelliteBody, p: Operate) -> dict[str, Any]:
-    result: dict[str, Any] = await _rt(request).sim_action(
+    result = await _rt(request).sim_action(
         "satellite", p.name, remote_of(request), available=body.available
     )
-    return result
+    return dict(result)
 
 
 # ------------------------------------------------------------------------------------ streams
@@ -332,8 +315,8 @@ async def websocket(ws: WebSocket) -> None:
 
     Credentials: `Authorization: Bearer` header, `?token=` (browsers cannot set headers on a
     WebSocket), or the console's session cookie. Closes with 1008 when refused."""
-    runtime = ws.app.state.runtime
-    store = runtime.store
+    runtime = service_of(ws)
+    accounts = runtime.accounts
     token = ws.query_params.get("token")
     header = ws.headers.get("authorization", "")
     if header.lower().startswith("bearer "):
@@ -341,7 +324,7 @@ async def websocket(ws: WebSocket) -> None:
     allowed = False
     session: auth.Session | None = None
     if token:
-        t = store.verify_token(token)
+        t = accounts.verify_token(token)
         allowed = t is not None and auth.allows(t.scope, "read")
     else:
         cookie = ws.cookies.get(SESSION_COOKIE)
@@ -350,7 +333,7 @@ async def websocket(ws: WebSocket) -> None:
                 await ws.accept()  # then closed with the documented 1008, not an HTTP 403
                 await ws.close(code=1008, reason="cross-origin")
             return
-        who = auth.session_user(store, runtime.session_secret, cookie) if cookie else None
+        who = accounts.session_user(cookie) if cookie else None
         if who is not None:
             allowed, session = True, who[1]
     if not allowed:
@@ -368,7 +351,7 @@ async def websocket(ws: WebSocket) -> None:
             while not receiver.done():
                 item = await sub.next(within_s=auth.SESSION_RECHECK_S)
                 if session is not None and time.monotonic() >= recheck_at:
-                    if not await run_in_threadpool(auth.session_alive, store, session):
+                    if not await run_in_threadpool(accounts.session_alive, session):
                         await ws.close(code=1008, reason="session ended")
                         break
                     recheck_at = time.monotonic() + auth.SESSION_RECHECK_S

@@ -25,6 +25,7 @@ from starlette.concurrency import run_in_threadpool
 from app import auth
 from app.errors import ApiError as ApiError  # the console imports it from here
 from app.errors import CsrfRefused, Forbidden, Unauthorized
+from app.runtime.protocol import service_of, service_of_app
 
 SESSION_COOKIE = "satcompass_session"
 CSRF_HEADER = "X-CSRF-Token"
@@ -85,22 +86,21 @@ def principal_of(request: Request) -> Principal | None:
     if hasattr(request.state, "principal"):
         cached: Principal | None = request.state.principal
         return cached
-    runtime = request.app.state.runtime
-    store = runtime.store
+    accounts = service_of(request).accounts
     found: Principal | None = None
     header = request.headers.get("authorization")
     if header is not None:
         scheme, _, value = header.partition(" ")
         if scheme.lower() != "bearer" or not value.strip():
             raise Unauthorized("Authorization must be 'Bearer <token>'")
-        token = store.verify_token(value.strip())
+        token = accounts.verify_token(value.strip())
         if token is None:
             raise Unauthorized("unknown or revoked token")
         found = Principal(token.name, token.scope, "token")
     else:
         cookie = request.cookies.get(SESSION_COOKIE)
         if cookie:
-            who = auth.session_user(store, runtime.session_secret, cookie)
+            who = accounts.session_user(cookie)
             if who is not None:
                 user, session = who
                 found = Principal(user.name, user.role, "session", session)
@@ -160,7 +160,7 @@ async def authorize(request: Request, need: str) -> Principal:
     if request.method not in SAFE_METHODS and p.via == "session":
         assert p.session is not None
         submitted = await _csrf_submitted(request)
-        if not auth.verify_csrf(request.app.state.runtime.session_secret, p.session, submitted):
+        if not service_of(request).accounts.verify_csrf(p.session, submitted):
             raise CsrfRefused("missing or wrong CSRF token")
     return p
 
@@ -230,11 +230,11 @@ async def sync_unlocks(app: Any, *, force: bool = False) -> bool:
     if not force and now - getattr(st, "unlocks_polled_at", -1e9) < UNLOCK_POLL_S:
         return False
     st.unlocks_polled_at = now
-    store = st.runtime.store
+    accounts = service_of_app(app).accounts
     throttle = login_throttle(app)
     lifted = False
     while True:
-        rows = await run_in_threadpool(store.unlocks_after, getattr(st, "unlocks_seen_id", 0))
+        rows = await run_in_threadpool(accounts.unlocks_after, getattr(st, "unlocks_seen_id", 0))
         for rid, folded, at in rows:
             st.unlocks_seen_id = rid
             lifted = throttle.unlock(folded, before=at) > 0 or lifted
@@ -289,6 +289,6 @@ def session_guard(request: Request, p: Principal | None) -> Callable[[], bool] |
     """For a session caller, the check an open stream repeats; None for a token caller."""
     if p is None or p.via != "session" or p.session is None:
         return None
-    store = request.app.state.runtime.store
+    accounts = service_of(request).accounts
     session = p.session
-    return lambda: auth.session_alive(store, session)
+    return lambda: accounts.session_alive(session)

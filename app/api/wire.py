@@ -24,6 +24,7 @@ here (its contract in DESIGN.md is unchanged).
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Any, Final
 
 from app.isotime import iso
@@ -104,7 +105,7 @@ def wire(value: Any, key: str = "", times: bool = True) -> Any:
     return value
 
 
-def wired(data: dict[str, Any]) -> dict[str, Any]:
+def wired(data: Mapping[str, Any]) -> dict[str, Any]:
     """:func:`wire` for one JSON object (typed for the routes)."""
     out: dict[str, Any] = wire(data)
     return out

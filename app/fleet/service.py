@@ -36,6 +36,7 @@ from app.devices.base import Backoff
 from app.fleet.history import History
 from app.fleet.state import EVENT_KINDS, Fleet, parse
 from app.outputs.mqtt import client as mqtt_client
+from app.runtime.accounts import Accounts
 from app.store import Store
 
 log = logging.getLogger("satcompass.fleet")
@@ -54,6 +55,7 @@ class FleetService:
         self.store: Store = None  # type: ignore[assignment]  # set by start()
         self.history: History = None  # type: ignore[assignment]
         self.session_secret = ""
+        self.accounts: Accounts = None  # type: ignore[assignment]  # set by start()
         self.state = "connecting"
         self.last_error: str | None = None
         self.received = 0
@@ -71,6 +73,7 @@ class FleetService:
                 flush=True,
             )
         self.session_secret = auth.session_secret(self.store)
+        self.accounts = Accounts(self.store, self.session_secret)  # the sign-in's users
         self.history = History(Path(f"{self.db_path}.history.db"))
         self._task = asyncio.get_running_loop().create_task(self._run(), name="fleet-mqtt")
 

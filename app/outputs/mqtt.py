@@ -50,7 +50,7 @@ import logging
 import os
 import ssl
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any, Final
 
@@ -70,13 +70,13 @@ _POLL_S = 0.25  # how often the store is asked for new entries while the backlog
 _PUBACK_TIMEOUT_S = 15.0
 
 
-def envelope(vehicle: str, kind: str, data: dict[str, Any], **extra: Any) -> bytes:
+def envelope(vehicle: str, kind: str, data: Mapping[str, Any], **extra: Any) -> bytes:
     body = {"schema": SCHEMA, "vehicle": vehicle, "kind": kind, **extra, "sent": iso(time.time())}
     body["data"] = data
     return json.dumps(body, separators=(",", ":"), allow_nan=False).encode()
 
 
-def fleet_status(st: dict[str, Any]) -> dict[str, Any]:
+def fleet_status(st: Mapping[str, Any]) -> dict[str, Any]:
     """The part of ``/api/v1/status`` a command post needs, with the same names; only what
     changes with the vehicle's situation (no counters, no ages), so "changed" means something."""
     h = st.get("heading") or {}
@@ -167,8 +167,8 @@ class MqttPublisher:
         *,
         store: Store,
         cursor_path: Path,
-        heading: Callable[[], dict[str, Any]],
-        status: Callable[[], dict[str, Any]],
+        heading: Callable[[], Mapping[str, Any]],
+        status: Callable[[], Mapping[str, Any]],
         row: Callable[[Any], dict[str, Any]],
     ) -> None:
         self.cfg = cfg
