@@ -151,14 +151,23 @@ def _mount_console(application: FastAPI) -> None:
     from fastapi.staticfiles import StaticFiles
 
     try:
-        from app.web import deviation as web_deviation
-        from app.web import routes as web_routes
+        from app.web import (
+            actions,
+            admin,
+            deviation,
+            devices,
+            history,
+            live,
+            login,
+            pages,
+            settings,
+            site,
+        )
     except ImportError as e:  # the console is part of the product: say loudly what is missing
         log.error("console not available: %s", e)
         return
-    application.include_router(web_routes.router)
-    application.include_router(web_deviation.router)
-    install = getattr(web_routes, "install", None)
-    if install is not None:
-        install(application)
+    # in this order: a request is matched against the routes in the order they were included
+    for group in (site, login, live, actions, history, devices, settings, admin, deviation):
+        application.include_router(group.router)
+    pages.install(application)
     application.mount("/static", StaticFiles(directory=str(ROOT / "static")), name="static")

@@ -7,7 +7,7 @@ is back. Every message goes through :func:`app.fleet.state.parse` into the in-me
 :class:`~app.fleet.history.History` (written off the event loop).
 
 The page is the vehicle console's look (templates/base.html, its palettes and units), behind
-the vehicle console's own sign-in (app/web/routes.py's login and logout, over this instance's
+the vehicle console's own sign-in (app/web/login.py's login and logout, over this instance's
 own users in its own store): one row per vehicle, refreshed every two seconds by htmx. It is
 read only: no route changes anything but the signed-in session.
 """
@@ -144,7 +144,7 @@ class FleetService:
 def create_fleet_app(config: Config, db_path: str | None = None,
                      env: Mapping[str, str] | None = None) -> FastAPI:  # fmt: skip
     """The ASGI app of ``satcompass fleet`` (the config's ``[mqtt]`` section is required)."""
-    from app.web import routes as web
+    from app.web import login, pages, site
 
     if config.mqtt is None:
         raise ValueError("mqtt: the fleet view needs an [mqtt] section (the broker)")
@@ -163,35 +163,37 @@ def create_fleet_app(config: Config, db_path: str | None = None,
     app = FastAPI(title="satcompass fleet", version="0.1.0", lifespan=lifespan, docs_url=None,
                   redoc_url=None, openapi_url=None)  # fmt: skip
     app.state.runtime = svc
-    web.install(app)
+    pages.install(app)
     # the vehicle console's sign-in, static files and preferences, as they are
     for path, fn, methods in (
-        ("/login", web.login_page, ["GET"]),
-        ("/login", web.login_post, ["POST"]),
-        ("/logout", web.logout, ["POST"]),
-        ("/static/{name:path}", web.static_file, ["GET"]),
-        ("/favicon.ico", web.favicon, ["GET"]),
-        ("/console/prefs", web.set_prefs, ["GET"]),
+        ("/login", login.login_page, ["GET"]),
+        ("/login", login.login_post, ["POST"]),
+        ("/logout", login.logout, ["POST"]),
+        ("/static/{name:path}", site.static_file, ["GET"]),
+        ("/favicon.ico", site.favicon, ["GET"]),
+        ("/console/prefs", site.set_prefs, ["GET"]),
     ):
         app.add_api_route(path, fn, methods=methods, include_in_schema=False)
 
     async def _signed_in(request: Request) -> Any:
-        return await run_in_threadpool(web._me, request)  # the console's own check
+        return await run_in_threadpool(pages.current_user, request)  # the console's own check
 
     @app.get("/", include_in_schema=False)
     async def fleet_page(request: Request) -> Response:
         me = await _signed_in(request)
         if me is None:
-            return web._to_login(request)
-        return web._page(request, "fleet.html", me, "fleet", rows=svc.rows(), health=svc.health())
+            return pages.to_login(request)
+        return pages.render_page(
+            request, "fleet.html", me, "fleet", rows=svc.rows(), health=svc.health()
+        )
 
     @app.get("/fleet/rows", include_in_schema=False)
     async def fleet_rows(request: Request) -> Response:
         me = await _signed_in(request)
         if me is None:
-            return web._to_login(request)
-        _, units = web._prefs(request)
-        html = web.render_fragment(
+            return pages.to_login(request)
+        _, units = pages.prefs(request)
+        html = pages.render_fragment(
             "fragments/fleet_rows.html", rows=svc.rows(), health=svc.health(), units=units
         )
         return HTMLResponse(html, headers={"Cache-Control": "no-store"})
@@ -200,12 +202,12 @@ def create_fleet_app(config: Config, db_path: str | None = None,
     async def vehicle_page(request: Request, vehicle: str) -> Response:
         me = await _signed_in(request)
         if me is None:
-            return web._to_login(request)
+            return pages.to_login(request)
         if vehicle not in svc.fleet.vehicles:
-            return web._refusal(request, 404, f"No vehicle {vehicle!r} has been heard from.")
+            return pages.refusal(request, 404, f"No vehicle {vehicle!r} has been heard from.")
         events = await asyncio.to_thread(svc.history.recent, vehicle, None, 100)
-        return web._page(request, "fleet_vehicle.html", me, "fleet", vehicle=vehicle,
-                         events=events)  # fmt: skip
+        return pages.render_page(request, "fleet_vehicle.html", me, "fleet", vehicle=vehicle,
+                                 events=events)  # fmt: skip
 
     @app.get("/api/v1/fleet")
     async def fleet_json(request: Request) -> Response:

@@ -20,15 +20,15 @@ from starlette.concurrency import run_in_threadpool
 
 from app.api.security import remote_of
 from app.web import plots, views
-from app.web.routes import (
+from app.web.pages import (
     Me,
-    _acting,
-    _field,
-    _me,
-    _page,
-    _Refused,
-    _runtime_call,
-    _to_login,
+    Refused,
+    acting,
+    current_user,
+    form_field,
+    render_page,
+    runtime_call,
+    to_login,
 )
 
 router = APIRouter(include_in_schema=False)
@@ -149,7 +149,7 @@ def _page_for(
     samples, residuals = _points(dev)
     coefficients = dev.get("coefficients") or {}
     cond = views.num(dev.get("condition"))
-    return _page(
+    return render_page(
         request,
         "deviation.html",
         me,
@@ -171,19 +171,19 @@ def _page_for(
 
 @router.get("/deviation")
 async def deviation_page(request: Request) -> Response:
-    me = await run_in_threadpool(_me, request)  # a store read
+    me = await run_in_threadpool(current_user, request)  # a store read
     if me is None:
-        return _to_login(request)
+        return to_login(request)
     return _page_for(request, me)
 
 
 @router.post("/deviation/reset")
 async def deviation_reset(request: Request) -> Response:
     try:
-        me, form = await _acting(request, "operator")
-    except _Refused as r:
+        me, form = await acting(request, "operator")
+    except Refused as r:
         return r.response
-    reason = _field(form, "reason")
+    reason = form_field(form, "reason")
     if not reason:
         return _page_for(
             request,
@@ -192,9 +192,9 @@ async def deviation_reset(request: Request) -> Response:
             status_code=422,
         )
     rt = request.app.state.runtime
-    if _field(form, "confirm") != "yes":
+    if form_field(form, "confirm") != "yes":
         n = len(rt.deviation().get("samples") or [])
-        return _page(
+        return render_page(
             request,
             "deviation_confirm.html",
             me,
@@ -207,7 +207,7 @@ async def deviation_reset(request: Request) -> Response:
             ],
             reason=reason,
         )
-    result, err, code = await _runtime_call(
+    result, err, code = await runtime_call(
         rt.deviation_reset(reason, me.name, remote_of(request), role=me.role)
     )
     if err:

@@ -1,6 +1,6 @@
 """The console's field-work pages: the installation survey (``/survey``) and the target
-verification (``/verify``). Thin, like app/web/routes.py, whose page helpers, CSRF check and
-confirmation box they use; the work itself is app/fieldwork.py.
+verification (``/verify``). Thin, like the console's other routers, over the page helpers and
+the CSRF check of app/web/pages.py; the work itself is app/fieldwork.py.
 
 - Every page: viewer and up. Every POST: operator, with the session's CSRF token.
 - A survey's or verification's panel (``#survey-panel``, ``#verification-panel``) is an htmx
@@ -32,22 +32,22 @@ from app.api.fieldwork import csv_download
 from app.api.security import RowId
 from app.fieldwork import DEFAULT_DURATION_S, DEFAULT_STATES, DEFAULT_THRESHOLD_DEG
 from app.web import views
-from app.web.routes import (
+from app.web.pages import (
     ENV,
     Me,
-    _acting,
-    _exc_text,
-    _field,
-    _flash,
-    _is_htmx,
-    _me,
-    _page,
-    _prefs,
-    _refusal,
-    _Refused,
-    _rt,
-    _to_login,
+    Refused,
+    acting,
+    current_user,
+    exc_text,
+    flash,
+    form_field,
+    is_htmx,
+    prefs,
+    refusal,
     render_fragment,
+    render_page,
+    runtime_of,
+    to_login,
 )
 
 router = APIRouter(include_in_schema=False)
@@ -131,30 +131,30 @@ async def _call(coro: Any) -> tuple[Any, str | None, str | None, int]:
     try:
         result = await coro
     except runtime_mod.RuntimeError_ as e:
-        return None, _exc_text(e), e.field, e.status
+        return None, exc_text(e), e.field, e.status
     return result, None, None, 200
 
 
 def _fw(request: Request) -> Any:
-    return getattr(_rt(request), "fieldwork", None)
+    return getattr(runtime_of(request), "fieldwork", None)
 
 
 def _not_running(request: Request) -> Response:
-    return _refusal(request, 404, "Field work is not available: the runtime is not running.")
+    return refusal(request, 404, "Field work is not available: the runtime is not running.")
 
 
 def _back(request: Request, url: str, html: str, status_code: int = 200) -> Response:
     """An htmx request gets the fragment; a plain form post is sent back to the page."""
-    if _is_htmx(request):
+    if is_htmx(request):
         return HTMLResponse(html, status_code=status_code)
     return RedirectResponse(url, status_code=303)
 
 
 async def _viewing(request: Request) -> tuple[Me, Any] | Response:
     """(me, field work) for a page, or the answer: to the login page, or not running."""
-    me = await run_in_threadpool(_me, request)
+    me = await run_in_threadpool(current_user, request)
     if me is None:
-        return _to_login(request)
+        return to_login(request)
     fw = _fw(request)
     if fw is None:
         return _not_running(request)
@@ -164,8 +164,8 @@ async def _viewing(request: Request) -> tuple[Me, Any] | Response:
 async def _operating(request: Request) -> tuple[Me, FormData, Any] | Response:
     """(me, form, field work) for an operator's POST, or the refusal / not running."""
     try:
-        me, form = await _acting(request, "operator")
-    except _Refused as r:
+        me, form = await acting(request, "operator")
+    except Refused as r:
         return r.response
     fw = _fw(request)
     if fw is None:
@@ -188,7 +188,7 @@ def _plain(form: FormData) -> dict[str, str]:
 
 
 def _started(request: Request, url: str) -> Response:
-    if _is_htmx(request):
+    if is_htmx(request):
         return Response(status_code=204, headers={"HX-Redirect": url})
     return RedirectResponse(url, status_code=303)
 
@@ -221,7 +221,7 @@ async def _item_csv(request: Request, kind: _Kind, item_id: int) -> Response:
         return seen
     text, err, _, code = await _call(getattr(seen[1], f"{kind.noun}_csv")(item_id))
     if err:
-        return _refusal(request, code, err)
+        return refusal(request, code, err)
     return csv_download(str(text), f"{kind.noun}-{item_id}")
 
 
@@ -233,8 +233,8 @@ async def _item_page(request: Request, kind: _Kind, item_id: int) -> Response:
     me, fw = seen
     item, err, _, code = await _call(getattr(fw, kind.noun)(item_id))
     if item is None:
-        return _refusal(request, code, err or "not found")
-    return _page(
+        return refusal(request, code, err or "not found")
+    return render_page(
         request, f"fieldwork/{kind.noun}.html", me, kind.tab,
         **{kind.key: item}, panel=kind.panel(request, me, item),
     )  # fmt: skip
@@ -260,9 +260,9 @@ async def _finish(request: Request, kind: _Kind, item_id: int) -> Response:
     me, form, fw = acting
     current, err, _, code = await _call(getattr(fw, kind.noun)(item_id))
     if current is None:
-        return _refusal(request, code, err or "not found")
+        return refusal(request, code, err or "not found")
     url = f"{kind.url}/{item_id}"
-    if _field(form, "confirm") != "yes":
+    if form_field(form, "confirm") != "yes":
         title, lines = kind.confirm(item_id, current)
         html = render_fragment(
             "fragments/confirm.html",
@@ -274,14 +274,14 @@ async def _finish(request: Request, kind: _Kind, item_id: int) -> Response:
             target=f"#{kind.noun}-panel",
             cancel=f"{url}/panel",
         )
-        if not _is_htmx(request):
+        if not is_htmx(request):
             what = f"Finish {kind.noun}"
-            return _page(request, "action.html", me, kind.tab, body=Markup(html), title=what)
+            return render_page(request, "action.html", me, kind.tab, body=Markup(html), title=what)
         return HTMLResponse(html)
     got, err, _, code = await _call(getattr(fw, f"finish_{kind.noun}")(item_id, **_by(request, me)))
     if got is None:
-        if not _is_htmx(request):
-            return _refusal(request, code, err or "refused")
+        if not is_htmx(request):
+            return refusal(request, code, err or "refused")
         return HTMLResponse(kind.panel(request, me, current, **kind.failed(err)), status_code=code)
     done = f"{kind.noun.capitalize()} #{item_id} finished by {me.name}."
     return _back(request, url, kind.panel(request, me, got, message=done))
@@ -313,7 +313,7 @@ async def _surveys_page(
     fw = _fw(request)
     got, err, _, _ = await _call(fw.surveys(limit=LIST_LIMIT, offset=0))
     items = list((got or {}).get("items") or [])
-    return _page(
+    return render_page(
         request,
         "fieldwork/surveys.html",
         me,
@@ -345,15 +345,15 @@ async def survey_start(request: Request) -> Response:
     if isinstance(acting, Response):
         return acting
     me, form, fw = acting
-    position = _field(form, "position")
+    position = form_field(form, "position")
     states_text = form.get("states")
     states = [
         " ".join(line.split())
         for line in (states_text if isinstance(states_text, str) else "").splitlines()
         if line.strip()
     ]
-    duration, d_err = _number(_field(form, "duration_s"), "recording time")
-    threshold, t_err = _number(_field(form, "threshold_deg"), "threshold")
+    duration, d_err = _number(form_field(form, "duration_s"), "recording time")
+    threshold, t_err = _number(form_field(form, "threshold_deg"), "threshold")
     errors = {k: v for k, v in (("duration_s", d_err), ("threshold_deg", t_err)) if v}
     if not position:
         errors["position"] = "Name the mounting position, e.g. “shelter ceiling centre”."
@@ -366,7 +366,7 @@ async def survey_start(request: Request) -> Response:
             states=states or None,
             duration_s=duration,
             threshold_deg=threshold,
-            note=_field(form, "note") or None,
+            note=form_field(form, "note") or None,
             **_by(request, me),
         )
     )
@@ -398,7 +398,7 @@ def _survey_panel(
     error: str | None = None,
 ) -> str:
     fw = _fw(request)
-    _, units = _prefs(request)
+    _, units = prefs(request)
     html = render_fragment(
         "fieldwork/survey_panel.html",
         s=s,
@@ -408,9 +408,9 @@ def _survey_panel(
         error=error,
     )
     if message:
-        html += _flash(message)
+        html += flash(message)
     elif error:
-        html += _flash(error, "error")
+        html += flash(error, "error")
     return html
 
 
@@ -430,12 +430,12 @@ async def survey_record(request: Request, survey_id: RowId) -> Response:
     if isinstance(acting, Response):
         return acting
     me, form, fw = acting
-    state = _field(form, "state")
+    state = form_field(form, "state")
     got, err, _, code = await _call(fw.record(survey_id, state, **_by(request, me)))
     if got is None:
         current, _, _, _ = await _call(fw.survey(survey_id))
-        if current is None or not _is_htmx(request):
-            return _refusal(request, code, err or "refused")
+        if current is None or not is_htmx(request):
+            return refusal(request, code, err or "refused")
         return HTMLResponse(_survey_panel(request, me, current, error=err), status_code=code)
     rec = got.get("recording") or {}
     message = f"Recording “{state}” for {views.num(rec.get('duration_s')) or 0:g} s."
@@ -475,7 +475,7 @@ async def _verifications_page(
 ) -> Response:
     fw = _fw(request)
     got, err, _, _ = await _call(fw.verifications(limit=LIST_LIMIT, offset=0))
-    return _page(
+    return render_page(
         request,
         "fieldwork/verifications.html",
         me,
@@ -502,15 +502,15 @@ async def verification_start(request: Request) -> Response:
     if isinstance(acting, Response):
         return acting
     me, form, fw = acting
-    target = _field(form, "target")
-    by = _field(form, "by") or "azimuth"
+    target = form_field(form, "target")
+    by = form_field(form, "by") or "azimuth"
     errors: dict[str, str] = {}
     azimuth = lat = lon = None
     if not target:
         errors["target"] = "Name the target, e.g. “Jumunjin lighthouse”."
     if by == "position":
         for key, axis in (("lat", "lat"), ("lon", "lon")):
-            text = _field(form, key)
+            text = form_field(form, key)
             try:
                 value = geodesy.parse_degrees(text, "lat" if axis == "lat" else "lon")
             except ValueError as e:
@@ -522,7 +522,7 @@ async def verification_start(request: Request) -> Response:
                 lon = value
     else:
         azimuth, az_err = parse_angle(
-            _field(form, "azimuth_deg"), low=0.0, high=360.0, what="target's true azimuth"
+            form_field(form, "azimuth_deg"), low=0.0, high=360.0, what="target's true azimuth"
         )
         if az_err:
             errors["azimuth_deg"] = az_err
@@ -535,7 +535,7 @@ async def verification_start(request: Request) -> Response:
             azimuth_deg=azimuth,
             lat=lat,
             lon=lon,
-            note=_field(form, "note") or None,
+            note=form_field(form, "note") or None,
             **_by(request, me),
         )
     )
@@ -554,7 +554,7 @@ def _verification_panel(
     errors: Mapping[str, str] | None = None,
     value: str = "",
 ) -> str:
-    _, units = _prefs(request)
+    _, units = prefs(request)
     html = render_fragment(
         "fieldwork/verification_panel.html",
         v=v,
@@ -564,7 +564,7 @@ def _verification_panel(
         value=value,
     )
     if message:
-        html += _flash(message)
+        html += flash(message)
     return html
 
 
@@ -589,34 +589,34 @@ async def verification_entry(request: Request, verification_id: RowId) -> Respon
     if isinstance(acting, Response):
         return acting
     me, form, fw = acting
-    text = _field(form, "relative_deg")
+    text = form_field(form, "relative_deg")
     relative, rel_err = parse_angle(text, low=-180.0, high=360.0, what="radar's relative bearing")
     current, err, _, code = await _call(fw.verification(verification_id))
     if current is None:
-        return _refusal(request, code, err or "not found")
+        return refusal(request, code, err or "not found")
     if rel_err or relative is None:
         html = _verification_panel(
             request, me, current, errors={"relative_deg": rel_err or "?"}, value=text
         )
         return (
             HTMLResponse(html, status_code=422)
-            if _is_htmx(request)
-            else _refusal(request, 422, rel_err or "?")
+            if is_htmx(request)
+            else refusal(request, 422, rel_err or "?")
         )
     got, err, field, code = await _call(
         fw.add_entry(
-            verification_id, relative, note=_field(form, "note") or None, **_by(request, me)
+            verification_id, relative, note=form_field(form, "note") or None, **_by(request, me)
         )
     )
     if got is None:
-        if not _is_htmx(request):
-            return _refusal(request, code, err or "refused")
+        if not is_htmx(request):
+            return refusal(request, code, err or "refused")
         html = _verification_panel(
             request, me, current, errors={field or "relative_deg": err or "refused"}, value=text
         )
         return HTMLResponse(html, status_code=code)
     entry = got["entries"][-1] if got.get("entries") else {}
-    _, units = _prefs(request)
+    _, units = prefs(request)
     message = (
         f"Entry #{entry.get('id')}: true bearing {bearing2(entry.get('true_deg'), units)}, "
         f"error {angle2(entry.get('error_deg'), units)}."
@@ -636,8 +636,8 @@ async def verification_exclude(
     if isinstance(acting, Response):
         return acting
     me, form, fw = acting
-    excluded = _field(form, "excluded") != "0"
-    reason = _field(form, "reason") or ("put back" if not excluded else "")
+    excluded = form_field(form, "excluded") != "0"
+    reason = form_field(form, "reason") or ("put back" if not excluded else "")
     got, err, _, code = await _call(
         fw.exclude_entry(
             verification_id, entry_id, excluded, reason=reason or None, **_by(request, me)
@@ -645,8 +645,8 @@ async def verification_exclude(
     )
     if got is None:
         current, _, _, _ = await _call(fw.verification(verification_id))
-        if current is None or not _is_htmx(request):
-            return _refusal(request, code, err or "refused")
+        if current is None or not is_htmx(request):
+            return refusal(request, code, err or "refused")
         html = _verification_panel(request, me, current, errors={f"exclude-{entry_id}": err or ""})
         return HTMLResponse(html, status_code=code)
     word = "left out" if excluded else "put back"

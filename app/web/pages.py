@@ -1,0 +1,297 @@
+"""What every console page shares: the templates, who is asking, and how a page answers.
+
+The routers (one per page group: :mod:`app.web.site`, :mod:`~app.web.login`,
+:mod:`~app.web.live`, :mod:`~app.web.actions`, :mod:`~app.web.history`,
+:mod:`~app.web.devices`, :mod:`~app.web.settings`, :mod:`~app.web.admin`,
+:mod:`~app.web.fieldwork`, :mod:`~app.web.deviation`) and the fleet view (app/fleet) use only
+the public names here. Who may do what:
+
+- signed out: only ``/login`` and ``/static/*`` (everything else redirects to the login page:
+  :func:`to_login`);
+- viewer: every page, no action buttons, and every POST answers 403;
+- operator: accept / reject / override / clear, acknowledge alarms, the simulator's demo
+  controls, field work;
+- admin: settings, users and API tokens too.
+
+Every POST needs the session's CSRF token (``X-CSRF-Token`` header — htmx sends it from
+``hx-headers`` on ``<body>`` — or the ``csrf_token`` form field): :func:`acting` checks it
+with the role. A refusal (:func:`refusal`) is a fragment for htmx and a page otherwise.
+
+The console's pages read the runtime's in-memory state (engine, devices, settings), which the
+event loop mutates: their handlers are async, so they run on the loop too, never beside it in a
+worker thread; store reads (the signed-in user, recent actions) go to the thread pool.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import AsyncIterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Final
+from urllib.parse import quote, urlencode
+
+import jinja2
+from fastapi import FastAPI, Request
+from fastapi.responses import HTMLResponse, RedirectResponse, Response
+from sse_starlette import ServerSentEvent
+from starlette.concurrency import run_in_threadpool
+from starlette.datastructures import FormData
+
+from app import auth
+from app.api.security import CSRF_FIELD, CSRF_HEADER, ApiError, Principal, principal_of, while_alive
+from app.web import rose, views
+from app.web.security import SecurityHeadersMiddleware
+
+ROOT: Final = Path(__file__).resolve().parent.parent.parent
+TEMPLATES_DIR: Final = ROOT / "templates"
+STATIC_DIR: Final = ROOT / "static"
+
+PALETTES: Final = ("day", "dusk", "night")
+UNITS: Final = ("deg", "mil")
+STREAM_PING_S: Final = 15
+STREAM_SEND_TIMEOUT_S: Final = 5.0
+STREAM_RETRY_MS: Final = 2000
+PREF_MAX_AGE_S: Final = 365 * 86400
+
+
+# --------------------------------------------------------------------------------------------
+# templates and static assets
+
+
+def _asset_version(path: Path) -> str:
+    try:
+        return hashlib.sha256(path.read_bytes()).hexdigest()[:10]
+    except OSError:
+        return "0"
+
+
+_ASSET_VERSIONS: dict[str, str] = {}
+
+
+def static_url(name: str) -> str:
+    """``/static/<name>?v=<content hash>`` (cache-busting; the hash is taken once)."""
+    v = _ASSET_VERSIONS.get(name)
+    if v is None:
+        v = _ASSET_VERSIONS[name] = _asset_version(STATIC_DIR / name)
+    return f"/static/{quote(name)}?v={v}"
+
+
+ENV: Final = jinja2.Environment(
+    loader=jinja2.FileSystemLoader(str(TEMPLATES_DIR)),
+    autoescape=jinja2.select_autoescape(("html", "svg", "xml")),
+    trim_blocks=True,
+    lstrip_blocks=True,
+)
+ENV.globals.update(
+    static_url=static_url,
+    ROSE_TICKS=rose.TICKS,
+    ROSE_LABELS=rose.LABELS,
+    CSRF_FIELD=CSRF_FIELD,
+)
+ENV.filters.update(
+    deg=views.deg,
+    bearing=views.bearing,
+    signed=views.signed,
+    age=views.age,
+    clock=views.clock,
+    mode_word=views.mode_word,
+    mode_key=views.mode_key,
+    alarm_title=views.alarm_title,
+    status_word=views.status_word,
+    gate_short=views.gate_short,
+    reason_words=views.reason_words,
+    action_words=views.action_words,
+    num=views.num,
+)
+
+
+def render_fragment(name: str, **ctx: Any) -> str:
+    return ENV.get_template(name).render(**ctx)
+
+
+# --------------------------------------------------------------------------------------------
+# who is asking, and their preferences
+
+
+@dataclass(frozen=True, slots=True)
+class Me:
+    name: str
+    role: str
+    csrf: str | None
+    session: auth.Session | None
+
+    @property
+    def can_operate(self) -> bool:
+        return auth.allows(self.role, "operator")
+
+    @property
+    def is_admin(self) -> bool:
+        return auth.allows(self.role, "admin")
+
+    @property
+    def csrf_headers(self) -> str:
+        return json.dumps({CSRF_HEADER: self.csrf or ""})
+
+
+def me_from(p: Principal | None) -> Me | None:
+    if p is None:
+        return None
+    csrf = p.session.csrf if p.session is not None else None
+    return Me(p.name, p.role, csrf, p.session)
+
+
+def current_user(request: Request) -> Me | None:
+    """The signed-in user (blocking: reads the store), or None."""
+    try:
+        return me_from(principal_of(request))
+    except ApiError:  # a malformed or unknown bearer token: treat as signed out
+        return None
+
+
+def prefs(request: Request) -> tuple[str, str]:
+    palette = request.cookies.get("palette", "day")
+    units = request.cookies.get("units", "deg")
+    return (palette if palette in PALETTES else "day", units if units in UNITS else "deg")
+
+
+def runtime_of(request: Request) -> Any:
+    return request.app.state.runtime
+
+
+def simulating(rt: Any) -> bool:
+    return getattr(rt, "simulator", None) is not None
+
+
+def is_htmx(request: Request) -> bool:
+    return request.headers.get("hx-request") == "true"
+
+
+def render_page(
+    request: Request,
+    template: str,
+    me: Me | None,
+    active: str,
+    status_code: int = 200,
+    **ctx: Any,
+) -> HTMLResponse:
+    palette, units = prefs(request)
+    rt = runtime_of(request)
+    html = ENV.get_template(template).render(
+        me=me,
+        active=active,
+        palette=palette,
+        units=units,
+        simulate=simulating(rt),
+        path=request.url.path,
+        **ctx,
+    )
+    return HTMLResponse(html, status_code=status_code, headers={"Cache-Control": "no-store"})
+
+
+def to_login(request: Request) -> Response:
+    target = request.url.path + (f"?{request.url.query}" if request.url.query else "")
+    url = "/login?" + urlencode({"next": target})
+    if is_htmx(request):
+        return Response(status_code=401, headers={"HX-Redirect": url})
+    return RedirectResponse(url, status_code=303)
+
+
+def safe_next(value: str | None) -> str:
+    """Only a local path (``/...``, not ``//host``) may be a redirect target."""
+    if value and value.startswith("/") and not value.startswith("//") and "\\" not in value:
+        return value
+    return "/"
+
+
+class Refused(Exception):
+    def __init__(self, response: Response) -> None:
+        self.response = response
+
+
+def refusal(request: Request, status: int, message: str) -> Response:
+    if status == 401:
+        return to_login(request)
+    palette, _ = prefs(request)
+    html = render_fragment("fragments/refused.html", status=status, message=message)
+    if not is_htmx(request):
+        html = ENV.get_template("refused.html").render(
+            me=None,
+            active="",
+            palette=palette,
+            units="deg",
+            simulate=False,
+            message=message,
+            status=status,
+            path=request.url.path,
+        )
+    return HTMLResponse(html, status_code=status)
+
+
+async def acting(request: Request, need: str) -> tuple[Me, FormData]:
+    """The caller, if they may act at ``need`` with a valid CSRF token; else raise Refused."""
+    me = await run_in_threadpool(current_user, request)
+    if me is None:
+        raise Refused(refusal(request, 401, "sign in first"))
+    if not auth.allows(me.role, need):
+        raise Refused(
+            refusal(request, 403, f"{me.name} ({me.role}) may not do this; it needs {need}.")
+        )
+    form = await request.form()
+    if me.session is not None:
+        submitted = request.headers.get(CSRF_HEADER) or form.get(CSRF_FIELD)
+        secret = runtime_of(request).session_secret
+        if not isinstance(submitted, str) or not auth.verify_csrf(secret, me.session, submitted):
+            raise Refused(
+                refusal(request, 403, "The form was out of date (CSRF check). Reload the page.")
+            )
+    return me, form
+
+
+def form_field(form: FormData, name: str) -> str:
+    v = form.get(name)
+    return v.strip() if isinstance(v, str) else ""
+
+
+async def runtime_call(coro: Any) -> tuple[dict[str, Any] | None, str | None, int]:
+    """Await a runtime action: (result, None, 200) or (None, message, 404/409/422)."""
+    from app import runtime as runtime_mod
+
+    try:
+        result = await coro
+    except runtime_mod.Invalid as e:
+        return None, exc_text(e), 422
+    except runtime_mod.Conflict as e:
+        return None, exc_text(e), 409
+    except runtime_mod.NotFound as e:
+        return None, exc_text(e), 404
+    return (result if isinstance(result, dict) else {}), None, 200
+
+
+def exc_text(e: Exception) -> str:
+    for attr in ("message", "msg"):
+        v = getattr(e, attr, None)
+        if isinstance(v, str) and v:
+            return v
+    return str(e) or type(e).__name__
+
+
+def flash(message: str, kind: str = "ok") -> str:
+    return render_fragment("fragments/flash.html", message=message, kind=kind)
+
+
+def install(app: FastAPI) -> None:
+    """What the console needs besides its routers: the security headers on every response."""
+    app.add_middleware(SecurityHeadersMiddleware)
+
+
+def while_signed_in(
+    request: Request, me: Me, items: AsyncIterator[ServerSentEvent]
+) -> AsyncIterator[ServerSentEvent]:
+    """A console stream that ends within seconds of its session ending (logout, password,
+    role or disable)."""
+    if me.session is None:
+        return items
+    store, session = runtime_of(request).store, me.session
+    return while_alive(items, lambda: auth.session_alive(store, session))
