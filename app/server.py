@@ -21,8 +21,8 @@ from app.api import reference as api_reference
 from app.api.deviation import router as deviation_api_router
 from app.api.fieldwork import router as fieldwork_api_router
 from app.api.routes import router as api_router
-from app.api.security import ApiError
 from app.config import Config, load_config
+from app.faces.security import ApiError
 from app.runtime import Runtime, RuntimeError_
 from app.web.fieldwork import router as fieldwork_web_router
 

@@ -21,7 +21,7 @@ from pydantic import BaseModel, TypeAdapter
 from pydantic.json_schema import models_json_schema
 
 from app.api import models as m
-from app.api.security import SESSION_COOKIE, Need
+from app.faces.security import SESSION_COOKIE, Need
 
 REF: Final = "#/components/schemas/{model}"
 P: Final = "/api/v1"

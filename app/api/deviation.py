@@ -20,8 +20,8 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Depends, Query, Request
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from app.api.security import Need, Principal, remote_of
 from app.api.wire import wired
+from app.faces.security import Need, Principal, remote_of
 
 router = APIRouter(prefix="/api/v1")
 

@@ -18,7 +18,8 @@ from fastapi import APIRouter, Depends, Path, Query, Request
 from fastapi.responses import Response
 from pydantic import BaseModel, ConfigDict, Field
 
-from app.api.security import ApiError, Need, Principal, When, remote_of
+from app.faces.downloads import csv_download
+from app.faces.security import ApiError, Need, Principal, When, remote_of
 from app.fieldwork import (
     BATCH_MAX,
     DEFAULT_AVERAGE_S,
@@ -69,19 +70,6 @@ def _epoch(t: datetime | None) -> float | None:
     if t is None:
         return None
     return (t if t.tzinfo is not None else t.replace(tzinfo=UTC)).timestamp()
-
-
-def csv_download(text: str, name: str) -> Response:
-    """A CSV export as a download (also the console's, app/web/fieldwork.py)."""
-    stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
-    return Response(
-        text,
-        media_type="text/csv; charset=utf-8",
-        headers={
-            "Content-Disposition": f'attachment; filename="satcompass-{name}-{stamp}.csv"',
-            "Cache-Control": "no-store",
-        },
-    )
 
 
 # ------------------------------------------------------------------------------------ bodies

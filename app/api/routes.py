@@ -1,7 +1,7 @@
 """REST API v1 under /api/v1. Thin: validate, call the runtime, serialise.
 
 Authorisation: `read` for everything that only looks, `operate` for acting on corrections and
-alarms (and the simulator's demo controls), `admin` for settings. See app/api/security.py.
+alarms (and the simulator's demo controls), `admin` for settings. See app/faces/security.py.
 """
 
 from __future__ import annotations
@@ -20,7 +20,9 @@ from sse_starlette.sse import EventSourceResponse
 from starlette.concurrency import run_in_threadpool
 
 from app import auth
-from app.api.security import (
+from app.api.wire import wired
+from app.broadcast import encoded, ws_text
+from app.faces.security import (
     SESSION_COOKIE,
     ApiError,
     Need,
@@ -32,8 +34,6 @@ from app.api.security import (
     session_guard,
     while_alive,
 )
-from app.api.wire import wired
-from app.broadcast import encoded, ws_text
 
 router = APIRouter(prefix="/api/v1")
 

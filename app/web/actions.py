@@ -17,7 +17,7 @@ from markupsafe import Markup
 from starlette.concurrency import run_in_threadpool
 
 from app import auth
-from app.api.security import RowId, remote_of
+from app.faces.security import RowId, remote_of
 from app.web import views
 from app.web.pages import (
     Me,

@@ -12,7 +12,7 @@ from fastapi.responses import Response
 from starlette.concurrency import run_in_threadpool
 
 from app import auth
-from app.api.security import RowId, login_throttle
+from app.faces.security import RowId, login_throttle
 from app.web.pages import (
     Me,
     Refused,

@@ -18,7 +18,7 @@ from fastapi.responses import Response
 from markupsafe import Markup
 from starlette.concurrency import run_in_threadpool
 
-from app.api.security import remote_of
+from app.faces.security import remote_of
 from app.web import plots, views
 from app.web.pages import (
     Me,

@@ -28,8 +28,8 @@ from starlette.concurrency import run_in_threadpool
 from starlette.datastructures import FormData
 
 from app import geodesy
-from app.api.fieldwork import csv_download
-from app.api.security import RowId
+from app.faces.downloads import csv_download
+from app.faces.security import RowId
 from app.fieldwork import DEFAULT_DURATION_S, DEFAULT_STATES, DEFAULT_THRESHOLD_DEG
 from app.web import views
 from app.web.pages import (

@@ -16,10 +16,11 @@ from typing import Any, Final
 from urllib.parse import urlencode
 
 from fastapi import APIRouter, Request
-from fastapi.responses import Response, StreamingResponse
+from fastapi.responses import Response
 from markupsafe import Markup
 
-from app.api.security import bounded_time
+from app.faces.downloads import csv_stream
+from app.faces.security import bounded_time
 from app.web import plots, views
 from app.web.pages import current_user, render_page, runtime_of, to_login
 
@@ -235,12 +236,4 @@ def history_csv(request: Request, kind: str) -> Response:
         return Response(status_code=404)
     hq = _history_query(request)
     hq = HistoryQuery(kind, hq.status, hq.since, hq.until, hq.since_text, hq.until_text, 1)
-    stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
-    return StreamingResponse(
-        _csv_rows(runtime_of(request), hq),
-        media_type="text/csv; charset=utf-8",
-        headers={
-            "Content-Disposition": f'attachment; filename="satcompass-{kind}-{stamp}.csv"',
-            "Cache-Control": "no-store",
-        },
-    )
+    return csv_stream(_csv_rows(runtime_of(request), hq), kind)

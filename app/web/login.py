@@ -16,7 +16,7 @@ from fastapi.responses import RedirectResponse, Response
 from starlette.concurrency import run_in_threadpool
 
 from app import auth
-from app.api.security import (
+from app.faces.security import (
     SESSION_COOKIE,
     login_throttle,
     remote_of,

@@ -40,7 +40,14 @@ from starlette.concurrency import run_in_threadpool
 from starlette.datastructures import FormData
 
 from app import auth
-from app.api.security import CSRF_FIELD, CSRF_HEADER, ApiError, Principal, principal_of, while_alive
+from app.faces.security import (
+    CSRF_FIELD,
+    CSRF_HEADER,
+    ApiError,
+    Principal,
+    principal_of,
+    while_alive,
+)
 from app.web import rose, views
 from app.web.security import SecurityHeadersMiddleware
 

@@ -13,8 +13,8 @@ from fastapi import APIRouter, Request
 from fastapi.responses import Response
 from starlette.concurrency import run_in_threadpool
 
-from app.api.security import CSRF_FIELD, remote_of
 from app.config import setting_range_problem
+from app.faces.security import CSRF_FIELD, remote_of
 from app.web import views
 from app.web.pages import (
     Me,
