@@ -43,8 +43,6 @@ from __future__ import annotations
 
 import asyncio
 import bisect
-import csv
-import io
 import itertools
 import logging
 import math
@@ -53,6 +51,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import TYPE_CHECKING, Any, Final, TypeVar
 
+from app import csvfile
 from app.engine import HeadingOutput
 from app.geodesy import azimuth_and_distance, wrap180, wrap360
 from app.isotime import iso
@@ -472,22 +471,12 @@ def _csv_cell(value: Any) -> str:
     if isinstance(value, float):
         return repr(value)
     text = str(value)
-    # spreadsheet formula injection: a text cell must not start with = + - @
-    if text[:1] in ("=", "+", "-", "@"):
-        try:
-            float(text)
-        except ValueError:
-            return "'" + text
-    return text
+    # spreadsheet formula injection: a text cell must not start with = + - @ (app/csvfile.py)
+    return csvfile.guard(text, number=csvfile.is_number_text(text))
 
 
 def _csv(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\r\n")
-    w.writerow(header)
-    for row in rows:
-        w.writerow([_csv_cell(v) for v in row])
-    return buf.getvalue()
+    return csvfile.table(header, rows, _csv_cell)
 
 
 SURVEY_CSV_COLUMNS: Final = (

@@ -5,8 +5,6 @@ picture), and the CSV export of the same filter (``/history/{kind}.csv``, stream
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import math
 from collections.abc import Iterator, Mapping
@@ -19,6 +17,8 @@ from fastapi import APIRouter, Request
 from fastapi.responses import Response
 from markupsafe import Markup
 
+from app import csvfile
+from app.csvfile import CsvWriter
 from app.faces.downloads import csv_stream
 from app.faces.security import bounded_time
 from app.web import plots, views
@@ -196,16 +196,14 @@ def _csv_cell(value: Any) -> str:
         return json.dumps(value, separators=(",", ":"))
     text = str(value)
     # spreadsheet formula injection: a cell must not start with = + - @ unless it is a number
-    if text[:1] in ("=", "+", "-", "@") and views.num(value) is None:
-        return "'" + text
-    return text
+    # (a stored number; app/csvfile.py)
+    return csvfile.guard(text, number=views.num(value) is not None)
 
 
 def _csv_rows(rt: Any, hq: HistoryQuery) -> Iterator[str]:
     columns = ACTION_COLUMNS if hq.kind == "actions" else CORRECTION_COLUMNS
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\r\n")
-    w.writerow(columns)
+    w = CsvWriter()
+    w.row(columns)
     offset = 0
     while True:
         if hq.kind == "actions":
@@ -218,10 +216,8 @@ def _csv_rows(rt: Any, hq: HistoryQuery) -> Iterator[str]:
         for item in items:
             row = dict(item)
             row["time_utc"] = item.get("t_iso")  # ISO 8601 UTC, ms and Z (docs/api.md)
-            w.writerow([_csv_cell(row.get(c)) for c in columns])
-        yield buf.getvalue()
-        buf.seek(0)
-        buf.truncate()
+            w.row([_csv_cell(row.get(c)) for c in columns])
+        yield w.take()
         if len(items) < CSV_CHUNK:
             return
         offset += CSV_CHUNK
