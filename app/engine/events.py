@@ -271,7 +271,7 @@ OperatorAction = Accept | Reject | Override | Clear | AckAlarm
 class ActionError(SatcompassError):
     """An operator action the engine refuses (app/errors.py's tree). ``code`` is a stable key.
     ``http_status`` is kept for the engine's own readers only: the faces map the class
-    (Conflict 409, Invalid 422) in one table, app/api/errors.py."""
+    (Conflict 409, Invalid 422) in one table, app/faces/errors.py."""
 
     http_status = 400
 
