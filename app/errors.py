@@ -24,7 +24,7 @@ Every error a part of the program raises on purpose, for a caller to act on, is 
                             SatcompassError, with the engine's own stable ``code``
 
 What an error means over HTTP is decided in ONE place, the table in the faces' error handler
-(``app/api/errors.py``: Invalid 422, Conflict 409, NotFound 404, Unavailable 503,
+(``app/faces/errors.py``: Invalid 422, Conflict 409, NotFound 404, Unavailable 503,
 Unauthorized 401, Forbidden 403); nothing here knows about HTTP. A ``StoreError`` has no
 status of its own: a caller that meets one says what it means (:func:`from_store`, or
 :func:`store_unavailable` for a store that failed under a read or a write).

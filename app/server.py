@@ -12,12 +12,12 @@ from pathlib import Path
 from fastapi import FastAPI
 
 from app.api import contract as api_contract
-from app.api import errors as api_errors
 from app.api import reference as api_reference
 from app.api.deviation import router as deviation_api_router
 from app.api.fieldwork import router as fieldwork_api_router
 from app.api.routes import router as api_router
 from app.config import Config, load_config
+from app.faces import errors as face_errors
 from app.runtime import Runtime
 from app.web.fieldwork import router as fieldwork_web_router
 
@@ -61,7 +61,7 @@ def create_app(
     )
     application.state.runtime = runtime
 
-    api_errors.install(application)
+    face_errors.install(application)
     application.include_router(api_router)
     application.include_router(deviation_api_router)
     application.include_router(fieldwork_api_router)
@@ -77,14 +77,23 @@ def _mount_console(application: FastAPI) -> None:
     from fastapi.staticfiles import StaticFiles
 
     try:
-        from app.web import deviation as web_deviation
-        from app.web import routes as web_routes
+        from app.web import (
+            actions,
+            admin,
+            deviation,
+            devices,
+            history,
+            live,
+            login,
+            pages,
+            settings,
+            site,
+        )
     except ImportError as e:  # the console is part of the product: say loudly what is missing
         log.error("console not available: %s", e)
         return
-    application.include_router(web_routes.router)
-    application.include_router(web_deviation.router)
-    install = getattr(web_routes, "install", None)
-    if install is not None:
-        install(application)
+    # in this order: a request is matched against the routes in the order they were included
+    for group in (site, login, live, actions, history, devices, settings, admin, deviation):
+        application.include_router(group.router)
+    pages.install(application)
     application.mount("/static", StaticFiles(directory=str(ROOT / "static")), name="static")

@@ -1,4 +1,4 @@
-"""The one error tree (app/errors.py) and its one HTTP table (app/api/errors.py)."""
+"""The one error tree (app/errors.py) and its one HTTP table (app/faces/errors.py)."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 
 from app import errors
-from app.api.errors import HTTP_STATUS, status_of
 from app.engine import ActionConflict, ActionError, ActionInvalid
+from app.faces.errors import HTTP_STATUS, status_of
 from app.store import StoreError
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -18,9 +18,10 @@ from fastapi import APIRouter, Depends, Path, Query, Request
 from fastapi.responses import Response
 from pydantic import BaseModel, ConfigDict, Field
 
-from app.api.security import Need, Principal, When, remote_of
 from app.api.wire import wired
 from app.errors import Unavailable
+from app.faces.downloads import csv_download
+from app.faces.security import Need, Principal, When, remote_of
 from app.fieldwork import (
     BATCH_MAX,
     DEFAULT_AVERAGE_S,
@@ -29,7 +30,9 @@ from app.fieldwork import (
     MAX_NAME,
     MAX_NOTE,
     MAX_STATES,
+    FieldWork,
 )
+from app.runtime.protocol import service_of
 
 router = APIRouter(prefix="/api/v1")
 
@@ -48,8 +51,8 @@ Relative = Annotated[
 Note = Annotated[str | None, Field(default=None, max_length=MAX_NOTE)]
 
 
-def _fw(request: Request) -> Any:
-    fw = getattr(request.app.state.runtime, "fieldwork", None)
+def _fw(request: Request) -> FieldWork:
+    fw = service_of(request).fieldwork
     if fw is None:
         raise Unavailable("the runtime is not running")
     return fw
@@ -71,19 +74,6 @@ def _epoch(t: datetime | None) -> float | None:
     if t is None:
         return None
     return (t if t.tzinfo is not None else t.replace(tzinfo=UTC)).timestamp()
-
-
-def csv_download(text: str, name: str) -> Response:
-    """A CSV export as a download (also the console's, app/web/fieldwork.py)."""
-    stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
-    return Response(
-        text,
-        media_type="text/csv; charset=utf-8",
-        headers={
-            "Content-Disposition": f'attachment; filename="satcompass-{name}-{stamp}.csv"',
-            "Cache-Control": "no-store",
-        },
-    )
 
 
 # ------------------------------------------------------------------------------------ bodies

@@ -4,10 +4,10 @@ quoted with a leading apostrophe."""
 
 from __future__ import annotations
 
-import csv
-import io
 from collections.abc import Sequence
 from typing import Any, Final
+
+from app import csvfile
 
 
 def _csv_cell(value: Any) -> str:
@@ -18,22 +18,12 @@ def _csv_cell(value: Any) -> str:
     if isinstance(value, float):
         return repr(value)
     text = str(value)
-    # spreadsheet formula injection: a text cell must not start with = + - @
-    if text[:1] in ("=", "+", "-", "@"):
-        try:
-            float(text)
-        except ValueError:
-            return "'" + text
-    return text
+    # spreadsheet formula injection: a text cell must not start with = + - @ (app/csvfile.py)
+    return csvfile.guard(text, number=csvfile.is_number_text(text))
 
 
 def _csv(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\r\n")
-    w.writerow(header)
-    for row in rows:
-        w.writerow([_csv_cell(v) for v in row])
-    return buf.getvalue()
+    return csvfile.table(header, rows, _csv_cell)
 
 
 SURVEY_CSV_COLUMNS: Final = (

@@ -74,7 +74,7 @@ MAX_AVERAGE_S: Final = 10.0
 
 
 class FieldWorkHost(Protocol):
-    """What the service needs from the runtime (``app.runtime._FieldWorkHost`` adapts it)."""
+    """What the service needs from the runtime (``app.runtime.fieldwork_host.FieldWorkHost`` adapts it)."""
 
     @property
     def store(self) -> Store:
