@@ -89,7 +89,7 @@ class AlarmsPart:
         )
 
     if TYPE_CHECKING:  # of the other parts (they own it)
-        config: EngineConfig
         _t: float | None
+        config: EngineConfig
 
         def _update(self, t: float, events: list[Event]) -> None: ...

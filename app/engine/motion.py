@@ -22,13 +22,13 @@ from app import geodesy
 from app.engine import attitude as _attitude
 from app.engine import evidence as _evidence
 from app.engine.config import MOVING_GATES, EngineConfig
-from app.engine.events import CorrectionRejected, Event, Result
+from app.engine.events import Event
 from app.engine.magnetic import Date, VariationSelector
 from app.nmea.sentences import GGA, GLL, GNS, RMC, VTG, XDR
 from app.satellites import Satellite
 
 if TYPE_CHECKING:
-    from app.engine.life import _Applied, _Proposal
+    from app.engine.life import _Applied
 
 _M_PER_DEG_LAT = 111_132.0
 _M_PER_DEG_LON_EQ = 111_320.0
@@ -177,10 +177,8 @@ class MotionPart:
         self._last_motion_t = t
         self._estimate_due = True  # a new heading (or site): a new estimate once it stands
         self._restart_window()
-        self._results.clear()
-        self._result_diffs.clear()
+        self._forget_results()
         self._half_diffs.clear()
-        self._scatter_prev = None
         if first or self._gate not in MOVING_GATES:
             self._gate = gate
             self._last_motion_gate = gate
@@ -202,15 +200,7 @@ class MotionPart:
         self._variation.reset()
         if a is not None and a.source != "override":
             a.stale = "moved"
-        p = self._proposal
-        if p is not None:
-            self._proposal = None
-            self._decided[p.id] = "rejected"
-            events.append(
-                CorrectionRejected(
-                    t, p.id, p.value_deg, "engine", "withdrawn: vehicle moved", p.inputs
-                )
-            )
+        self._withdraw(t, "withdrawn: vehicle moved", events)
 
     def _on_xdr(self, t: float, s: XDR) -> list[Event]:
         pitch, roll = _attitude.attitude_of(s)
@@ -270,16 +260,11 @@ class MotionPart:
 
     if TYPE_CHECKING:  # of the other parts (they own it)
         _applied: _Applied | None
-        _decided: dict[int, str]
         _estimate_due: bool
         _ev: _evidence.Evidence
         _fixq: deque[tuple[float, float, float, float]]
         _gate: str | None
         _half_diffs: deque[float]
-        _proposal: _Proposal | None
-        _result_diffs: deque[float]
-        _results: list[Result]
-        _scatter_prev: Result | None
         _t: float | None
         _variation: VariationSelector
         _win: deque[tuple[float, float, float | None, tuple[float, float, float, float] | None]]
@@ -288,5 +273,7 @@ class MotionPart:
 
         def _alarm_off(self, t: float, key: str, events: list[Event]) -> None: ...
         def _count(self, gate: str) -> None: ...
+        def _forget_results(self) -> None: ...
         def _restart_window(self) -> None: ...
         def _update(self, t: float, events: list[Event]) -> None: ...
+        def _withdraw(self, t: float, reason: str, events: list[Event]) -> None: ...

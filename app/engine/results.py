@@ -237,6 +237,12 @@ class ResultsPart:
         if abs(_wrap180(r.value_deg - a.value_deg)) <= max(self.config.result_step_deg, 4.0 * sd):
             ev.loss = None
 
+    def _forget_results(self) -> None:
+        """The vehicle moved: the results and this site's scatter of them are void."""
+        self._results.clear()
+        self._result_diffs.clear()
+        self._scatter_prev = None
+
     if TYPE_CHECKING:  # of the other parts (they own it)
         _applied: _Applied | None
         _compass_noise_deg: float
