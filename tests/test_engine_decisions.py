@@ -6,7 +6,8 @@ sees: the events and the correction in use. Each test also checks that the table
 the row for a situation that the rows after it match too, so deleting a row, or swapping two
 whose conditions overlap, fails a test (three neighbouring pairs never overlap, so their order
 is free: override / fresh, fresh_manual / repointed, restored_manual / disturbed);
-``test_the_rows_are_walked_in_this_order`` pins the order itself.
+``test_the_rows_are_walked_in_this_order`` pins the order itself. The steps (STEPS) have a
+test each too, on the engine's own derivation.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from dataclasses import replace
 import pytest
 
 from app.engine import (
+    STEPS,
     Accept,
     AlarmRaised,
     CorrectionApplied,
@@ -309,3 +311,79 @@ def test_a_row_s_alarm_detail_formats_with_the_settings() -> None:
     row = DECISIONS_BY_KEY["too_large"]
     text = row.detail.format(value=21.0, applied=0.0, **cfg.as_dict())
     assert text == "measured +21.00°, limit ±20°"
+
+
+# --------------------------------------------------------------------------------------------
+# The steps (STEPS, derived by Engine._derive_step in the table's order)
+
+
+class _View:
+    """What the step derivation reads, set by hand."""
+
+    def __init__(self, **kw: object) -> None:
+        self.config = CFG
+        self._moving = False
+        self._last_motion_t: float | None = None
+        self._proposal: object | None = None
+        self._gate: str | None = None
+        self._applied: object | None = None
+        self.__dict__.update(kw)
+
+
+class _InUse:
+    def __init__(self, source: str = "satellite", stale: str | None = None) -> None:
+        self.source, self.stale = source, stale
+
+
+def _step(view: _View, t: float = T0) -> str:
+    return Engine._derive_step(view, t)  # type: ignore[arg-type]
+
+
+def test_the_steps_are_listed_in_the_order_they_are_derived() -> None:
+    assert [step for step, _ in STEPS] == [
+        "moving",
+        "settling",
+        "awaiting_approval",
+        "waiting",
+        "monitoring",
+        "measuring",
+    ]
+
+
+def test_motion_in_the_last_three_seconds_shows_moving_before_anything_else() -> None:
+    view = _View(_moving=True, _last_motion_t=T0 - 3.0, _proposal=object(), _gate="no_fix")
+    assert _step(view) == "moving"
+
+
+def test_motion_within_the_settle_time_shows_settling() -> None:
+    view = _View(_moving=True, _last_motion_t=T0 - 3.5, _proposal=object(), _gate="no_fix")
+    assert _step(view) == "settling"
+    assert _step(_View(_moving=True, _last_motion_t=T0 - CFG.settle_s)) == "measuring"
+
+
+def test_a_pending_proposal_shows_awaiting_approval_before_a_gate() -> None:
+    view = _View(_proposal=object(), _gate="no_fix", _applied=_InUse())
+    assert _step(view) == "awaiting_approval"
+
+
+def test_a_blocking_gate_shows_waiting_but_a_spread_does_not() -> None:
+    assert _step(_View(_gate="acu_not_locked", _applied=_InUse())) == "waiting"
+    assert _step(_View(_gate="pointing_spread", _applied=_InUse())) == "monitoring"
+    assert _step(_View(_gate="result_spread")) == "measuring"
+
+
+def test_a_fresh_correction_or_an_override_in_use_shows_monitoring() -> None:
+    assert _step(_View(_applied=_InUse())) == "monitoring"
+    assert _step(_View(_applied=_InUse("override", "moved"))) == "monitoring"
+    assert _step(_View(_applied=_InUse("satellite", "aged"))) == "measuring"
+
+
+def test_otherwise_the_step_is_measuring() -> None:
+    assert _step(_View()) == "measuring"
+
+
+def test_an_engine_with_no_acu_status_yet_shows_waiting_with_the_step_s_words() -> None:
+    eng = _engine()
+    eng.tick(T0)
+    state = eng.snapshot()
+    assert state.step == "waiting" and state.step_text == dict(STEPS)["waiting"]

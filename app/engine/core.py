@@ -57,7 +57,8 @@ applied / confirmed / rejected, an alarm). No I/O, no clock: time is whatever th
      otherwise                         -> alarm compass_disturbed, and apply (auto) / propose
    The engine walks two tables, each with one job: :data:`app.engine.evidence.RULES` says
    which sensor moved (on an ACU sample out of line, and on a new correction against the one
-   in use), :data:`DECISIONS` what a new correction does (it asks the first).
+   in use), :data:`DECISIONS` what a new correction does (it asks the first). The step shown
+   (:data:`STEPS`) is derived in its list's order by :meth:`Engine._derive_step`.
    Operators accept / reject proposals (with a reason), override (value + reason: mode M),
    clear (back to the uncorrected compass). Refused actions raise :class:`ActionConflict` (409)
    or :class:`ActionInvalid` (422).

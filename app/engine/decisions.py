@@ -32,6 +32,12 @@ decides. There are two tables, each with one job:
 
   The side effects come in that order: count, alarm, withdraw, stale, action.
 
+The step the console shows (:data:`app.engine.config.STEPS`: moving, settling, awaiting
+approval, waiting, monitoring, measuring; first match wins) is an ordered list too, but it is
+derived by ``Engine._derive_step`` as code in the list's order, not walked as rows: it runs on
+every state update, and a walked table measured 1.1 µs a call against 0.2 µs (about 3 % of
+the engine's throughput on bench/replay.py's log). Tests pin the order of both.
+
 Order matters where conditions overlap: a refinement (auto approval, the new value more
 than ``refine_threshold_deg`` from the applied one) is a confirmation too, and a refinement
 the evidence blames on the antenna must not be applied; a correction too large is never
