@@ -2,7 +2,8 @@
 
 Each part (a mixin class of :class:`Engine`, one module each) declares the attributes it owns
 at the top of its class. These tests read the modules' syntax trees: no attribute is owned
-twice, the engine sets nothing that no part owns, and a part assigns another part's
+twice, the engine sets nothing that no part owns, what a part declares it uses of the others
+(its ``TYPE_CHECKING`` block) it uses and they have, and a part assigns another part's
 attribute only where :data:`HANDOFFS` says so. A new cross-part write fails until it is
 listed here (or moved into the part that owns the state); a listed one that went away fails
 too, so the list stays the true map of the coupling. (Writes through a local name, such as
@@ -125,3 +126,40 @@ def test_a_part_assigns_another_part_s_state_only_where_listed() -> None:
                 found |= {(mod, fn.name, a) for a in _self_writes(fn) - own}
     assert found - HANDOFFS == set(), "a new cross-part write: move it or list it"
     assert HANDOFFS - found == set(), "a listed hand-off is gone: drop it from the list"
+
+
+def _declared_uses(cls: ast.ClassDef) -> set[str]:
+    """Names in the class's ``if TYPE_CHECKING:`` block: what it says it uses of the others."""
+    out: set[str] = set()
+    for node in cls.body:
+        if isinstance(node, ast.If) and isinstance(node.test, ast.Name):
+            assert node.test.id == "TYPE_CHECKING"
+            for n in node.body:
+                if isinstance(n, ast.AnnAssign) and isinstance(n.target, ast.Name):
+                    out.add(n.target.id)
+                elif isinstance(n, ast.FunctionDef):
+                    out.add(n.name)
+    return out
+
+
+def test_what_a_part_declares_it_uses_of_the_others_it_uses_and_they_have() -> None:
+    owned = _owned()
+    methods = {
+        mod: {n.name for n in cls.body if isinstance(n, ast.FunctionDef)}
+        for mod, (cls, _) in owned.items()
+    }
+    for mod in PARTS:
+        cls = owned[mod][0]
+        uses = {
+            n.attr
+            for fn in cls.body
+            if isinstance(fn, ast.FunctionDef)
+            for n in ast.walk(fn)
+            if isinstance(n, ast.Attribute)
+            and isinstance(n.value, ast.Name)
+            and n.value.id == "self"
+        }
+        for name in _declared_uses(cls):
+            assert name in uses, f"{mod} declares {name} but does not use it"
+            others = [m for m in owned if m != mod and (name in owned[m][1] or name in methods[m])]
+            assert others, f"{mod} declares {name}, which no other part has"
