@@ -4,7 +4,8 @@ Owns the correction in use (:class:`_Applied`), the pending proposal (:class:`_P
 fate of every proposal (for refusals), the id sequence, the learned deviation curve and
 whether this deployment still wants an estimate from it, and the derived output (correction,
 mode, uncertainty, id) with the time the correction goes stale by age. The decision on each
-new correction is :data:`DECISIONS`; staleness, the hold after a loss of evidence and the
+new correction walks :data:`app.engine.decisions.DECISIONS` (:meth:`_decide` builds the
+situation and carries out the row); staleness, the hold after a loss of evidence and the
 output's reason are here too.
 
 A mixin of :class:`app.engine.core.Engine`: what it uses of the other parts is declared at the
