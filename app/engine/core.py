@@ -121,7 +121,8 @@ Each part is a mixin class of :class:`Engine` that holds the state it owns (decl
 top of its class, set in its ``_init_*``); what it uses of another part is declared at the
 end of its class under ``TYPE_CHECKING`` (for the type checker; nothing at run time). This
 module is the face: :meth:`Engine.feed`, :meth:`Engine.tick`, :meth:`Engine.operator`,
-:meth:`Engine.snapshot`, the settings and restore calls, and the derived step and state.
+:meth:`Engine.snapshot`, the settings calls, and the derived step and state. It is a little
+over 600 lines because this theory of operation, the whole engine's, is 125 of them.
 """
 
 from __future__ import annotations
