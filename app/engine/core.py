@@ -57,7 +57,8 @@ applied / confirmed / rejected, an alarm). No I/O, no clock: time is whatever th
      otherwise                         -> alarm compass_disturbed, and apply (auto) / propose
    The engine walks two tables, each with one job: :data:`app.engine.evidence.RULES` says
    which sensor moved (on an ACU sample out of line, and on a new correction against the one
-   in use), :data:`DECISIONS` what a new correction does (it asks the first).
+   in use), :data:`DECISIONS` what a new correction does (it asks the first). The step shown
+   (:data:`STEPS`) is derived in its list's order by :meth:`Engine._derive_step`.
    Operators accept / reject proposals (with a reason), override (value + reason: mode M),
    clear (back to the uncorrected compass). Refused actions raise :class:`ActionConflict` (409)
    or :class:`ActionInvalid` (422).
@@ -120,7 +121,8 @@ Each part is a mixin class of :class:`Engine` that holds the state it owns (decl
 top of its class, set in its ``_init_*``); what it uses of another part is declared at the
 end of its class under ``TYPE_CHECKING`` (for the type checker; nothing at run time). This
 module is the face: :meth:`Engine.feed`, :meth:`Engine.tick`, :meth:`Engine.operator`,
-:meth:`Engine.snapshot`, the settings and restore calls, and the derived step and state.
+:meth:`Engine.snapshot`, the settings calls, and the derived step and state. It is a little
+over 600 lines because this theory of operation, the whole engine's, is 125 of them.
 """
 
 from __future__ import annotations

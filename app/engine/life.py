@@ -4,7 +4,8 @@ Owns the correction in use (:class:`_Applied`), the pending proposal (:class:`_P
 fate of every proposal (for refusals), the id sequence, the learned deviation curve and
 whether this deployment still wants an estimate from it, and the derived output (correction,
 mode, uncertainty, id) with the time the correction goes stale by age. The decision on each
-new correction is :data:`DECISIONS`; staleness, the hold after a loss of evidence and the
+new correction walks :data:`app.engine.decisions.DECISIONS` (:meth:`_decide` builds the
+situation and carries out the row); staleness, the hold after a loss of evidence and the
 output's reason are here too.
 
 A mixin of :class:`app.engine.core.Engine`: what it uses of the other parts is declared at the
@@ -595,10 +596,10 @@ class LifePart:
         approval: Approval
         config: EngineConfig
 
-        def _update(self, t: float, events: list[Event]) -> None: ...
         def _attitude_at(self, t: float) -> tuple[float, float] | None: ...
         def _count(self, gate: str) -> None: ...
         def _expected_elevation(self, fix: tuple[float, float, float, float]) -> float: ...
         def _raise(
             self, t: float, key: str, events: list[Event], detail: str | None = None
         ) -> None: ...
+        def _update(self, t: float, events: list[Event]) -> None: ...
