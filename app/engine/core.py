@@ -185,6 +185,7 @@ _INT_FIELDS: Final[dict[str, tuple[int, int]]] = {
     "deviation_min_quadrants": (1, 4),
     "deviation_min_headings": (5, 36),
     "protection_max_results": (1, 2**31),
+    "resume_samples": (1, 2**31),
 }
 
 
@@ -254,6 +255,9 @@ class EngineConfig:
     compass_jump_deg: float = 0.25  # floor of the fast compass test (and of a correction's)
     compass_fast_s: float = 2.0  # span of the fast compass test
     signal_drop: float = 3.0  # a lock this far below the deployment's signal level: suspect
+    # after a brief loss (app/engine/evidence.py RESUMABLE), this many ACU samples in a row in
+    # line with the site's pointing (window_tolerance_deg), the compass unmoved: verified again
+    resume_samples: int = 3
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -318,6 +322,8 @@ class EngineConfig:
             compass_fast_s=self.compass_fast_s,
             signal_drop=self.signal_drop,
             max_drift_m=self.max_drift_m,
+            resume_samples=self.resume_samples,
+            resume_tolerance_deg=self.window_tolerance_deg,
         )
 
     def deviation_limits(self) -> FitLimits:
@@ -421,6 +427,8 @@ ALARMS: Final[dict[str, str]] = {
     "compass_lost": "no valid compass heading",
     "pointing_jump": "the antenna re-pointed: not applied",
     "weak_signal": "the antenna's signal is well below this deployment's level",
+    "satellite_lost": "no satellite evidence for more than {hold_s:g} s: the held correction is "
+    "no longer satellite-verified",
 }
 LATCHED_ALARMS: Final = frozenset({"compass_disturbed", "correction_too_large", "pointing_jump"})
 
@@ -942,8 +950,9 @@ class Engine:
             events.append(OperatorActionEvent(t, "accept", author, action.reason, proposal_id=p.id))
             self._proposal = None
             self._decided[p.id] = "applied"
-            if "correction_too_large" in self._alarms:
-                self._clear_alarm(t, "correction_too_large", "proposal accepted", author, events)
+            for key in ("correction_too_large", "compass_disturbed"):
+                if key in self._alarms:  # its numbers were this proposal's
+                    self._clear_alarm(t, key, "proposal accepted", author, events)
             self._apply(t, p.id, p.value_deg, "satellite", author, action.reason, p.inputs, events)
         elif isinstance(action, Reject):
             reason = self._need_reason(action.reason)
@@ -952,6 +961,16 @@ class Engine:
             self._proposal = None
             self._decided[p.id] = "rejected"
             events.append(CorrectionRejected(t, p.id, p.value_deg, author, reason, p.inputs))
+            a = self._applied
+            if "compass_disturbed" in self._alarms and p.reason == "compass_disturbed":
+                kept = f"{a.value_deg:+.2f}° stays in use" if a is not None else "no correction"
+                self._raise(
+                    t,
+                    "compass_disturbed",
+                    events,
+                    detail=f"{p.value_deg:+.2f}° measured, proposal {p.id} rejected by {author}: "
+                    f"{kept} (not verified)",
+                )
         elif isinstance(action, Override):
             reason = self._need_reason(action.reason)
             v = action.value_deg
@@ -1131,6 +1150,9 @@ class Engine:
             "blocked": ev.blocked,
             "fresh_acquisition": ev.fresh,
             "loss": {"key": loss.key, "t": loss.t, "lift": loss.lift} if loss else None,
+            "resumes": ev.resumes,
+            "compass_cusum_steps": ev.cusum_alarms,
+            "undetected_step_deg": ev.undetected_deg,
         }
 
     def reason_text(self, key: str, since_t: float | None) -> str:
@@ -1387,6 +1409,8 @@ class Engine:
             heading = _wrap360(heading)
         self._compass_t = self._compass_seen_t = t
         self._heading_raw = heading
+        if self._ev.ref is not None:
+            self._ev.add_compass(heading)
         cq = self._cq
         if self._win:
             cq.append((t, heading))
@@ -2127,6 +2151,7 @@ class Engine:
             noise / math.sqrt(max(1, r.compass_samples)),
             noise,
             r.compass_spread_deg,
+            (r.t_start, self._noise[r.t_start][0]) if r.t_start in self._noise else None,
         )
         loss = ev.loss
         a = self._applied
@@ -2230,6 +2255,7 @@ class Engine:
             a.uncertainty_deg = inputs.uncertainty_deg + gap
             a.bias_deg = self._bias_of(inputs) + gap
             self._ev.loss = None  # three new results agree: the evidence is back
+            self._ev.verified(inputs.compass_deg, (r.t_start for r in inputs.results))
             events.append(CorrectionConfirmed(t, a.id, a.value_deg, value, inputs))
             return
         if abs(value) > cfg.max_correction_deg:
@@ -2254,20 +2280,30 @@ class Engine:
             return
         if self._repointed(t, value, inputs, a, events):
             return  # the change is the antenna's, not the compass's: never applied
-        if a.source != "restored":
-            self._raise(
-                t,
-                "compass_disturbed",
-                events,
-                detail=f"measured {value:+.2f}°, applied {a.value_deg:+.2f}°",
-            )
         reason = "compass_disturbed" if a.source != "restored" else "restored not confirmed"
+        was = a.value_deg
         if self.approval == "auto":
+            if a.source != "restored":
+                self._raise(
+                    t,
+                    "compass_disturbed",
+                    events,
+                    detail=f"{value:+.2f}° measured and applied automatically (was {was:+.2f}°)",
+                )
             self._withdraw(t, "superseded by an applied correction", events)
             self._apply(t, self._new_id(), value, "satellite", "engine", reason, inputs, events)
         else:
             a.stale = "disagrees"
             self._propose(t, value, inputs, reason, events)
+            p = self._proposal
+            if a.source != "restored" and p is not None:
+                self._raise(
+                    t,
+                    "compass_disturbed",
+                    events,
+                    detail=f"{p.value_deg:+.2f}° measured, {was:+.2f}° in use (not verified): "
+                    f"proposal {p.id} waits for an operator",
+                )
 
     def _propose(
         self, t: float, value: float, inputs: CorrectionInputs, reason: str, events: list[Event]
@@ -2332,6 +2368,7 @@ class Engine:
         self._ev.loss = None  # a new correction: what was lost before does not hold it
         if inputs is not None and source == "satellite":
             self._ev.set_pointing(inputs.pointing_az_deg)
+            self._ev.verified(inputs.compass_deg, (r.t_start for r in inputs.results))
         events.append(
             CorrectionApplied(
                 t,
@@ -2381,9 +2418,7 @@ class Engine:
     def _raise(self, t: float, key: str, events: list[Event], detail: str | None = None) -> None:
         if key in self._alarms and key not in LATCHED_ALARMS:
             return
-        message = _alarm_text(key, self.config)
-        if detail:
-            message = f"{message}: {detail}"
+        message = _evidence.alarm_message(_alarm_text(key, self.config), key, detail)
         existing = self._alarms.get(key)
         if existing is not None and existing.message == message:
             return
@@ -2399,6 +2434,21 @@ class Engine:
     ) -> None:
         if self._alarms.pop(key, None) is not None:
             events.append(AlarmCleared(t, key, reason, author))
+
+    def _satellite_lost(self, t: float, events: list[Event]) -> None:
+        """The held correction went stale because the evidence stayed lost for hold_s: alarm
+        satellite_lost (a condition: it clears when the correction is verified again, replaced,
+        cleared, or the vehicle moves)."""
+        a = self._applied
+        if a is None or a.stale != "lost":
+            self._alarm_off(t, "satellite_lost", events)
+            return
+        loss = self._ev.loss
+        detail = None
+        if loss is not None:
+            what = _evidence.LOSS_TEXT.get(loss.key, loss.key)
+            detail = f"{what} since {_evidence.format_since(loss.t)}"
+        self._raise(t, "satellite_lost", events, detail=detail)
 
     def _maybe_estimate(self, t: float, events: list[Event]) -> None:
         """Apply the deviation curve's correction at the compass heading now, as an estimate,
@@ -2535,6 +2585,7 @@ class Engine:
             var.uncertainty_deg if var is not None else None,
             cfg,
             loss is None,
+            self._ev.undetected_deg,
         )
         if key == self._out_key:
             return
@@ -2551,7 +2602,9 @@ class Engine:
         elif a.stale is None and loss is None:
             if a.inputs is not None and a.inputs.compass_noise_deg is not None:
                 noise = max(noise, a.inputs.compass_noise_deg)  # correlated: more than the rms
-            self._out = (a.value_deg, "A", pl_noise(a.uncertainty_deg, a.bias_deg, noise), a.id)
+            # a compass step the monitors may not see within the time-to-alert is a bias
+            u = pl_noise(a.uncertainty_deg, a.bias_deg, noise) + self._ev.undetected_deg
+            self._out = (a.value_deg, "A", u, a.id)
         elif a.stale == "estimated":  # the fit's own uncertainty; nothing has gone stale
             self._out = (a.value_deg, "E", pl_noise(a.uncertainty_deg, a.bias_deg, noise), a.id)
         else:
@@ -2590,6 +2643,9 @@ class Engine:
             self._maybe_estimate(t, events)
         self._refresh_output()
         self._set_reason(t)
+        a = self._applied
+        if (a is not None and a.stale == "lost") != ("satellite_lost" in self._alarms):
+            self._satellite_lost(t, events)
         step = self._derive_step(t)
         mode: Mode = "V" if (self._compass_lost or self._heading_raw is None) else self._out[1]
         gate = self._gate

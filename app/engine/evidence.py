@@ -77,10 +77,11 @@ import datetime as _dt
 import math
 import statistics
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Final, Literal, Protocol
 
+from app.engine import protection as _protection
 from app.geodesy import wrap180 as _wrap180
 
 Action = Literal["none", "weak", "new_deployment", "reject", "recorrect"]
@@ -246,6 +247,37 @@ LOSS_TEXT: Final[dict[str, str]] = {
 }
 
 
+# what the operator should do, by alarm (appended to every alarm's message, unless its detail
+# already says what to check: the rules' texts above do)
+ALARM_ACTIONS: Final[dict[str, str]] = {
+    "compass_disturbed": "check what changed near the compass (radar or other equipment "
+    "switched on or off, cargo moved), then acknowledge",
+    "correction_too_large": "not applied: check the compass installation and the configured "
+    "satellite, then accept or reject the proposal",
+    "wrong_satellite": "check the satellite the ACU is set to against the configured one",
+    "elevation_mismatch": "check the configured satellite, the ACU's elevation and that the "
+    "vehicle stands level",
+    "no_fix": "check the GPS receiver, its antenna and its cable",
+    "compass_lost": "check the compass, its power and its cable; the heading is invalid "
+    "(mode V) until it is back",
+    "pointing_jump": "check which satellite the ACU tracks, its signal and its pointing, then "
+    "acknowledge",
+    "weak_signal": "check the ACU's signal and pointing (a side lobe or another satellite?)",
+    "satellite_lost": "check the antenna: lock, tracking, a blockage (trees, buildings, a "
+    "mast); verification resumes when the satellite is back",
+}
+
+
+def alarm_message(text: str, key: str, detail: str | None = None) -> str:
+    """An alarm's message: what happened (``text``), the numbers (``detail``), and what to do
+    (:data:`ALARM_ACTIONS`), e.g. "no valid compass heading; check the compass, ..."."""
+    message = f"{text}: {detail}" if detail else text
+    action = ALARM_ACTIONS.get(key)
+    if action and (detail is None or "check " not in detail):
+        message = f"{message}; {action}"
+    return message
+
+
 def format_since(t: float | None) -> str:
     """``HH:MM:SSZ`` of a UNIX time (the time as given for one outside the calendar)."""
     if t is None or not math.isfinite(t):
@@ -277,10 +309,38 @@ class EvidenceLimits:
     compass_fast_s: float = 2.0
     signal_drop: float = 3.0
     max_drift_m: float = 30.0
+    resume_samples: int = 3
+    resume_tolerance_deg: float = 0.3
 
 
 _SIGMAS: Final = 5.0  # standard deviations of the fast compass test
 _BLOCK_S: Final = 0.5  # the fast compass test runs once per block of this many seconds
+# the compass CUSUM (see Evidence._cusum): allowance and decision interval in standard
+# deviations of a block mean (one-sided false alarm about once a week of verified time at
+# 2 blocks a second), and the full blocks within which a step of the undetected-step bound is
+# seen with 99 % (the time-to-alert, 2 s, less the block the step falls in)
+CUSUM_K: Final = 1.5
+CUSUM_H: Final = 4.0
+_CUSUM_BLOCKS: Final = 3.0
+_Z_CLIP: Final = CUSUM_K + 0.5 * CUSUM_H  # a block's contribution is clipped to h / 2
+_CUSUM_WINDOWS: Final = 64  # windows (results) whose compass samples are kept for it
+_Z99: Final = 2.326  # one-sided 99 % point of the normal distribution
+# losses that a short confirmation may end (the ACU or the GPS paused; the same satellite,
+# pointing and compass come back); any other (another satellite, a changed identity, a weak
+# signal, a pointing jump, an impossible attitude) needs a window's result
+RESUMABLE: Final = frozenset(
+    {
+        "acu_not_tracking",
+        "acu_not_locked",
+        "acu_silent",
+        "acu_gap",
+        "no_fix",
+        "fix_stale",
+        "no_pointing",
+        "no_compass",
+        "no_variation",
+    }
+)
 
 
 class RunningAngles(Protocol):
@@ -300,6 +360,8 @@ class Loss:
     key: str  # what was lost (LOSS_TEXT)
     t: float  # when
     lift: Literal["sample", "result"]  # what ends it: the next sample in line, or a result
+    # every cause since it began is in RESUMABLE: a short confirmation may end it
+    resumable: bool = False
 
 
 class Evidence:
@@ -318,6 +380,8 @@ class Evidence:
         self.reason: str = "raw"
         self.since_t: float | None = None
         self.detail: str | None = None
+        self.resumes = 0  # losses ended by a short confirmation
+        self.cusum_alarms = 0  # compass steps the CUSUM saw
         self._init_site()
 
     def _init_site(self) -> None:
@@ -328,6 +392,10 @@ class Evidence:
         self._recent_signal: deque[float] = deque(maxlen=_SIGNAL_SAMPLES)
         self.signal_level: float | None = None
         self.identity: tuple[str | None, float | None] | None = None
+        # the compass samples of the last windows that gave results, by their start (the
+        # noise of a correction's windows, with its correlation, sizes the CUSUM)
+        self._stats: deque[tuple[float, _protection.WindowStats]] = deque(maxlen=_CUSUM_WINDOWS)
+        self._rate = 0.0  # compass samples per second (last block)
         self._compass_reset()
 
     def _compass_reset(self) -> None:
@@ -348,6 +416,18 @@ class Evidence:
         self._compass_se2 = 0.0
         self._floor2 = self.limits.compass_jump_deg**2
         self._next_diff_t = -math.inf
+        # the CUSUM: the compass mean the correction in use was verified at, the two sums,
+        # the long-run standard deviation of one compass sample (inf: unknown, no CUSUM)
+        self.ref: float | None = None
+        self._cpos = self._cneg = 0.0
+        self._lr = math.inf
+        self._bsum = 0.0  # the block's compass samples: Σ (sample − ref), count, start
+        self._bn = 0
+        self._bt: float | None = None
+        # a step no larger than this may go unseen within the time-to-alert: in the mode-A
+        # protection level (set at each verification)
+        self.undetected_deg = 0.0
+        self._resume_n = 0  # samples in line since the last loss of evidence
 
     def set_limits(self, limits: EvidenceLimits) -> None:
         self.limits = limits
@@ -368,12 +448,45 @@ class Evidence:
     # ---- losses
 
     def lose(self, t: float, key: str, lift: Literal["sample", "result"] = "result") -> None:
+        self._resume_n = 0
         loss = self.loss
         if loss is None:
-            self.loss = Loss(key, t, lift)
-        elif lift == "result" and loss.lift == "sample":
+            self.loss = Loss(key, t, lift, key in RESUMABLE)
+            return
+        if key not in RESUMABLE:
+            loss.resumable = False
+        if lift == "result" and loss.lift == "sample":
             loss.lift = "result"  # the stronger rule wins; the loss keeps its start
             loss.key = key
+
+    def _maybe_resume(
+        self, t: float, dp: float | None, arc: RunningAngles, window_open: bool
+    ) -> None:
+        """A sample in line during a loss: after ``resume_samples`` of them in a row, each
+        within ``resume_tolerance_deg`` of the site's pointing, the same satellite identity
+        (a changed one makes the loss not resumable), within ``hold_s`` of the loss, and the
+        compass mean since they began within the undetected-step bound of the compass the
+        correction was verified at (less its own 99 % noise), the loss ends: verified again
+        without waiting for a window's result."""
+        loss = self.loss
+        if loss is None or loss.lift != "result" or not loss.resumable or self.ref is None:
+            return
+        lim = self.limits
+        if t - loss.t > lim.hold_s:
+            return  # held too long: the correction is stale, a confirmation is needed
+        if dp is None or abs(dp) > lim.resume_tolerance_deg:
+            self._resume_n = 0
+            return
+        self._resume_n += 1
+        n = arc.n
+        if self._resume_n < lim.resume_samples or not window_open or n < 2:
+            return
+        diff = _wrap180(arc.anchor + arc.sd / n - self.ref)
+        limit = self.undetected_deg - _Z99 * self._lr / math.sqrt(n)
+        if abs(diff) <= limit:
+            self.loss = None
+            self._resume_n = 0
+            self.resumes += 1
 
     # ---- the compass
 
@@ -409,6 +522,10 @@ class Evidence:
         ``first_t`` as for :meth:`_fast_mean` (the same arithmetic, inline: this runs twice a
         second). Returns the step (degrees) when it sees one, else None."""
         self.next_t = t + _BLOCK_S
+        if self.ref is not None:
+            step = self._cusum(t)
+            if step is not None:
+                return step
         n = arc.n
         base = self.compass
         if not n or base is None:
@@ -449,6 +566,82 @@ class Evidence:
                 self._floor2 = self.limits.compass_jump_deg**2
             self._next_diff_t = t + 1.0
         return None
+
+    def add_compass(self, heading: float) -> None:
+        """A compass sample while a verified correction is watched (``ref`` is set): into the
+        CUSUM's block (O(1))."""
+        self._bsum += (heading - self.ref + 180.0) % 360.0 - 180.0  # type: ignore[operator]
+        self._bn += 1
+
+    def _cusum(self, t: float) -> float | None:
+        """One block of the two-sided CUSUM on the compass: the mean of the samples since the
+        last test minus the compass the correction was verified at, in standard deviations
+        of such a mean (the long-run one, so a correlated compass counts for what it is
+        worth). A sum beyond CUSUM_H is a step: returned (the block's difference), and the
+        CUSUM stops until the next verification. It runs with or without a pointing window
+        (between windows, while the lock is lost)."""
+        k = self._bn
+        bt, self._bt = self._bt, t
+        if k == 0:
+            return None
+        x = self._bsum / k
+        self._bsum = 0.0
+        self._bn = 0
+        if bt is not None and t > bt:
+            self._rate = k / (t - bt)
+        lr = self._lr
+        if lr == math.inf or lr <= 0.0:
+            return None
+        z = x * math.sqrt(k) / lr
+        # one block alone never decides (a compass spike): at most half the interval each
+        if z > _Z_CLIP:
+            z = _Z_CLIP
+        elif z < -_Z_CLIP:
+            z = -_Z_CLIP
+        cp = self._cpos + z - CUSUM_K
+        cn = self._cneg - z - CUSUM_K
+        self._cpos = cp if cp > 0.0 else 0.0
+        self._cneg = cn if cn > 0.0 else 0.0
+        if cp > CUSUM_H or cn > CUSUM_H:
+            self.ref = None
+            self._cpos = self._cneg = 0.0
+            self.cusum_alarms += 1
+            return x
+        return None
+
+    def verified(self, compass_deg: float, windows: Iterable[float]) -> None:
+        """A correction was verified (applied or confirmed) at this compass mean, from the
+        windows that start at ``windows``: the CUSUM watches the compass against it from now,
+        and the undetected-step bound is set from those windows' compass noise (with its
+        correlation; unknown: no CUSUM) and the fast test's limits."""
+        self.ref = compass_deg
+        self._cpos = self._cneg = 0.0
+        self._bsum = 0.0
+        self._bn = 0
+        starts = set(windows)
+        stats = [w for t0, w in self._stats if t0 in starts]
+        if len(stats) < len(starts):
+            stats = []  # some are gone: the noise is not known
+        se, _n_eff = _protection.compass_standard_error_of(stats)
+        total = sum(w[0] for w in stats)
+        self._lr = se * math.sqrt(total) if math.isfinite(se) and total else math.inf
+        rate = self._rate if self._rate > 0.0 else 10.0
+        per_block = max(1.0, rate * _BLOCK_S)
+        # the CUSUM's sum after m full blocks of a step δ is m (δ/σ_b − k) ± √m: beyond h with
+        # 99 % from δ = (k + (h + z √m) / m) σ_b
+        m = _CUSUM_BLOCKS
+        sigma_b = self._lr / math.sqrt(per_block)
+        bound = (CUSUM_K + (CUSUM_H + _Z99 * math.sqrt(m)) / m) * sigma_b
+        # the fast test: a step beyond its threshold plus the 99 % noise of its mean, of which
+        # its span holds (span − one block) / span within the time-to-alert
+        span = self.limits.compass_fast_s
+        var = self._noise2 / max(1.0, rate * span) + self._compass_se2
+        if self._scatter2 > var:
+            var = self._scatter2
+        fast = math.sqrt(max(self._floor2, _SIGMAS * _SIGMAS * var)) + _Z99 * math.sqrt(var)
+        if span > _BLOCK_S:
+            fast *= span / (span - _BLOCK_S)
+        self.undetected_deg = min(bound, fast)
 
     # ---- the ACU
 
@@ -496,6 +689,8 @@ class Evidence:
         )  # every rule but steady and compass_step needs one of these beyond its limit
         if in_line and self.blocked is None:
             self._in_line(signal)  # the common case, without walking the table
+            if self.loss is not None:
+                self._maybe_resume(t, dp, arc, samples is not None)
             return None
         dc: float | None = None
         if not in_line:
@@ -517,6 +712,8 @@ class Evidence:
                 self._suspect = None
                 return RULES_BY_KEY["repointed"], change  # still waiting for a fresh lock
             self._in_line(signal)
+            if self.loss is not None and self.blocked is None:
+                self._maybe_resume(t, dp, arc, samples is not None)
             return None
         if rule.action == "reject" and dp is not None:
             s = self._suspect
@@ -554,9 +751,13 @@ class Evidence:
         compass_se: float,
         noise: float,
         spread: float,
+        stats: tuple[float, _protection.WindowStats] | None = None,
     ) -> None:
         """A window gave a result: it is the site's baseline now. The pointing baseline is
-        kept once set (a re-pointing must not move it), the compass one follows."""
+        kept once set (a re-pointing must not move it), the compass one follows. ``stats``:
+        the window's start and compass samples (:func:`app.engine.protection.window_stats`)."""
+        if stats is not None:
+            self._stats.append(stats)
         if self.pointing is None:
             self.pointing = pointing
         self.compass = compass
@@ -598,8 +799,12 @@ class Evidence:
 
 
 __all__ = [
+    "ALARM_ACTIONS",
+    "CUSUM_H",
+    "CUSUM_K",
     "LOSS_TEXT",
     "REASONS",
+    "RESUMABLE",
     "RULES",
     "Action",
     "Change",
@@ -608,6 +813,7 @@ __all__ = [
     "Loss",
     "ReasonKey",
     "Rule",
+    "alarm_message",
     "classify",
     "format_since",
     "reason_text",
