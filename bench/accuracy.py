@@ -536,6 +536,10 @@ class Integrity:
     worst_a_deg: float | None = None  # largest |correction error| of a mode-A output
     first_hmi_t: float | None = None
     tta_s: list[float] = field(default_factory=list)  # per onset met in mode A
+    # of those, the onsets that matter: a mode-A output after it, before the alert, is beyond
+    # its bound (GNSS integrity's time-to-alert: from when the error exceeds the level)
+    tta_matter_s: list[float] = field(default_factory=list)
+    not_alerted_matter: int = 0
     not_alerted: int = 0  # onsets met in mode A after which mode A never ended
     onsets: int = 0  # alert onsets in the run (met in mode A or not)
     stationary_outputs: int = 0
@@ -592,13 +596,15 @@ def score(
             return None
         return s
 
-    for o in outputs:
+    beyond = [False] * len(outputs)  # mode A, parked, correction error beyond the bound
+    for i, o in enumerate(outputs):
         s = parked(o.t)
         if s is None:
             continue
         res.stationary_outputs += 1
         err = abs(wrap180((o.correction_deg or 0.0) - s.correction_deg))
         bound = o.uncertainty_deg
+        beyond[i] = o.mode == "A" and (bound is None or err > bound)
         if o.mode != "V" and bound is not None:
             res.bounded_outputs += 1
             if err > bound:
@@ -647,11 +653,15 @@ def score(
         i = bisect.bisect_right(times, f.t)
         if i == 0 or outputs[i - 1].mode != "A":
             continue  # not verified when the fault began: nothing to alert
-        alert = next((o.t for o in outputs[i:] if o.mode != "A"), None)
-        if alert is None:
+        j = next((k for k in range(i, len(outputs)) if outputs[k].mode != "A"), None)
+        matters = any(beyond[i : j if j is not None else len(outputs)])
+        if j is None:
             res.not_alerted += 1
+            res.not_alerted_matter += matters
         else:
-            res.tta_s.append(alert - f.t)
+            res.tta_s.append(outputs[j].t - f.t)
+            if matters:
+                res.tta_matter_s.append(outputs[j].t - f.t)
     return res
 
 
@@ -682,6 +692,8 @@ class IntegritySummary:
     tta_s: list[float]
     not_alerted: int
     onsets: int
+    tta_matter_s: list[float]
+    not_alerted_matter: int
     availability: float | None
     sound: float | None  # parked outputs verified and within their bound / parked outputs
     coverage: float | None
@@ -694,11 +706,17 @@ class IntegritySummary:
         out = []
         if self.hmi:
             out.append(f"MISSED HMI: {self.hmi} in {len(self.hmi_seeds)} of {self.seeds} seeds")
-        tta_max = max(self.tta_s) if self.tta_s else None
-        if self.not_alerted:
-            out.append(f"MISSED time-to-alert: {self.not_alerted} onsets never alerted")
+        # the target is on the onsets that matter (an output beyond its bound before the alert)
+        tta_max = max(self.tta_matter_s) if self.tta_matter_s else None
+        if self.not_alerted_matter:
+            out.append(
+                f"MISSED time-to-alert: {self.not_alerted_matter} onsets that matter never alerted"
+            )
         elif tta_max is not None and tta_max > TTA_TARGET_S:
-            out.append(f"MISSED time-to-alert: max {tta_max:.1f} s > {TTA_TARGET_S:g} s")
+            out.append(
+                f"MISSED time-to-alert: max {tta_max:.1f} s > {TTA_TARGET_S:g} s where the "
+                "onset matters"
+            )
         if self.estimate_misses:
             out.append(
                 f"MISSED estimate bound: {self.estimate_misses} of {self.estimates} estimates "
@@ -735,6 +753,8 @@ def summarise(scenario: str, results: Sequence[Integrity]) -> IntegritySummary:
         tta_s=[x for r in results for x in r.tta_s],
         not_alerted=sum(r.not_alerted for r in results),
         onsets=sum(r.onsets for r in results),
+        tta_matter_s=[x for r in results for x in r.tta_matter_s],
+        not_alerted_matter=sum(r.not_alerted_matter for r in results),
         availability=verified / stationary if stationary else None,
         sound=sum(r.sound_outputs for r in results) / stationary if stationary else None,
         coverage=1.0 - sum(r.bound_misses for r in results) / bounded if bounded else None,
@@ -762,6 +782,15 @@ def integrity_table(sums: Sequence[IntegritySummary]) -> str:
             if s.onsets and not s.not_alerted
             else "—"
         )
+        if s.tta_s or s.not_alerted:
+            m = s.tta_matter_s
+            tta += (
+                f"; matters {_median(m):.1f} / {max(m):.1f} ({len(m)})"
+                if m
+                else "; matters — (0)"
+                if not s.not_alerted_matter
+                else ""
+            )
         before = AVAILABILITY_BEFORE.get((s.scenario, s.seeds))
         avail = _pct(s.availability) + (f" ({_pct(before[0])})" if before is not None else "")
         sound = _pct(s.sound) + (f" ({_pct(before[1])})" if before is not None else "")
