@@ -14,6 +14,7 @@ from app.engine import (
     Accept,
     AlarmCleared,
     AlarmRaised,
+    Clear,
     CorrectionApplied,
     CorrectionProposed,
     Engine,
@@ -213,3 +214,16 @@ def test_the_satellite_lost_alarm_clears_when_the_satellite_verifies_again() -> 
     applied_or_confirmed = [o for o in run.outputs if o.t >= cleared[0].t and o.mode == "A"]
     assert applied_or_confirmed and applied_or_confirmed[0].t - cleared[0].t <= 1.0
     assert not [a for a in run.of(CorrectionApplied) if a.t > raised[0].t and a.reason]
+
+
+def test_a_disturbed_alarm_is_restated_when_its_correction_is_replaced_or_cleared() -> None:
+    log = _log(18, duration_s=200.0, compass_steps=[(FAULT_AT, 3.0)])
+    run = run_engine(log)
+    eng = run.engine
+    assert "compass_disturbed" in run.alarms()
+    before = next(a["message"] for a in eng.snapshot().alarms if a["alarm"] == "compass_disturbed")
+    assert "measured and applied automatically" in before
+    events = eng.operator(log.records[-1][0] + 1.0, Clear("kim", "checking the radar"))
+    restated = [e for e in events if isinstance(e, AlarmRaised) and e.alarm == "compass_disturbed"]
+    assert restated and "cleared by kim: raw compass" in restated[0].message
+    assert "check what changed near the compass" in restated[0].message

@@ -420,6 +420,13 @@ class Engine(CompassPart, MotionPart, WindowPart, ResultsPart, LifePart, AlarmsP
             self._applied = None
             self._estimate_due = False  # the operator wants the raw compass: no estimate now
             self._ev.reset()  # and a fresh look at this site (ends a pointing-jump block)
+            if "compass_disturbed" in self._alarms:  # its numbers named a correction in use
+                self._raise(
+                    t,
+                    "compass_disturbed",
+                    events,
+                    detail=f"since then the correction was cleared by {author}: raw compass",
+                )
         elif isinstance(action, AckAlarm):
             alarm = self._alarms.get(action.alarm)
             if alarm is None:

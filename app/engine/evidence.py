@@ -632,6 +632,8 @@ class Evidence:
         m = _CUSUM_BLOCKS
         sigma_b = self._lr / math.sqrt(per_block)
         bound = (CUSUM_K + (CUSUM_H + _Z99 * math.sqrt(m)) / m) * sigma_b
+        if not sigma_b > 0.0:
+            bound = math.inf  # no noise measured: no CUSUM (it divides by it); the fast test's
         # the fast test: a step beyond its threshold plus the 99 % noise of its mean, of which
         # its span holds (span − one block) / span within the time-to-alert
         span = self.limits.compass_fast_s

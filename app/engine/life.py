@@ -219,6 +219,15 @@ class LifePart:
             bias_deg=bias,
         )
         self._decided[cid] = "applied"
+        if reason != "compass_disturbed" and "compass_disturbed" in self._alarms:
+            # the alarm's numbers name a correction no longer in use: restate them
+            why = reason or source
+            self._raise(
+                t,
+                "compass_disturbed",
+                events,
+                detail=f"since then {value:+.2f}° in use ({why}, by {author})",
+            )
         self._ev.loss = None  # a new correction: what was lost before does not hold it
         if inputs is not None and source == "satellite":
             self._ev.set_pointing(inputs.pointing_az_deg)
@@ -588,6 +597,7 @@ class LifePart:
         _compass_lost: bool
         _compass_noise_deg: float
         _deployment: int
+        _alarms: dict[str, Any]
         _ev: _evidence.Evidence
         _fix: tuple[float, float, float, float] | None
         _heading_raw: float | None

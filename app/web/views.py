@@ -44,6 +44,9 @@ ALARM_WORDS: Final[dict[str, str]] = {
     "compass_disturbed": "Compass disturbed",
     "wrong_satellite": "Wrong satellite",
     "implausible_correction": "Implausible correction",
+    "satellite_lost": "Satellite lost",
+    "pointing_jump": "Antenna re-pointed",
+    "weak_signal": "Weak satellite signal",
 }
 
 # Short words for the gates (app/engine/core.py GATES has the full sentences), where a list of
