@@ -260,7 +260,9 @@ def test_a_compass_disturbance_is_re_corrected_with_an_alarm_under_auto_approval
     assert _alarms(events) == ["compass_disturbed"]
     (applied,) = _of(events, CorrectionApplied)
     assert applied.reason == "compass_disturbed"
-    assert "measured +4.00°, applied +1.00°" in eng._alarms["compass_disturbed"].message
+    message = eng._alarms["compass_disturbed"].message
+    assert "+4.00° measured and applied automatically (was +1.00°)" in message
+    assert "; check " in message  # and what to do
 
 
 def test_a_compass_disturbance_is_proposed_with_an_alarm_under_manual_approval() -> None:

@@ -13,6 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+from app.engine import evidence as _evidence
 from app.engine.config import LATCHED_ALARMS, EngineConfig, _alarm_text
 from app.engine.events import AlarmCleared, AlarmRaised, Event
 
@@ -37,9 +38,7 @@ class AlarmsPart:
     def _raise(self, t: float, key: str, events: list[Event], detail: str | None = None) -> None:
         if key in self._alarms and key not in LATCHED_ALARMS:
             return
-        message = _alarm_text(key, self.config)
-        if detail:
-            message = f"{message}: {detail}"
+        message = _evidence.alarm_message(_alarm_text(key, self.config), key, detail)
         existing = self._alarms.get(key)
         if existing is not None and existing.message == message:
             return

@@ -163,6 +163,8 @@ class CompassPart:
             heading = _wrap360(heading)
         self._compass_t = self._compass_seen_t = t
         self._heading_raw = heading
+        if self._ev.ref is not None:  # the CUSUM watches a verified correction's compass
+            self._ev.add_compass(heading)
         cq = self._cq
         if self._win:
             cq.append((t, heading))

@@ -33,6 +33,7 @@ _INT_FIELDS: Final[dict[str, tuple[int, int]]] = {
     "deviation_min_quadrants": (1, 4),
     "deviation_min_headings": (5, 36),
     "protection_max_results": (1, 2**31),
+    "resume_samples": (1, 2**31),
 }
 
 
@@ -102,6 +103,9 @@ class EngineConfig:
     compass_jump_deg: float = 0.25  # floor of the fast compass test (and of a correction's)
     compass_fast_s: float = 2.0  # span of the fast compass test
     signal_drop: float = 3.0  # a lock this far below the deployment's signal level: suspect
+    # after a brief loss (app/engine/evidence.py RESUMABLE), this many ACU samples in a row in
+    # line with the site's pointing (window_tolerance_deg), the compass unmoved: verified again
+    resume_samples: int = 3
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -166,6 +170,8 @@ class EngineConfig:
             compass_fast_s=self.compass_fast_s,
             signal_drop=self.signal_drop,
             max_drift_m=self.max_drift_m,
+            resume_samples=self.resume_samples,
+            resume_tolerance_deg=self.window_tolerance_deg,
         )
 
     def deviation_limits(self) -> FitLimits:
@@ -269,6 +275,8 @@ ALARMS: Final[dict[str, str]] = {
     "compass_lost": "no valid compass heading",
     "pointing_jump": "the antenna re-pointed: not applied",
     "weak_signal": "the antenna's signal is well below this deployment's level",
+    "satellite_lost": "no satellite evidence for more than {hold_s:g} s: the held correction is "
+    "no longer satellite-verified",
 }
 LATCHED_ALARMS: Final = frozenset({"compass_disturbed", "correction_too_large", "pointing_jump"})
 

@@ -382,8 +382,9 @@ class Engine(CompassPart, MotionPart, WindowPart, ResultsPart, LifePart, AlarmsP
             events.append(OperatorActionEvent(t, "accept", author, action.reason, proposal_id=p.id))
             self._proposal = None
             self._decided[p.id] = "applied"
-            if "correction_too_large" in self._alarms:
-                self._clear_alarm(t, "correction_too_large", "proposal accepted", author, events)
+            for key in ("correction_too_large", "compass_disturbed"):
+                if key in self._alarms:  # its numbers were this proposal's
+                    self._clear_alarm(t, key, "proposal accepted", author, events)
             self._apply(t, p.id, p.value_deg, "satellite", author, action.reason, p.inputs, events)
         elif isinstance(action, Reject):
             reason = self._need_reason(action.reason)
@@ -392,6 +393,16 @@ class Engine(CompassPart, MotionPart, WindowPart, ResultsPart, LifePart, AlarmsP
             self._proposal = None
             self._decided[p.id] = "rejected"
             events.append(CorrectionRejected(t, p.id, p.value_deg, author, reason, p.inputs))
+            a = self._applied
+            if "compass_disturbed" in self._alarms and p.reason == "compass_disturbed":
+                kept = f"{a.value_deg:+.2f}° stays in use" if a is not None else "no correction"
+                self._raise(
+                    t,
+                    "compass_disturbed",
+                    events,
+                    detail=f"{p.value_deg:+.2f}° measured, proposal {p.id} rejected by {author}: "
+                    f"{kept} (not verified)",
+                )
         elif isinstance(action, Override):
             reason = self._need_reason(action.reason)
             v = action.value_deg
@@ -411,6 +422,13 @@ class Engine(CompassPart, MotionPart, WindowPart, ResultsPart, LifePart, AlarmsP
             self._applied = None
             self._estimate_due = False  # the operator wants the raw compass: no estimate now
             self._ev.reset()  # and a fresh look at this site (ends a pointing-jump block)
+            if "compass_disturbed" in self._alarms:  # its numbers named a correction in use
+                self._raise(
+                    t,
+                    "compass_disturbed",
+                    events,
+                    detail=f"since then the correction was cleared by {author}: raw compass",
+                )
         elif isinstance(action, AckAlarm):
             alarm = self._alarms.get(action.alarm)
             if alarm is None:
@@ -501,6 +519,9 @@ class Engine(CompassPart, MotionPart, WindowPart, ResultsPart, LifePart, AlarmsP
             "signal_level": ev.signal_level,
             "blocked": ev.blocked,
             "fresh_acquisition": ev.fresh,
+            "resumes": ev.resumes,
+            "compass_cusum_steps": ev.cusum_alarms,
+            "undetected_step_deg": ev.undetected_deg,
             "loss": {"key": loss.key, "t": loss.t, "lift": loss.lift} if loss else None,
         }
 
@@ -571,6 +592,21 @@ class Engine(CompassPart, MotionPart, WindowPart, ResultsPart, LifePart, AlarmsP
             return "monitoring"
         return "measuring"
 
+    def _satellite_lost(self, t: float, events: list[Event]) -> None:
+        """The held correction went stale because the evidence stayed lost for hold_s: alarm
+        satellite_lost (a condition: it clears when the correction is verified again, replaced,
+        cleared, or the vehicle moves)."""
+        a = self._applied
+        if a is None or a.stale != "lost":
+            self._alarm_off(t, "satellite_lost", events)
+            return
+        loss = self._ev.loss
+        detail = None
+        if loss is not None:
+            what = _evidence.LOSS_TEXT.get(loss.key, loss.key)
+            detail = f"{what} since {_evidence.format_since(loss.t)}"
+        self._raise(t, "satellite_lost", events, detail=detail)
+
     def _update(self, t: float, events: list[Event]) -> None:
         """Recompute the derived output and step; emit StateChanged when one changed."""
         lm = self._last_motion_t
@@ -582,6 +618,9 @@ class Engine(CompassPart, MotionPart, WindowPart, ResultsPart, LifePart, AlarmsP
             self._maybe_estimate(t, events)
         self._refresh_output()
         self._set_reason(t)
+        a = self._applied
+        if (a is not None and a.stale == "lost") != ("satellite_lost" in self._alarms):
+            self._satellite_lost(t, events)
         step = self._derive_step(t)
         mode: Mode = "V" if (self._compass_lost or self._heading_raw is None) else self._out[1]
         gate = self._gate

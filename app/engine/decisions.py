@@ -218,7 +218,7 @@ DECISIONS: Final[tuple[Decision, ...]] = (
         "alarm compass_disturbed; apply",
         reason="compass_disturbed",
         alarm="compass_disturbed",
-        detail="measured {value:+.2f}°, applied {applied:+.2f}°",
+        detail="{value:+.2f}° measured and applied automatically (was {applied:+.2f}°)",
         withdraw=_SUPERSEDED,
     ),
     Decision(
@@ -229,7 +229,8 @@ DECISIONS: Final[tuple[Decision, ...]] = (
         "alarm compass_disturbed; the correction in use goes stale (disagrees); propose",
         reason="compass_disturbed",
         alarm="compass_disturbed",
-        detail="measured {value:+.2f}°, applied {applied:+.2f}°",
+        detail="{value:+.2f}° measured, {applied:+.2f}° in use (not verified): the proposal "
+        "waits for an operator",
         stale="disagrees",
     ),
 )

@@ -157,6 +157,7 @@ class LifePart:
         a.uncertainty_deg = inputs.uncertainty_deg + gap
         a.bias_deg = self._bias_of(inputs) + gap
         self._ev.loss = None  # three new results agree: the evidence is back
+        self._ev.verified(inputs.compass_deg, (r.t_start for r in inputs.results))
         events.append(CorrectionConfirmed(t, a.id, a.value_deg, value, inputs))
 
     def _propose(
@@ -219,9 +220,19 @@ class LifePart:
             bias_deg=bias,
         )
         self._decided[cid] = "applied"
+        if reason != "compass_disturbed" and "compass_disturbed" in self._alarms:
+            # the alarm's numbers name a correction no longer in use: restate them
+            why = reason or source
+            self._raise(
+                t,
+                "compass_disturbed",
+                events,
+                detail=f"since then {value:+.2f}° in use ({why}, by {author})",
+            )
         self._ev.loss = None  # a new correction: what was lost before does not hold it
         if inputs is not None and source == "satellite":
             self._ev.set_pointing(inputs.pointing_az_deg)
+            self._ev.verified(inputs.compass_deg, (r.t_start for r in inputs.results))
         events.append(
             CorrectionApplied(
                 t,
@@ -426,6 +437,7 @@ class LifePart:
             var.uncertainty_deg if var is not None else None,
             cfg,
             loss is None,
+            self._ev.undetected_deg,
         )
         if key == self._out_key:
             return
@@ -442,7 +454,9 @@ class LifePart:
         elif a.stale is None and loss is None:
             if a.inputs is not None and a.inputs.compass_noise_deg is not None:
                 noise = max(noise, a.inputs.compass_noise_deg)  # correlated: more than the rms
-            self._out = (a.value_deg, "A", pl_noise(a.uncertainty_deg, a.bias_deg, noise), a.id)
+            # a compass step the monitors may not see within the time-to-alert is a bias
+            u = pl_noise(a.uncertainty_deg, a.bias_deg, noise) + self._ev.undetected_deg
+            self._out = (a.value_deg, "A", u, a.id)
         elif a.stale == "estimated":  # the fit's own uncertainty; nothing has gone stale
             self._out = (a.value_deg, "E", pl_noise(a.uncertainty_deg, a.bias_deg, noise), a.id)
         else:
@@ -584,6 +598,7 @@ class LifePart:
         _compass_lost: bool
         _compass_noise_deg: float
         _deployment: int
+        _alarms: dict[str, Any]
         _ev: _evidence.Evidence
         _fix: tuple[float, float, float, float] | None
         _heading_raw: float | None

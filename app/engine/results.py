@@ -227,6 +227,7 @@ class ResultsPart:
             noise / math.sqrt(max(1, r.compass_samples)),
             noise,
             r.compass_spread_deg,
+            (r.t_start, self._noise[r.t_start][0]) if r.t_start in self._noise else None,
         )
         loss = ev.loss
         a = self._applied
