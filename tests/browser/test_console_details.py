@@ -110,7 +110,9 @@ def test_a_toast_covers_no_page_text_and_moves_nothing(page: Page, size: tuple[i
     before = [page.evaluate(PLACE_JS, s) for s in ("#ro-heading", "#proposal-panel h2")]
     page.get_by_role("button", name="Radar off").click()
     expect(page.locator("#flash .flash")).to_have_text("Radar off.")
-    assert page.evaluate(COVERED_JS) == [], size
+    for scroll in ("0", "document.documentElement.scrollHeight"):  # the top, then the bottom
+        page.evaluate(f"window.scrollTo(0, {scroll})")
+        assert page.evaluate(COVERED_JS) == [], (size, scroll)
     after = [page.evaluate(PLACE_JS, s) for s in ("#ro-heading", "#proposal-panel h2")]
     assert after == before, (size, before, after)
     width = page.evaluate("document.documentElement.scrollWidth")
