@@ -1,10 +1,16 @@
 """Who is asking: a bearer token (API) or a signed session cookie (console), and whether they
-may do what they ask. Shared by the API and the console routes.
+may do what they ask. The one security module of both faces (app/api and app/web), used
+through FastAPI dependencies:
 
 - `Authorization: Bearer <token>` → the token's scope (`read`, `operate`, `admin`).
 - Session cookie → the user's role (`viewer`, `operator`, `admin`); a request that changes
   anything must also carry the session's CSRF token (header `X-CSRF-Token` or form field
   `csrf_token`). Bearer requests need no CSRF token: browsers never attach them by themselves.
+
+The API asks with :class:`Need` (``Depends(Need("operate"))``), which raises :class:`ApiError`
+(401 / 403, answered as JSON). The console asks with :func:`signed_in` and :class:`MayAct`,
+which never raise: a page answers a refusal with HTML of its own (a redirect to the sign-in
+page, a refusal page or fragment), so they hand the verdict to the page instead.
 """
 
 from __future__ import annotations
@@ -18,9 +24,10 @@ from datetime import UTC, datetime
 from typing import Annotated, Any, Literal, TypeVar
 from urllib.parse import urlsplit
 
-from fastapi import HTTPException, Path, Request
+from fastapi import Depends, HTTPException, Path, Request
 from pydantic import AfterValidator, Field
 from starlette.concurrency import run_in_threadpool
+from starlette.datastructures import FormData
 
 from app import auth
 
@@ -186,6 +193,58 @@ class Need:
 
     async def __call__(self, request: Request) -> Principal:
         return await authorize(request, self.level)
+
+
+# --------------------------------------------------------------------------------------------
+# the console: who is signed in, and may they act
+
+
+async def signed_in(request: Request) -> Principal | None:
+    """FastAPI dependency of the console: the caller, or None when signed out. A malformed or
+    unknown bearer token counts as signed out here (the API answers it 401)."""
+    try:
+        return await run_in_threadpool(principal_of, request)  # a store read
+    except ApiError:
+        return None
+
+
+SignedIn = Annotated[Principal | None, Depends(signed_in)]
+
+
+@dataclass(frozen=True, slots=True)
+class Acting:
+    """The verdict on a console POST: the caller and the submitted form, or why not
+    (``refused``: an HTTP status and a sentence for the operator)."""
+
+    principal: Principal | None
+    form: FormData | None
+    refused: tuple[int, str] | None = None
+
+
+async def may_act(request: Request, p: Principal | None, need: str) -> Acting:
+    """May the caller act at role ``need``? Signed in, the role, then (for a session) the CSRF
+    token of the header or the form; the form is read only when the role allows."""
+    if p is None:
+        return Acting(None, None, (401, "sign in first"))
+    if not auth.allows(p.role, need):
+        return Acting(p, None, (403, f"{p.name} ({p.role}) may not do this; it needs {need}."))
+    form = await request.form()
+    if p.session is not None:
+        submitted = request.headers.get(CSRF_HEADER) or form.get(CSRF_FIELD)
+        secret = request.app.state.runtime.session_secret
+        if not isinstance(submitted, str) or not auth.verify_csrf(secret, p.session, submitted):
+            return Acting(p, form, (403, "The form was out of date (CSRF check). Reload the page."))
+    return Acting(p, form)
+
+
+class MayAct:
+    """FastAPI dependency of a console POST: ``act: Acting = Depends(MayAct("operator"))``."""
+
+    def __init__(self, need: str) -> None:
+        self.need = need
+
+    async def __call__(self, request: Request, p: SignedIn) -> Acting:
+        return await may_act(request, p, self.need)
 
 
 # --------------------------------------------------------------------------------------------

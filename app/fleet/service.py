@@ -28,15 +28,16 @@ from typing import Any
 import aiomqtt
 from fastapi import FastAPI, Request
 from fastapi.responses import HTMLResponse, JSONResponse, Response
-from starlette.concurrency import run_in_threadpool
 
 from app import auth
 from app.config import Config, MqttConfig
 from app.devices.base import Backoff
+from app.faces.security import SignedIn
 from app.fleet.history import History
 from app.fleet.state import EVENT_KINDS, Fleet, parse
 from app.outputs.mqtt import client as mqtt_client
 from app.store import Store
+from app.web import login, pages, site
 
 log = logging.getLogger("satcompass.fleet")
 
@@ -144,7 +145,6 @@ class FleetService:
 def create_fleet_app(config: Config, db_path: str | None = None,
                      env: Mapping[str, str] | None = None) -> FastAPI:  # fmt: skip
     """The ASGI app of ``satcompass fleet`` (the config's ``[mqtt]`` section is required)."""
-    from app.web import login, pages, site
 
     if config.mqtt is None:
         raise ValueError("mqtt: the fleet view needs an [mqtt] section (the broker)")
@@ -175,12 +175,8 @@ def create_fleet_app(config: Config, db_path: str | None = None,
     ):
         app.add_api_route(path, fn, methods=methods, include_in_schema=False)
 
-    async def _signed_in(request: Request) -> Any:
-        return await run_in_threadpool(pages.current_user, request)  # the console's own check
-
     @app.get("/", include_in_schema=False)
-    async def fleet_page(request: Request) -> Response:
-        me = await _signed_in(request)
+    async def fleet_page(request: Request, me: pages.Viewer) -> Response:
         if me is None:
             return pages.to_login(request)
         return pages.render_page(
@@ -188,8 +184,7 @@ def create_fleet_app(config: Config, db_path: str | None = None,
         )
 
     @app.get("/fleet/rows", include_in_schema=False)
-    async def fleet_rows(request: Request) -> Response:
-        me = await _signed_in(request)
+    async def fleet_rows(request: Request, me: pages.Viewer) -> Response:
         if me is None:
             return pages.to_login(request)
         _, units = pages.prefs(request)
@@ -199,8 +194,7 @@ def create_fleet_app(config: Config, db_path: str | None = None,
         return HTMLResponse(html, headers={"Cache-Control": "no-store"})
 
     @app.get("/fleet/{vehicle}", include_in_schema=False)
-    async def vehicle_page(request: Request, vehicle: str) -> Response:
-        me = await _signed_in(request)
+    async def vehicle_page(request: Request, me: pages.Viewer, vehicle: str) -> Response:
         if me is None:
             return pages.to_login(request)
         if vehicle not in svc.fleet.vehicles:
@@ -210,9 +204,8 @@ def create_fleet_app(config: Config, db_path: str | None = None,
                                  events=events)  # fmt: skip
 
     @app.get("/api/v1/fleet")
-    async def fleet_json(request: Request) -> Response:
-        me = await _signed_in(request)
-        if me is None:
+    async def fleet_json(request: Request, who: SignedIn) -> Response:
+        if who is None:
             return JSONResponse({"error": "unauthorized", "detail": "sign in first"}, 401)
         return JSONResponse(
             {"vehicles": svc.rows(), "subscriber": svc.health()},
@@ -220,10 +213,9 @@ def create_fleet_app(config: Config, db_path: str | None = None,
         )
 
     @app.get("/api/v1/fleet/{vehicle}/events")
-    async def fleet_events(request: Request, vehicle: str, kind: str | None = None,
-                           limit: int = 50) -> Response:  # fmt: skip
-        me = await _signed_in(request)
-        if me is None:
+    async def fleet_events(request: Request, who: SignedIn, vehicle: str,
+                           kind: str | None = None, limit: int = 50) -> Response:  # fmt: skip
+        if who is None:
             return JSONResponse({"error": "unauthorized", "detail": "sign in first"}, 401)
         if kind is not None and kind not in EVENT_KINDS:
             return JSONResponse(

@@ -14,16 +14,14 @@ from typing import Any
 from fastapi import APIRouter, Request
 from fastapi.responses import HTMLResponse, RedirectResponse, Response
 from markupsafe import Markup
-from starlette.concurrency import run_in_threadpool
 
 from app import auth
 from app.faces.security import RowId, remote_of
 from app.web import views
 from app.web.pages import (
+    AsOperator,
     Me,
-    Refused,
-    acting,
-    current_user,
+    Viewer,
     flash,
     form_field,
     is_htmx,
@@ -113,16 +111,14 @@ def _current_summary(rt: Any, units: str) -> list[str]:
 
 
 @router.get("/console/fragments/proposal")
-async def proposal_fragment(request: Request) -> Response:
-    me = await run_in_threadpool(current_user, request)
+async def proposal_fragment(request: Request, me: Viewer) -> Response:
     if me is None:
         return to_login(request)
     return _proposal_response(request, me)
 
 
 @router.get("/console/fragments/override")
-async def override_fragment(request: Request) -> Response:
-    me = await run_in_threadpool(current_user, request)
+async def override_fragment(request: Request, me: Viewer) -> Response:
     if me is None:
         return to_login(request)
     rt = runtime_of(request)
@@ -133,11 +129,10 @@ async def override_fragment(request: Request) -> Response:
 
 
 @router.post("/console/proposals/{proposal_id}/accept")
-async def accept(request: Request, proposal_id: RowId) -> Response:
-    try:
-        me, form = await acting(request, "operator")
-    except Refused as r:
-        return r.response
+async def accept(request: Request, acting: AsOperator, proposal_id: RowId) -> Response:
+    if isinstance(acting, Response):
+        return acting
+    me, form = acting
     rt = runtime_of(request)
     _, units = prefs(request)
     if form_field(form, "confirm") != "yes":
@@ -175,11 +170,10 @@ async def accept(request: Request, proposal_id: RowId) -> Response:
 
 
 @router.post("/console/proposals/{proposal_id}/reject")
-async def reject(request: Request, proposal_id: RowId) -> Response:
-    try:
-        me, form = await acting(request, "operator")
-    except Refused as r:
-        return r.response
+async def reject(request: Request, acting: AsOperator, proposal_id: RowId) -> Response:
+    if isinstance(acting, Response):
+        return acting
+    me, form = acting
     reason = form_field(form, "reason")
     if not reason or auth.text_problem(reason):
         return _proposal_response(
@@ -229,11 +223,10 @@ def _override_response(
 
 
 @router.post("/console/override")
-async def override(request: Request) -> Response:
-    try:
-        me, form = await acting(request, "operator")
-    except Refused as r:
-        return r.response
+async def override(request: Request, acting: AsOperator) -> Response:
+    if isinstance(acting, Response):
+        return acting
+    me, form = acting
     text, reason = form_field(form, "value_deg"), form_field(form, "reason")
     value, value_error = views.parse_heading_value(text)
     errors: dict[str, str] = {}
@@ -278,11 +271,10 @@ async def override(request: Request) -> Response:
 
 
 @router.post("/console/clear")
-async def clear(request: Request) -> Response:
-    try:
-        me, form = await acting(request, "operator")
-    except Refused as r:
-        return r.response
+async def clear(request: Request, acting: AsOperator) -> Response:
+    if isinstance(acting, Response):
+        return acting
+    me, form = acting
     rt = runtime_of(request)
     _, units = prefs(request)
     reason = form_field(form, "reason") or None
@@ -310,11 +302,10 @@ async def clear(request: Request) -> Response:
 
 
 @router.post("/console/alarms/{alarm_id}/ack")
-async def ack_alarm(request: Request, alarm_id: str) -> Response:
-    try:
-        me, _ = await acting(request, "operator")
-    except Refused as r:
-        return r.response
+async def ack_alarm(request: Request, acting: AsOperator, alarm_id: str) -> Response:
+    if isinstance(acting, Response):
+        return acting
+    me, _ = acting
     rt = runtime_of(request)
     _, err, code = await runtime_call(
         rt.ack_alarm(alarm_id, me.name, remote_of(request), role=me.role)
@@ -343,11 +334,10 @@ async def ack_alarm(request: Request, alarm_id: str) -> Response:
 
 
 @router.post("/console/sim/{what}")
-async def sim_control(request: Request, what: str) -> Response:
-    try:
-        me, form = await acting(request, "operator")
-    except Refused as r:
-        return r.response
+async def sim_control(request: Request, acting: AsOperator, what: str) -> Response:
+    if isinstance(acting, Response):
+        return acting
+    me, form = acting
     rt = runtime_of(request)
     if not simulating(rt):
         return refusal(request, 404, "The demo controls exist only in simulate mode.")

@@ -14,10 +14,9 @@ from starlette.concurrency import run_in_threadpool
 from app import auth
 from app.faces.security import RowId, login_throttle
 from app.web.pages import (
+    AsAdmin,
     Me,
-    Refused,
-    acting,
-    current_user,
+    Viewer,
     form_field,
     refusal,
     render_page,
@@ -58,8 +57,7 @@ def _users_page(
 
 
 @router.get("/users")
-def users_page(request: Request) -> Response:
-    me = current_user(request)
+def users_page(request: Request, me: Viewer) -> Response:
     if me is None:
         return to_login(request)
     if not me.is_admin:
@@ -68,11 +66,10 @@ def users_page(request: Request) -> Response:
 
 
 @router.post("/users")
-async def users_add(request: Request) -> Response:
-    try:
-        me, form = await acting(request, "admin")
-    except Refused as r:
-        return r.response
+async def users_add(request: Request, acting: AsAdmin) -> Response:
+    if isinstance(acting, Response):
+        return acting
+    me, form = acting
     from app.store import StoreError
 
     store = runtime_of(request).store
@@ -94,11 +91,10 @@ async def users_add(request: Request) -> Response:
 
 
 @router.post("/users/{name}/{what}")
-async def users_change(request: Request, name: str, what: str) -> Response:
-    try:
-        me, form = await acting(request, "admin")
-    except Refused as r:
-        return r.response
+async def users_change(request: Request, acting: AsAdmin, name: str, what: str) -> Response:
+    if isinstance(acting, Response):
+        return acting
+    me, form = acting
     from app.store import StoreError
 
     store = runtime_of(request).store
@@ -162,8 +158,7 @@ def _tokens_page(
 
 
 @router.get("/tokens")
-def tokens_page(request: Request) -> Response:
-    me = current_user(request)
+def tokens_page(request: Request, me: Viewer) -> Response:
     if me is None:
         return to_login(request)
     if not me.is_admin:
@@ -172,11 +167,10 @@ def tokens_page(request: Request) -> Response:
 
 
 @router.post("/tokens")
-async def tokens_add(request: Request) -> Response:
-    try:
-        me, form = await acting(request, "admin")
-    except Refused as r:
-        return r.response
+async def tokens_add(request: Request, acting: AsAdmin) -> Response:
+    if isinstance(acting, Response):
+        return acting
+    me, form = acting
     from app.store import StoreError
 
     store = runtime_of(request).store
@@ -198,11 +192,10 @@ async def tokens_add(request: Request) -> Response:
 
 
 @router.post("/tokens/{token_id}/revoke")
-async def tokens_revoke(request: Request, token_id: RowId) -> Response:
-    try:
-        me, _ = await acting(request, "admin")
-    except Refused as r:
-        return r.response
+async def tokens_revoke(request: Request, acting: AsAdmin, token_id: RowId) -> Response:
+    if isinstance(acting, Response):
+        return acting
+    me, _ = acting
     from app.store import StoreError
 
     store = runtime_of(request).store

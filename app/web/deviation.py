@@ -16,20 +16,10 @@ from typing import Any, Final
 from fastapi import APIRouter, Request
 from fastapi.responses import Response
 from markupsafe import Markup
-from starlette.concurrency import run_in_threadpool
 
 from app.faces.security import remote_of
 from app.web import plots, views
-from app.web.pages import (
-    Me,
-    Refused,
-    acting,
-    current_user,
-    form_field,
-    render_page,
-    runtime_call,
-    to_login,
-)
+from app.web.pages import AsOperator, Me, Viewer, form_field, render_page, runtime_call, to_login
 
 router = APIRouter(include_in_schema=False)
 
@@ -170,19 +160,17 @@ def _page_for(
 
 
 @router.get("/deviation")
-async def deviation_page(request: Request) -> Response:
-    me = await run_in_threadpool(current_user, request)  # a store read
+async def deviation_page(request: Request, me: Viewer) -> Response:
     if me is None:
         return to_login(request)
     return _page_for(request, me)
 
 
 @router.post("/deviation/reset")
-async def deviation_reset(request: Request) -> Response:
-    try:
-        me, form = await acting(request, "operator")
-    except Refused as r:
-        return r.response
+async def deviation_reset(request: Request, acting: AsOperator) -> Response:
+    if isinstance(acting, Response):
+        return acting
+    me, form = acting
     reason = form_field(form, "reason")
     if not reason:
         return _page_for(

@@ -15,13 +15,12 @@ from typing import Any, Final
 from fastapi import APIRouter, Request
 from fastapi.responses import Response
 from sse_starlette import EventSourceResponse, ServerSentEvent
-from starlette.concurrency import run_in_threadpool
 
 from app.web.pages import (
     STREAM_PING_S,
     STREAM_RETRY_MS,
     STREAM_SEND_TIMEOUT_S,
-    current_user,
+    Viewer,
     render_fragment,
     render_page,
     runtime_of,
@@ -58,8 +57,7 @@ def _outputs(status: dict[str, Any]) -> dict[str, dict[str, Any]]:
 
 
 @router.get("/devices")
-async def devices(request: Request) -> Response:
-    me = await run_in_threadpool(current_user, request)  # a store read
+async def devices(request: Request, me: Viewer) -> Response:
     if me is None:
         return to_login(request)
     status = runtime_of(request).status()
@@ -79,8 +77,7 @@ async def devices(request: Request) -> Response:
 
 
 @router.get("/console/devices/stream")
-async def devices_stream(request: Request) -> Response:
-    me = await run_in_threadpool(current_user, request)
+async def devices_stream(request: Request, me: Viewer) -> Response:
     if me is None:
         return Response(status_code=401)
     rt = runtime_of(request)

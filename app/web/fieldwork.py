@@ -24,7 +24,6 @@ from typing import Any, Final
 from fastapi import APIRouter, Request
 from fastapi.responses import HTMLResponse, RedirectResponse, Response
 from markupsafe import Markup
-from starlette.concurrency import run_in_threadpool
 from starlette.datastructures import FormData
 
 from app import geodesy
@@ -34,10 +33,9 @@ from app.fieldwork import DEFAULT_DURATION_S, DEFAULT_STATES, DEFAULT_THRESHOLD_
 from app.web import views
 from app.web.pages import (
     ENV,
+    AsOperator,
     Me,
-    Refused,
-    acting,
-    current_user,
+    Viewer,
     exc_text,
     flash,
     form_field,
@@ -150,9 +148,8 @@ def _back(request: Request, url: str, html: str, status_code: int = 200) -> Resp
     return RedirectResponse(url, status_code=303)
 
 
-async def _viewing(request: Request) -> tuple[Me, Any] | Response:
+async def _viewing(request: Request, me: Me | None) -> tuple[Me, Any] | Response:
     """(me, field work) for a page, or the answer: to the login page, or not running."""
-    me = await run_in_threadpool(current_user, request)
     if me is None:
         return to_login(request)
     fw = _fw(request)
@@ -161,12 +158,13 @@ async def _viewing(request: Request) -> tuple[Me, Any] | Response:
     return me, fw
 
 
-async def _operating(request: Request) -> tuple[Me, FormData, Any] | Response:
+async def _operating(
+    request: Request, act: tuple[Me, FormData] | Response
+) -> tuple[Me, FormData, Any] | Response:
     """(me, form, field work) for an operator's POST, or the refusal / not running."""
-    try:
-        me, form = await acting(request, "operator")
-    except Refused as r:
-        return r.response
+    if isinstance(act, Response):
+        return act
+    me, form = act
     fw = _fw(request)
     if fw is None:
         return _not_running(request)
@@ -215,8 +213,8 @@ class _Kind:
     confirm: Callable[[int, dict[str, Any]], tuple[str, list[str]]]  # the finish box
 
 
-async def _item_csv(request: Request, kind: _Kind, item_id: int) -> Response:
-    seen = await _viewing(request)
+async def _item_csv(request: Request, me: Me | None, kind: _Kind, item_id: int) -> Response:
+    seen = await _viewing(request, me)
     if isinstance(seen, Response):
         return seen
     text, err, _, code = await _call(getattr(seen[1], f"{kind.noun}_csv")(item_id))
@@ -225,9 +223,9 @@ async def _item_csv(request: Request, kind: _Kind, item_id: int) -> Response:
     return csv_download(str(text), f"{kind.noun}-{item_id}")
 
 
-async def _item_page(request: Request, kind: _Kind, item_id: int) -> Response:
+async def _item_page(request: Request, me: Me | None, kind: _Kind, item_id: int) -> Response:
     """A survey's or verification's page."""
-    seen = await _viewing(request)
+    seen = await _viewing(request, me)
     if isinstance(seen, Response):
         return seen
     me, fw = seen
@@ -240,9 +238,9 @@ async def _item_page(request: Request, kind: _Kind, item_id: int) -> Response:
     )  # fmt: skip
 
 
-async def _item_panel(request: Request, kind: _Kind, item_id: int) -> Response:
+async def _item_panel(request: Request, me: Me | None, kind: _Kind, item_id: int) -> Response:
     """A survey's or verification's panel fragment (polled, never cached)."""
-    seen = await _viewing(request)
+    seen = await _viewing(request, me)
     if isinstance(seen, Response):
         return seen
     me, fw = seen
@@ -252,9 +250,11 @@ async def _item_panel(request: Request, kind: _Kind, item_id: int) -> Response:
     return HTMLResponse(kind.panel(request, me, item), headers={"Cache-Control": "no-store"})
 
 
-async def _finish(request: Request, kind: _Kind, item_id: int) -> Response:
+async def _finish(
+    request: Request, act: tuple[Me, FormData] | Response, kind: _Kind, item_id: int
+) -> Response:
     """Finishing in two steps: the confirmation box, then the finish."""
-    acting = await _operating(request)
+    acting = await _operating(request, act)
     if isinstance(acting, Response):
         return acting
     me, form, fw = acting
@@ -332,16 +332,16 @@ async def _surveys_page(
 
 
 @router.get("/survey")
-async def surveys(request: Request) -> Response:
-    seen = await _viewing(request)
+async def surveys(request: Request, me: Viewer) -> Response:
+    seen = await _viewing(request, me)
     if isinstance(seen, Response):
         return seen
     return await _surveys_page(request, seen[0])
 
 
 @router.post("/survey")
-async def survey_start(request: Request) -> Response:
-    acting = await _operating(request)
+async def survey_start(request: Request, act: AsOperator) -> Response:
+    acting = await _operating(request, act)
     if isinstance(acting, Response):
         return acting
     me, form, fw = acting
@@ -377,16 +377,16 @@ async def survey_start(request: Request) -> Response:
 
 
 @router.get("/survey.csv")
-async def surveys_csv(request: Request) -> Response:
-    seen = await _viewing(request)
+async def surveys_csv(request: Request, me: Viewer) -> Response:
+    seen = await _viewing(request, me)
     if isinstance(seen, Response):
         return seen
     return csv_download(await seen[1].survey_csv(None), "surveys")
 
 
 @router.get("/survey/{survey_id}.csv")
-async def survey_csv(request: Request, survey_id: RowId) -> Response:
-    return await _item_csv(request, SURVEY, survey_id)
+async def survey_csv(request: Request, me: Viewer, survey_id: RowId) -> Response:
+    return await _item_csv(request, me, SURVEY, survey_id)
 
 
 def _survey_panel(
@@ -415,18 +415,18 @@ def _survey_panel(
 
 
 @router.get("/survey/{survey_id}")
-async def survey_page(request: Request, survey_id: RowId) -> Response:
-    return await _item_page(request, SURVEY, survey_id)
+async def survey_page(request: Request, me: Viewer, survey_id: RowId) -> Response:
+    return await _item_page(request, me, SURVEY, survey_id)
 
 
 @router.get("/survey/{survey_id}/panel")
-async def survey_panel(request: Request, survey_id: RowId) -> Response:
-    return await _item_panel(request, SURVEY, survey_id)
+async def survey_panel(request: Request, me: Viewer, survey_id: RowId) -> Response:
+    return await _item_panel(request, me, SURVEY, survey_id)
 
 
 @router.post("/survey/{survey_id}/record")
-async def survey_record(request: Request, survey_id: RowId) -> Response:
-    acting = await _operating(request)
+async def survey_record(request: Request, act: AsOperator, survey_id: RowId) -> Response:
+    acting = await _operating(request, act)
     if isinstance(acting, Response):
         return acting
     me, form, fw = acting
@@ -452,8 +452,8 @@ def _survey_confirm(survey_id: int, current: dict[str, Any]) -> tuple[str, list[
 
 
 @router.post("/survey/{survey_id}/finish")
-async def survey_finish(request: Request, survey_id: RowId) -> Response:
-    return await _finish(request, SURVEY, survey_id)
+async def survey_finish(request: Request, act: AsOperator, survey_id: RowId) -> Response:
+    return await _finish(request, act, SURVEY, survey_id)
 
 
 SURVEY: Final = _Kind(
@@ -489,16 +489,16 @@ async def _verifications_page(
 
 
 @router.get("/verify")
-async def verifications(request: Request) -> Response:
-    seen = await _viewing(request)
+async def verifications(request: Request, me: Viewer) -> Response:
+    seen = await _viewing(request, me)
     if isinstance(seen, Response):
         return seen
     return await _verifications_page(request, seen[0])
 
 
 @router.post("/verify")
-async def verification_start(request: Request) -> Response:
-    acting = await _operating(request)
+async def verification_start(request: Request, act: AsOperator) -> Response:
+    acting = await _operating(request, act)
     if isinstance(acting, Response):
         return acting
     me, form, fw = acting
@@ -569,23 +569,23 @@ def _verification_panel(
 
 
 @router.get("/verify/{verification_id}.csv")
-async def verification_csv(request: Request, verification_id: RowId) -> Response:
-    return await _item_csv(request, VERIFY, verification_id)
+async def verification_csv(request: Request, me: Viewer, verification_id: RowId) -> Response:
+    return await _item_csv(request, me, VERIFY, verification_id)
 
 
 @router.get("/verify/{verification_id}")
-async def verification_page(request: Request, verification_id: RowId) -> Response:
-    return await _item_page(request, VERIFY, verification_id)
+async def verification_page(request: Request, me: Viewer, verification_id: RowId) -> Response:
+    return await _item_page(request, me, VERIFY, verification_id)
 
 
 @router.get("/verify/{verification_id}/panel")
-async def verification_panel(request: Request, verification_id: RowId) -> Response:
-    return await _item_panel(request, VERIFY, verification_id)
+async def verification_panel(request: Request, me: Viewer, verification_id: RowId) -> Response:
+    return await _item_panel(request, me, VERIFY, verification_id)
 
 
 @router.post("/verify/{verification_id}/entries")
-async def verification_entry(request: Request, verification_id: RowId) -> Response:
-    acting = await _operating(request)
+async def verification_entry(request: Request, act: AsOperator, verification_id: RowId) -> Response:
+    acting = await _operating(request, act)
     if isinstance(acting, Response):
         return acting
     me, form, fw = acting
@@ -630,9 +630,9 @@ async def verification_entry(request: Request, verification_id: RowId) -> Respon
 
 @router.post("/verify/{verification_id}/entries/{entry_id}/exclude")
 async def verification_exclude(
-    request: Request, verification_id: RowId, entry_id: RowId
+    request: Request, act: AsOperator, verification_id: RowId, entry_id: RowId
 ) -> Response:
-    acting = await _operating(request)
+    acting = await _operating(request, act)
     if isinstance(acting, Response):
         return acting
     me, form, fw = acting
@@ -665,8 +665,10 @@ def _verification_confirm(verification_id: int, current: dict[str, Any]) -> tupl
 
 
 @router.post("/verify/{verification_id}/finish")
-async def verification_finish(request: Request, verification_id: RowId) -> Response:
-    return await _finish(request, VERIFY, verification_id)
+async def verification_finish(
+    request: Request, act: AsOperator, verification_id: RowId
+) -> Response:
+    return await _finish(request, act, VERIFY, verification_id)
 
 
 VERIFY: Final = _Kind(

@@ -22,7 +22,7 @@ from app.csvfile import CsvWriter
 from app.faces.downloads import csv_stream
 from app.faces.security import bounded_time
 from app.web import plots, views
-from app.web.pages import current_user, render_page, runtime_of, to_login
+from app.web.pages import Viewer, render_page, runtime_of, to_login
 
 router = APIRouter(include_in_schema=False)
 
@@ -117,8 +117,7 @@ def _plot_points(items: list[dict[str, Any]]) -> tuple[list[plots.Point], list[p
 
 
 @router.get("/history")
-def history(request: Request) -> Response:
-    me = current_user(request)
+def history(request: Request, me: Viewer) -> Response:
     if me is None:
         return to_login(request)
     rt = runtime_of(request)
@@ -224,8 +223,7 @@ def _csv_rows(rt: Any, hq: HistoryQuery) -> Iterator[str]:
 
 
 @router.get("/history/{kind}.csv")
-def history_csv(request: Request, kind: str) -> Response:
-    me = current_user(request)
+def history_csv(request: Request, me: Viewer, kind: str) -> Response:
     if me is None:
         return to_login(request)
     if kind not in ("corrections", "actions"):

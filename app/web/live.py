@@ -24,7 +24,7 @@ from app.web.pages import (
     STREAM_RETRY_MS,
     STREAM_SEND_TIMEOUT_S,
     Me,
-    current_user,
+    Viewer,
     prefs,
     render_fragment,
     render_page,
@@ -74,8 +74,7 @@ def _recent(rt: Any) -> list[dict[str, Any]]:
 
 
 @router.get("/")
-async def live(request: Request) -> Response:
-    me = await run_in_threadpool(current_user, request)  # a store read
+async def live(request: Request, me: Viewer) -> Response:
     if me is None:
         return to_login(request)
     rt = runtime_of(request)
@@ -99,8 +98,7 @@ async def live(request: Request) -> Response:
 
 
 @router.get("/console/stream")
-async def live_stream(request: Request) -> Response:
-    me = await run_in_threadpool(current_user, request)
+async def live_stream(request: Request, me: Viewer) -> Response:
     if me is None:
         return Response(status_code=401)
     rt = runtime_of(request)

@@ -26,9 +26,8 @@ from app.faces.security import (
 )
 from app.web.pages import (
     ENV,
-    Refused,
-    acting,
-    current_user,
+    AsViewer,
+    Viewer,
     form_field,
     prefs,
     render_page,
@@ -40,8 +39,7 @@ router = APIRouter(include_in_schema=False)
 
 
 @router.get("/login")
-def login_page(request: Request, next: str | None = None) -> Response:
-    me = current_user(request)
+def login_page(request: Request, me: Viewer, next: str | None = None) -> Response:
     if me is not None:
         return RedirectResponse(safe_next(next), status_code=303)
     return render_page(
@@ -141,13 +139,12 @@ async def login_post(request: Request) -> Response:
 
 
 @router.post("/logout")
-async def logout(request: Request) -> Response:
-    try:
-        me, _ = await acting(request, "viewer")
-    except Refused as r:
-        if r.response.status_code == 401:
+async def logout(request: Request, acting: AsViewer) -> Response:
+    if isinstance(acting, Response):
+        if acting.status_code == 401:
             return RedirectResponse("/login", status_code=303)
-        return r.response
+        return acting
+    me, _ = acting
     if me.session is not None:
         await run_in_threadpool(
             functools.partial(

@@ -14,8 +14,11 @@ the public names here. Who may do what:
 - admin: settings, users and API tokens too.
 
 Every POST needs the session's CSRF token (``X-CSRF-Token`` header — htmx sends it from
-``hx-headers`` on ``<body>`` — or the ``csrf_token`` form field): :func:`acting` checks it
-with the role. A refusal (:func:`refusal`) is a fragment for htmx and a page otherwise.
+``hx-headers`` on ``<body>`` — or the ``csrf_token`` form field), checked with the role. The
+handlers ask through FastAPI dependencies over app/faces/security.py, as the API does:
+``me: Viewer`` (the signed-in user, or None) and ``acting: AsOperator`` (``(me, form)``, or
+the refusal to answer with). A refusal (:func:`refusal`) is a fragment for htmx and a page
+otherwise.
 
 The console's pages read the runtime's in-memory state (engine, devices, settings), which the
 event loop mutates: their handlers are async, so they run on the loop too, never beside it in a
@@ -29,23 +32,22 @@ import json
 from collections.abc import AsyncIterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Final
+from typing import Annotated, Any, Final
 from urllib.parse import quote, urlencode
 
 import jinja2
-from fastapi import FastAPI, Request
+from fastapi import Depends, FastAPI, Request
 from fastapi.responses import HTMLResponse, RedirectResponse, Response
 from sse_starlette import ServerSentEvent
-from starlette.concurrency import run_in_threadpool
 from starlette.datastructures import FormData
 
 from app import auth
 from app.faces.security import (
     CSRF_FIELD,
     CSRF_HEADER,
-    ApiError,
     Principal,
-    principal_of,
+    SignedIn,
+    may_act,
     while_alive,
 )
 from app.web import rose, views
@@ -143,18 +145,19 @@ class Me:
 
 
 def me_from(p: Principal | None) -> Me | None:
+    """The caller as the templates see them (None: signed out)."""
     if p is None:
         return None
     csrf = p.session.csrf if p.session is not None else None
     return Me(p.name, p.role, csrf, p.session)
 
 
-def current_user(request: Request) -> Me | None:
-    """The signed-in user (blocking: reads the store), or None."""
-    try:
-        return me_from(principal_of(request))
-    except ApiError:  # a malformed or unknown bearer token: treat as signed out
-        return None
+async def console_user(p: SignedIn) -> Me | None:
+    """FastAPI dependency: the signed-in user (app/faces/security.py), or None."""
+    return me_from(p)
+
+
+Viewer = Annotated[Me | None, Depends(console_user)]
 
 
 def prefs(request: Request) -> tuple[str, str]:
@@ -212,11 +215,6 @@ def safe_next(value: str | None) -> str:
     return "/"
 
 
-class Refused(Exception):
-    def __init__(self, response: Response) -> None:
-        self.response = response
-
-
 def refusal(request: Request, status: int, message: str) -> Response:
     if status == 401:
         return to_login(request)
@@ -236,24 +234,26 @@ def refusal(request: Request, status: int, message: str) -> Response:
     return HTMLResponse(html, status_code=status)
 
 
-async def acting(request: Request, need: str) -> tuple[Me, FormData]:
-    """The caller, if they may act at ``need`` with a valid CSRF token; else raise Refused."""
-    me = await run_in_threadpool(current_user, request)
-    if me is None:
-        raise Refused(refusal(request, 401, "sign in first"))
-    if not auth.allows(me.role, need):
-        raise Refused(
-            refusal(request, 403, f"{me.name} ({me.role}) may not do this; it needs {need}.")
-        )
-    form = await request.form()
-    if me.session is not None:
-        submitted = request.headers.get(CSRF_HEADER) or form.get(CSRF_FIELD)
-        secret = runtime_of(request).session_secret
-        if not isinstance(submitted, str) or not auth.verify_csrf(secret, me.session, submitted):
-            raise Refused(
-                refusal(request, 403, "The form was out of date (CSRF check). Reload the page.")
-            )
-    return me, form
+class ActingAs:
+    """FastAPI dependency of a console POST at role ``need``: ``(me, form)`` when the caller
+    may act (signed in, the role, the CSRF token: :func:`app.faces.security.may_act`), else
+    the refusal to answer with (the sign-in page for 401)."""
+
+    def __init__(self, need: str) -> None:
+        self.need = need
+
+    async def __call__(self, request: Request, p: SignedIn) -> tuple[Me, FormData] | Response:
+        act = await may_act(request, p, self.need)
+        if act.refused is not None:
+            return refusal(request, *act.refused)
+        me = me_from(act.principal)
+        assert me is not None and act.form is not None
+        return me, act.form
+
+
+AsViewer = Annotated[tuple[Me, FormData] | Response, Depends(ActingAs("viewer"))]
+AsOperator = Annotated[tuple[Me, FormData] | Response, Depends(ActingAs("operator"))]
+AsAdmin = Annotated[tuple[Me, FormData] | Response, Depends(ActingAs("admin"))]
 
 
 def form_field(form: FormData, name: str) -> str:

@@ -11,16 +11,14 @@ from typing import Any
 
 from fastapi import APIRouter, Request
 from fastapi.responses import Response
-from starlette.concurrency import run_in_threadpool
 
 from app.config import setting_range_problem
 from app.faces.security import CSRF_FIELD, remote_of
 from app.web import views
 from app.web.pages import (
+    AsAdmin,
     Me,
-    Refused,
-    acting,
-    current_user,
+    Viewer,
     form_field,
     render_page,
     runtime_call,
@@ -56,19 +54,17 @@ def _settings_page(
 
 
 @router.get("/settings")
-async def settings_page(request: Request) -> Response:
-    me = await run_in_threadpool(current_user, request)  # a store read
+async def settings_page(request: Request, me: Viewer) -> Response:
     if me is None:
         return to_login(request)
     return _settings_page(request, me)
 
 
 @router.post("/settings")
-async def settings_post(request: Request) -> Response:
-    try:
-        me, form = await acting(request, "admin")
-    except Refused as r:
-        return r.response
+async def settings_post(request: Request, acting: AsAdmin) -> Response:
+    if isinstance(acting, Response):
+        return acting
+    me, form = acting
     rt = runtime_of(request)
     current = rt.settings()
     changes: dict[str, Any] = {}
