@@ -35,7 +35,7 @@ COEFFICIENTS: Final = (
 
 def _heading_axis(out: list[str]) -> None:
     pw = plots.W - plots.LEFT - plots.RIGHT
-    f = plots._f
+    f = plots.svg_num
     for h in range(0, 361, 45):
         x = plots.LEFT + pw * h / 360.0
         out.append(
@@ -63,19 +63,19 @@ def _scales(lo: float, hi: float) -> tuple[Any, Any]:
 def curve_plot(curve: Sequence[Mapping[str, float]], samples: Sequence[plots.Point]) -> str:
     """The curve (line), its ±1σ prediction band (dashed) and the samples (dots): correction
     against compass heading."""
-    out = plots._frame("Deviation curve: correction against compass heading", "compass heading",
+    out = plots.frame("Deviation curve: correction against compass heading", "compass heading",
                        "correction")  # fmt: skip
     if not curve and not samples:
-        return plots._empty(out, "no deviation samples yet")
+        return plots.empty(out, "no deviation samples yet")
     values = [p.y for p in samples]
     for c in curve:
         u = c.get("uncertainty_deg", 0.0)
         values += [c["correction_deg"] - u, c["correction_deg"] + u]
-    lo, hi = plots._y_range(values)
-    plots._y_axis(out, lo, hi)
+    lo, hi = plots.y_range(values)
+    plots.y_axis(out, lo, hi)
     _heading_axis(out)
     sx, sy = _scales(lo, hi)
-    f = plots._f
+    f = plots.svg_num
     if curve:
         for sign in (-1.0, 1.0):
             if all("uncertainty_deg" in c for c in curve):
@@ -91,21 +91,21 @@ def curve_plot(curve: Sequence[Mapping[str, float]], samples: Sequence[plots.Poi
         line = " ".join(f"{f(sx(c['compass_deg']))},{f(sy(c['correction_deg']))}" for c in curve)
         out.append(f'<polyline class="plot-line" points="{line}"><title>fitted curve</title>'
                    "</polyline>")  # fmt: skip
-    plots._points(out, [(sx(p.x), sy(p.y), p) for p in samples])
+    plots.marks(out, [(sx(p.x), sy(p.y), p) for p in samples])
     out.append("</svg>")
     return "".join(out)
 
 
 def residual_plot(residuals: Sequence[plots.Point]) -> str:
     """Residual (sample − curve) against compass heading."""
-    out = plots._frame("Residuals: sample minus curve", "compass heading", "residual")
+    out = plots.frame("Residuals: sample minus curve", "compass heading", "residual")
     if not residuals:
-        return plots._empty(out, "no fitted curve")
-    lo, hi = plots._y_range([p.y for p in residuals])
-    plots._y_axis(out, lo, hi)
+        return plots.empty(out, "no fitted curve")
+    lo, hi = plots.y_range([p.y for p in residuals])
+    plots.y_axis(out, lo, hi)
     _heading_axis(out)
     sx, sy = _scales(lo, hi)
-    plots._points(out, [(sx(p.x), sy(p.y), p) for p in residuals])
+    plots.marks(out, [(sx(p.x), sy(p.y), p) for p in residuals])
     out.append("</svg>")
     return "".join(out)
 
