@@ -16,20 +16,10 @@ from typing import Any, Final
 from fastapi import APIRouter, Request
 from fastapi.responses import Response
 from markupsafe import Markup
-from starlette.concurrency import run_in_threadpool
 
 from app.faces.security import remote_of
 from app.web import plots, views
-from app.web.pages import (
-    Me,
-    Refused,
-    acting,
-    current_user,
-    form_field,
-    render_page,
-    runtime_call,
-    to_login,
-)
+from app.web.pages import AsOperator, Me, Viewer, form_field, render_page, runtime_call, to_login
 
 router = APIRouter(include_in_schema=False)
 
@@ -45,7 +35,7 @@ COEFFICIENTS: Final = (
 
 def _heading_axis(out: list[str]) -> None:
     pw = plots.W - plots.LEFT - plots.RIGHT
-    f = plots._f
+    f = plots.svg_num
     for h in range(0, 361, 45):
         x = plots.LEFT + pw * h / 360.0
         out.append(
@@ -73,19 +63,19 @@ def _scales(lo: float, hi: float) -> tuple[Any, Any]:
 def curve_plot(curve: Sequence[Mapping[str, float]], samples: Sequence[plots.Point]) -> str:
     """The curve (line), its ±1σ prediction band (dashed) and the samples (dots): correction
     against compass heading."""
-    out = plots._frame("Deviation curve: correction against compass heading", "compass heading",
+    out = plots.frame("Deviation curve: correction against compass heading", "compass heading",
                        "correction")  # fmt: skip
     if not curve and not samples:
-        return plots._empty(out, "no deviation samples yet")
+        return plots.empty(out, "no deviation samples yet")
     values = [p.y for p in samples]
     for c in curve:
         u = c.get("uncertainty_deg", 0.0)
         values += [c["correction_deg"] - u, c["correction_deg"] + u]
-    lo, hi = plots._y_range(values)
-    plots._y_axis(out, lo, hi)
+    lo, hi = plots.y_range(values)
+    plots.y_axis(out, lo, hi)
     _heading_axis(out)
     sx, sy = _scales(lo, hi)
-    f = plots._f
+    f = plots.svg_num
     if curve:
         for sign in (-1.0, 1.0):
             if all("uncertainty_deg" in c for c in curve):
@@ -101,21 +91,21 @@ def curve_plot(curve: Sequence[Mapping[str, float]], samples: Sequence[plots.Poi
         line = " ".join(f"{f(sx(c['compass_deg']))},{f(sy(c['correction_deg']))}" for c in curve)
         out.append(f'<polyline class="plot-line" points="{line}"><title>fitted curve</title>'
                    "</polyline>")  # fmt: skip
-    plots._points(out, [(sx(p.x), sy(p.y), p) for p in samples])
+    plots.marks(out, [(sx(p.x), sy(p.y), p) for p in samples])
     out.append("</svg>")
     return "".join(out)
 
 
 def residual_plot(residuals: Sequence[plots.Point]) -> str:
     """Residual (sample − curve) against compass heading."""
-    out = plots._frame("Residuals: sample minus curve", "compass heading", "residual")
+    out = plots.frame("Residuals: sample minus curve", "compass heading", "residual")
     if not residuals:
-        return plots._empty(out, "no fitted curve")
-    lo, hi = plots._y_range([p.y for p in residuals])
-    plots._y_axis(out, lo, hi)
+        return plots.empty(out, "no fitted curve")
+    lo, hi = plots.y_range([p.y for p in residuals])
+    plots.y_axis(out, lo, hi)
     _heading_axis(out)
     sx, sy = _scales(lo, hi)
-    plots._points(out, [(sx(p.x), sy(p.y), p) for p in residuals])
+    plots.marks(out, [(sx(p.x), sy(p.y), p) for p in residuals])
     out.append("</svg>")
     return "".join(out)
 
@@ -170,19 +160,17 @@ def _page_for(
 
 
 @router.get("/deviation")
-async def deviation_page(request: Request) -> Response:
-    me = await run_in_threadpool(current_user, request)  # a store read
+async def deviation_page(request: Request, me: Viewer) -> Response:
     if me is None:
         return to_login(request)
     return _page_for(request, me)
 
 
 @router.post("/deviation/reset")
-async def deviation_reset(request: Request) -> Response:
-    try:
-        me, form = await acting(request, "operator")
-    except Refused as r:
-        return r.response
+async def deviation_reset(request: Request, acting: AsOperator) -> Response:
+    if isinstance(acting, Response):
+        return acting
+    me, form = acting
     reason = form_field(form, "reason")
     if not reason:
         return _page_for(
