@@ -46,6 +46,7 @@ class FleetService:
     """What the fleet app's routes ask (``app.state.runtime``, as the console's routes do)."""
 
     simulator = None  # the console's templates ask; a fleet view never simulates
+    simulating = False
 
     def __init__(self, cfg: MqttConfig, db_path: str, env: Mapping[str, str]) -> None:
         self.cfg = cfg

@@ -42,6 +42,9 @@ class Service(Protocol):
     @property
     def fieldwork(self) -> FieldWork | None: ...  # None until the runtime has started
 
+    @property
+    def simulating(self) -> bool: ...  # the demo controls exist (simulate mode)
+
     # ---------------------------------------------------------------------------- queries
 
     def heading(self) -> Heading: ...

@@ -160,6 +160,11 @@ class RuntimeService(Dispatch):
         )
         return cast(Deviation, out)  # the fit's own fields, then the ones added here
 
+    @property
+    def simulating(self) -> bool:
+        """The demo controls exist (simulate mode, once started)."""
+        return self.simulator is not None
+
     def sim_status(self) -> Snapshot:
         """The simulator's truth (simulate mode only)."""
         sim = self.simulator

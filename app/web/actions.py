@@ -18,6 +18,7 @@ from starlette.concurrency import run_in_threadpool
 
 from app import auth
 from app.faces.security import RowId, remote_of
+from app.runtime.protocol import Service
 from app.web import views
 from app.web.pages import (
     Me,
@@ -103,7 +104,7 @@ def _confirm_response(
     return HTMLResponse(html)
 
 
-def _current_summary(rt: Any, units: str) -> list[str]:
+def _current_summary(rt: Service, units: str) -> list[str]:
     h = rt.heading()
     return [
         f"Heading sent now: {views.bearing(h.get('heading_deg'), units)} "

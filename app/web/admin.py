@@ -12,6 +12,7 @@ from fastapi.responses import Response
 from starlette.concurrency import run_in_threadpool
 
 from app import auth
+from app.errors import StoreError
 from app.faces.security import RowId, login_throttle
 from app.web.pages import (
     Me,
@@ -41,14 +42,14 @@ def _users_page(
     status_code: int = 200,
     generated: tuple[str, str] | None = None,
 ) -> Response:
-    store = runtime_of(request).store
+    accounts = runtime_of(request).accounts
     return render_page(
         request,
         "users.html",
         me,
         "users",
         status_code=status_code,
-        users=store.list_users(),
+        users=accounts.list_users(),
         roles=auth.ROLES,
         blocks=login_throttle(request.app).blocks(),
         error=error,
@@ -73,16 +74,14 @@ async def users_add(request: Request) -> Response:
         me, form = await acting(request, "admin")
     except Refused as r:
         return r.response
-    from app.store import StoreError
-
-    store = runtime_of(request).store
+    accounts = runtime_of(request).accounts
     name, role, password = form_field(form, "name"), form_field(form, "role"), form.get("password")
     generated = None
     if not isinstance(password, str) or not password:
         password = auth.generate_password()
         generated = (name, password)
     try:
-        await run_in_threadpool(store.add_user, name, role, password, by=me.name)
+        await run_in_threadpool(accounts.add_user, name, role, password, by=me.name)
     except StoreError as e:
         msg = _store_error_text(e)
         return await run_in_threadpool(lambda: _users_page(request, me, error=msg, status_code=422))
@@ -99,33 +98,31 @@ async def users_change(request: Request, name: str, what: str) -> Response:
         me, form = await acting(request, "admin")
     except Refused as r:
         return r.response
-    from app.store import StoreError
-
-    store = runtime_of(request).store
+    accounts = runtime_of(request).accounts
     generated = None
     try:
         if what == "role":
             role = form_field(form, "role")
-            await run_in_threadpool(store.set_role, name, role, by=me.name)
+            await run_in_threadpool(accounts.set_role, name, role, by=me.name)
             message = f"{name} is now {role}."
         elif what == "disable":
-            await run_in_threadpool(store.disable_user, name, by=me.name)
+            await run_in_threadpool(accounts.disable_user, name, by=me.name)
             message = f"{name} disabled."
         elif what == "enable":
-            await run_in_threadpool(store.enable_user, name, by=me.name)
+            await run_in_threadpool(accounts.enable_user, name, by=me.name)
             message = f"{name} enabled."
         elif what == "password":
             password = form.get("password")
             if not isinstance(password, str) or not password:
                 password = auth.generate_password()
                 generated = (name, password)
-            await run_in_threadpool(store.set_password, name, password, by=me.name)
+            await run_in_threadpool(accounts.set_password, name, password, by=me.name)
             message = f"Password of {name} changed."
         elif what == "unlock":
             remote = form_field(form, "remote") or None
             lifted = login_throttle(request.app).unlock(name, remote)
             if remote is None:  # and in any other process serving this database
-                await run_in_threadpool(functools.partial(store.record_unlock, name, by=me.name))
+                await run_in_threadpool(functools.partial(accounts.record_unlock, name, by=me.name))
             message = f"Sign-in block of {name} lifted ({lifted} address(es))."
         else:
             return refusal(request, 404, f"No user action {what!r}.")
@@ -146,14 +143,14 @@ def _tokens_page(
     status_code: int = 200,
     plaintext: str | None = None,
 ) -> Response:
-    store = runtime_of(request).store
+    accounts = runtime_of(request).accounts
     return render_page(
         request,
         "tokens.html",
         me,
         "tokens",
         status_code=status_code,
-        tokens=store.list_tokens(),
+        tokens=accounts.list_tokens(),
         scopes=auth.SCOPES,
         error=error,
         message=message,
@@ -177,13 +174,11 @@ async def tokens_add(request: Request) -> Response:
         me, form = await acting(request, "admin")
     except Refused as r:
         return r.response
-    from app.store import StoreError
-
-    store = runtime_of(request).store
+    accounts = runtime_of(request).accounts
     name, scope = form_field(form, "name"), form_field(form, "scope")
     try:
         token, plaintext = await run_in_threadpool(
-            lambda: store.create_token(scope=scope, name=name, by=me.name)
+            lambda: accounts.create_token(scope=scope, name=name, by=me.name)
         )
     except StoreError as e:
         msg = _store_error_text(e)
@@ -203,11 +198,9 @@ async def tokens_revoke(request: Request, token_id: RowId) -> Response:
         me, _ = await acting(request, "admin")
     except Refused as r:
         return r.response
-    from app.store import StoreError
-
-    store = runtime_of(request).store
+    accounts = runtime_of(request).accounts
     try:
-        token = await run_in_threadpool(lambda: store.revoke_token(token_id, by=me.name))
+        token = await run_in_threadpool(lambda: accounts.revoke_token(token_id, by=me.name))
     except StoreError as e:
         msg = _store_error_text(e)
         return await run_in_threadpool(

@@ -17,6 +17,8 @@ from fastapi.responses import Response
 from sse_starlette import EventSourceResponse, ServerSentEvent
 from starlette.concurrency import run_in_threadpool
 
+from app.broadcast import Subscription
+from app.runtime.models import Snapshot, Status
 from app.web.pages import (
     STREAM_PING_S,
     STREAM_RETRY_MS,
@@ -43,18 +45,12 @@ def sse_name(source: str) -> str:
     return "sentence-" + _EVENT_NAME.sub("_", source)
 
 
-def _sources(status: dict[str, Any]) -> dict[str, dict[str, Any]]:
-    got = status.get("sources")
-    if not isinstance(got, dict):
-        return {}
-    return {str(k): v for k, v in got.items() if isinstance(v, dict)}
+def _sources(status: Status) -> dict[str, Snapshot]:
+    return dict(status["sources"])
 
 
-def _outputs(status: dict[str, Any]) -> dict[str, dict[str, Any]]:
-    got = status.get("outputs")
-    if not isinstance(got, dict):
-        return {}
-    return {str(k): v for k, v in got.items() if isinstance(v, dict)}
+def _outputs(status: Status) -> dict[str, Snapshot]:
+    return dict(status["outputs"])
 
 
 @router.get("/devices")
@@ -89,7 +85,7 @@ async def devices_stream(request: Request) -> Response:
     async def events() -> AsyncIterator[ServerSentEvent]:
         queue: asyncio.Queue[tuple[str, dict[str, Any]]] = asyncio.Queue(maxsize=500)
 
-        async def pump(sub: Any, tag: str | None) -> None:
+        async def pump(sub: Subscription, tag: str | None) -> None:
             async with sub:
                 async for event, data in sub:
                     if tag is None and event != "status":

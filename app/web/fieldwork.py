@@ -17,9 +17,9 @@ the CSRF check of app/web/pages.py; the work itself is app/fieldwork.py.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Awaitable, Callable, Mapping
 from dataclasses import dataclass
-from typing import Any, Final
+from typing import Any, Final, TypeVar
 
 from fastapi import APIRouter, Request
 from fastapi.responses import HTMLResponse, RedirectResponse, Response
@@ -32,7 +32,7 @@ from app.errors import Conflict, Invalid, NotFound, Unavailable
 from app.faces.downloads import csv_download
 from app.faces.errors import status_of
 from app.faces.security import RowId
-from app.fieldwork import DEFAULT_DURATION_S, DEFAULT_STATES, DEFAULT_THRESHOLD_DEG
+from app.fieldwork import DEFAULT_DURATION_S, DEFAULT_STATES, DEFAULT_THRESHOLD_DEG, FieldWork
 from app.web import views
 from app.web.pages import (
     ENV,
@@ -51,6 +51,8 @@ from app.web.pages import (
     runtime_of,
     to_login,
 )
+
+R = TypeVar("R")
 
 router = APIRouter(include_in_schema=False)
 
@@ -126,7 +128,7 @@ def _number(text: str, what: str) -> tuple[float | None, str | None]:
     return value, None
 
 
-async def _call(coro: Any) -> tuple[Any, str | None, str | None, int]:
+async def _call(coro: Awaitable[R]) -> tuple[R | None, str | None, str | None, int]:
     """Await a field-work call: (result, None, None, 200) or (None, message, field, status)."""
     try:
         result = await coro
@@ -135,8 +137,8 @@ async def _call(coro: Any) -> tuple[Any, str | None, str | None, int]:
     return result, None, None, 200
 
 
-def _fw(request: Request) -> Any:
-    return getattr(runtime_of(request), "fieldwork", None)
+def _fw(request: Request) -> FieldWork | None:
+    return runtime_of(request).fieldwork
 
 
 def _not_running(request: Request) -> Response:
@@ -311,6 +313,7 @@ async def _surveys_page(
     status_code: int = 200,
 ) -> Response:
     fw = _fw(request)
+    assert fw is not None  # the routes answered "not running" before
     got, err, _, _ = await _call(fw.surveys(limit=LIST_LIMIT, offset=0))
     items = list((got or {}).get("items") or [])
     return render_page(
@@ -474,6 +477,7 @@ async def _verifications_page(
     status_code: int = 200,
 ) -> Response:
     fw = _fw(request)
+    assert fw is not None  # the routes answered "not running" before
     got, err, _, _ = await _call(fw.verifications(limit=LIST_LIMIT, offset=0))
     return render_page(
         request,

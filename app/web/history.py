@@ -21,6 +21,8 @@ from app import csvfile
 from app.csvfile import CsvWriter
 from app.faces.downloads import csv_stream
 from app.faces.security import bounded_time
+from app.runtime.models import Page, Row
+from app.runtime.protocol import Service
 from app.web import plots, views
 from app.web.pages import current_user, render_page, runtime_of, to_login
 
@@ -84,12 +86,8 @@ def _history_query(request: Request) -> HistoryQuery:
     return HistoryQuery(kind, status, since, until, since_text, until_text, page)
 
 
-def _items(got: Any) -> tuple[list[dict[str, Any]], int]:
-    if not isinstance(got, dict):
-        return [], 0
-    items = [i for i in (got.get("items") or []) if isinstance(i, dict)]
-    total = got.get("total")
-    return items, int(total) if isinstance(total, int) else len(items)
+def _items(got: Page) -> tuple[list[Row], int]:
+    return list(got["items"]), got["total"]
 
 
 def _is_manual(c: Mapping[str, Any]) -> bool:
@@ -200,7 +198,7 @@ def _csv_cell(value: Any) -> str:
     return csvfile.guard(text, number=views.num(value) is not None)
 
 
-def _csv_rows(rt: Any, hq: HistoryQuery) -> Iterator[str]:
+def _csv_rows(rt: Service, hq: HistoryQuery) -> Iterator[str]:
     columns = ACTION_COLUMNS if hq.kind == "actions" else CORRECTION_COLUMNS
     w = CsvWriter()
     w.row(columns)

@@ -11,13 +11,15 @@ from __future__ import annotations
 
 import json
 from collections.abc import AsyncIterator, Iterator, Mapping
-from typing import Any
+from typing import Any, cast
 
 from fastapi import APIRouter, Request
 from fastapi.responses import Response
 from sse_starlette import EventSourceResponse, ServerSentEvent
 from starlette.concurrency import run_in_threadpool
 
+from app.runtime.models import Row, Status
+from app.runtime.protocol import Service
 from app.web import views
 from app.web.pages import (
     STREAM_PING_S,
@@ -37,7 +39,7 @@ from app.web.pages import (
 router = APIRouter(include_in_schema=False)
 
 
-def _live_fragments(rt: Any, status: dict[str, Any], me: Me, units: str) -> dict[str, str]:
+def _live_fragments(rt: Service, status: Status, me: Me, units: str) -> dict[str, str]:
     proposal = status.get("proposal") if isinstance(status.get("proposal"), dict) else None
     alarms = [a for a in (status.get("alarms") or []) if isinstance(a, dict)]
     return {
@@ -64,7 +66,7 @@ def _live_fragments(rt: Any, status: dict[str, Any], me: Me, units: str) -> dict
     }
 
 
-def _recent(rt: Any) -> list[dict[str, Any]]:
+def _recent(rt: Service) -> list[Row]:
     try:
         got = rt.actions(limit=6, offset=0, since=None, until=None)
     except Exception:  # the store may be briefly unavailable; the page shows nothing new
@@ -123,7 +125,7 @@ async def live_stream(request: Request) -> Response:
                 if event == "heading":
                     yield ServerSentEvent(data=_json(data), event="heading")
                 elif event == "status":
-                    status = data if "state" in data else rt.status()
+                    status = cast(Status, data) if "state" in data else rt.status()
                     for ev in changed(_live_fragments(rt, status, me, units)):
                         yield ev
                 elif event in ("proposal", "alarm", "correction", "action"):

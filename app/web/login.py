@@ -117,7 +117,9 @@ async def login_post(request: Request) -> Response:
     rt = runtime_of(request)
     verdict: bool | None = None
     try:
-        user = await budget.run(remote, functools.partial(rt.store.verify_password, name, password))
+        user = await budget.run(
+            remote, functools.partial(rt.accounts.verify_password, name, password)
+        )
         verdict = user is not None
     except auth.Busy as b:
         return _login_busy(request, b.retry_after_s)
@@ -126,7 +128,7 @@ async def login_post(request: Request) -> Response:
     if user is None:
         return _login_refused(request, 401, "Wrong user name or password.", nxt=nxt, name=name)
     cookie, _session = await run_in_threadpool(
-        functools.partial(auth.new_session, rt.store, rt.session_secret, user.name, remote=remote)
+        functools.partial(rt.accounts.new_session, user.name, remote=remote)
     )
     resp = RedirectResponse(nxt, status_code=303)
     resp.set_cookie(
@@ -151,7 +153,10 @@ async def logout(request: Request) -> Response:
     if me.session is not None:
         await run_in_threadpool(
             functools.partial(
-                runtime_of(request).store.end_session, me.session.nonce, why="logout", by=me.name
+                runtime_of(request).accounts.end_session,
+                me.session.nonce,
+                why="logout",
+                by=me.name,
             )
         )
     resp = RedirectResponse("/login", status_code=303)

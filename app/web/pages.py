@@ -26,10 +26,10 @@ from __future__ import annotations
 
 import hashlib
 import json
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Awaitable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Final
+from typing import Any, Final, TypeVar
 from urllib.parse import quote, urlencode
 
 import jinja2
@@ -50,8 +50,11 @@ from app.faces.security import (
     principal_of,
     while_alive,
 )
+from app.runtime.protocol import Service, service_of
 from app.web import rose, views
 from app.web.security import SecurityHeadersMiddleware
+
+R = TypeVar("R")
 
 ROOT: Final = Path(__file__).resolve().parent.parent.parent
 TEMPLATES_DIR: Final = ROOT / "templates"
@@ -165,12 +168,12 @@ def prefs(request: Request) -> tuple[str, str]:
     return (palette if palette in PALETTES else "day", units if units in UNITS else "deg")
 
 
-def runtime_of(request: Request) -> Any:
-    return request.app.state.runtime
+def runtime_of(request: Request) -> Service:
+    return service_of(request)
 
 
-def simulating(rt: Any) -> bool:
-    return getattr(rt, "simulator", None) is not None
+def simulating(rt: Service) -> bool:
+    return rt.simulating
 
 
 def is_htmx(request: Request) -> bool:
@@ -250,8 +253,8 @@ async def acting(request: Request, need: str) -> tuple[Me, FormData]:
     form = await request.form()
     if me.session is not None:
         submitted = request.headers.get(CSRF_HEADER) or form.get(CSRF_FIELD)
-        secret = runtime_of(request).session_secret
-        if not isinstance(submitted, str) or not auth.verify_csrf(secret, me.session, submitted):
+        accounts = runtime_of(request).accounts
+        if not isinstance(submitted, str) or not accounts.verify_csrf(me.session, submitted):
             raise Refused(
                 refusal(request, 403, "The form was out of date (CSRF check). Reload the page.")
             )
@@ -263,13 +266,13 @@ def form_field(form: FormData, name: str) -> str:
     return v.strip() if isinstance(v, str) else ""
 
 
-async def runtime_call(coro: Any) -> tuple[dict[str, Any] | None, str | None, int]:
+async def runtime_call(coro: Awaitable[R]) -> tuple[R | None, str | None, int]:
     """Await a runtime action: (result, None, 200) or (None, message, 404/409/422)."""
     try:
         result = await coro
     except (Invalid, Conflict, NotFound) as e:
         return None, exc_text(e), status_of(e)
-    return (result if isinstance(result, dict) else {}), None, 200
+    return result, None, 200
 
 
 def exc_text(e: Exception) -> str:
@@ -296,5 +299,5 @@ def while_signed_in(
     role or disable)."""
     if me.session is None:
         return items
-    store, session = runtime_of(request).store, me.session
-    return while_alive(items, lambda: auth.session_alive(store, session))
+    accounts, session = runtime_of(request).accounts, me.session
+    return while_alive(items, lambda: accounts.session_alive(session))

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Mapping
 from datetime import UTC, datetime
 from typing import Any, Final
 
@@ -189,7 +190,7 @@ def epoch(value: Any) -> float | None:
     return None if dt is None else dt.timestamp()
 
 
-def gate_text(status: dict[str, Any]) -> str | None:
+def gate_text(status: Mapping[str, Any]) -> str | None:
     """Why the procedure is held right now, in words, or None when nothing blocks."""
     blocking = status.get("blocking")
     if not isinstance(blocking, dict):
