@@ -1,6 +1,6 @@
 """Template driver: a complete, minimal source kind to copy (docs/devices.md "Adding a device").
 
-This module is real code — linted, type-checked and exercised by tests/test_devices_template.py —
+This module is real code — linted, type-checked and exercised by tests/devices/test_devices_template.py —
 but it is *not registered*: it is not in :data:`app.devices.factory.DRIVERS`, so ``kind =
 "template"`` is not a valid configuration. (gpsd ships its ``driver_proto.c`` the same way: a
 prototype that is compiled against the real interface but is in no driver array.)

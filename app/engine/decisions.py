@@ -42,7 +42,7 @@ Order matters where conditions overlap: a refinement (auto approval, the new val
 than ``refine_threshold_deg`` from the applied one) is a confirmation too, and a refinement
 the evidence blames on the antenna must not be applied; a correction too large is never
 applied even where nothing is in use; a change of the antenna's is rejected before any
-disturbance is considered. tests/test_engine_decisions.py has a test per row (a situation
+disturbance is considered. tests/engine/test_engine_decisions.py has a test per row (a situation
 only that row and the rows after it match) and one that fails when the rows are reordered.
 
 Pure: no state, no I/O, no clock. The engine (app/engine/life.py) builds the situation and

@@ -16,15 +16,15 @@ from app.engine import HeadingOutput
 from app.store import Store
 
 if TYPE_CHECKING:
-    from app.runtime.wiring import Runtime
+    from app.runtime.views import Views
 
 T = TypeVar("T")
 
 
 class FieldWorkHost:
-    """:class:`app.fieldwork.FieldWorkHost` over a :class:`Runtime`."""
+    """:class:`app.fieldwork.FieldWorkHost` over the runtime (typed as its :class:`Views` layer, which holds every name used here)."""
 
-    def __init__(self, rt: Runtime) -> None:
+    def __init__(self, rt: Views) -> None:
         self._rt = rt
 
     @property

@@ -10,7 +10,8 @@ from collections.abc import Iterator
 
 import httpx
 import pytest
-from serving import ADMIN_PASSWORD, Server, serve, wait_until
+
+from tests.serving import ADMIN_PASSWORD, Server, serve, wait_until
 
 OPERATOR_PASSWORD = "operator-password-1"
 

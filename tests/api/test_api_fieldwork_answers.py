@@ -10,9 +10,9 @@ from typing import Any
 
 import httpx
 import pytest
-from serving import Server, serve, wait_until
 
 from app.api import models as m
+from tests.serving import Server, serve, wait_until
 
 
 @pytest.fixture(scope="module")

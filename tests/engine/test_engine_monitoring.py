@@ -8,7 +8,6 @@ checks what fire control and the operator see.
 from __future__ import annotations
 
 import pytest
-from loggen import Deployment, Log, Run, Scenario, generate, run_engine, typed_events
 
 from app.engine import (
     Accept,
@@ -24,6 +23,7 @@ from app.engine import (
 from app.engine.config import ALARMS
 from app.engine.evidence import ALARM_ACTIONS, RESUMABLE, Evidence, EvidenceLimits, alarm_message
 from app.nmea.sentences import PSATS
+from tests.loggen import Deployment, Log, Run, Scenario, generate, run_engine, typed_events
 
 SITE = (38.2, 128.6)
 TTA_S = 2.0

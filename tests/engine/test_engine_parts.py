@@ -17,7 +17,7 @@ from pathlib import Path
 
 from app.engine import Engine
 
-ENGINE = Path(__file__).resolve().parent.parent / "app" / "engine"
+ENGINE = Path(__file__).resolve().parents[2] / "app" / "engine"
 PARTS = {
     "compass": "CompassPart",
     "motion": "MotionPart",

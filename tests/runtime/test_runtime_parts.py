@@ -10,7 +10,7 @@ from typing import get_args
 from app.engine import Event, HeadingOutput
 from app.runtime.dispatch import ON_EVENT
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_every_event_the_engine_emits_but_the_heading_has_its_line_in_the_dispatch_table() -> None:
