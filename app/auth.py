@@ -254,10 +254,7 @@ def token_digest(token: str) -> str:
 
 
 # --------------------------------------------------------------------------------------------
-# what the functions below need of the store
-#
-# The store imports this module (names, roles, hashing); this module does not import the store.
-# It says what it calls on it here, and `app.store.Store` has those methods.
+# what the first-start and session functions need of the store (`app.store.Store` has it)
 
 
 class _Named(Protocol):
@@ -272,18 +269,18 @@ class _SessionRow(Protocol):
     def created_at(self) -> float: ...
 
 
-U = TypeVar("U", bound=_Named)
-U_co = TypeVar("U_co", bound=_Named, covariant=True)
+_U = TypeVar("_U", bound=_Named)
+_U_co = TypeVar("_U_co", bound=_Named, covariant=True)
 
 
-class AccountStore(Protocol[U_co]):
-    """The store as the first-start and session functions use it; `U_co` is its user row."""
+class AccountStore(Protocol[_U_co]):
+    """The store as the first-start and session functions use it; `_U_co` is its user row."""
 
     def count_users(self) -> int: ...
 
     def add_user_unless_taken(
         self, name: str, role: str, password: str, *, by: str
-    ) -> U_co | None: ...
+    ) -> _U_co | None: ...
 
     def get_or_create_secret(self, name: str, factory: Callable[[], str]) -> str: ...
 
@@ -291,7 +288,7 @@ class AccountStore(Protocol[U_co]):
         self, name: str, sid_sha256: str, *, max_age_s: float, remote: str | None
     ) -> _SessionRow: ...
 
-    def live_session(self, sid_sha256: str) -> tuple[U_co, _SessionRow] | None: ...
+    def live_session(self, sid_sha256: str) -> tuple[_U_co, _SessionRow] | None: ...
 
 
 # --------------------------------------------------------------------------------------------
@@ -381,8 +378,8 @@ def new_session(
 
 
 def session_user(
-    store: AccountStore[U], secret: str, cookie: str | None
-) -> tuple[U, Session] | None:
+    store: AccountStore[_U], secret: str, cookie: str | None
+) -> tuple[_U, Session] | None:
     """The signed-in user behind a cookie: the session exists in the store, has not ended or
     expired, and its user exists and is enabled."""
     if not cookie or len(cookie) > MAX_SESSION_COOKIE_LENGTH:
