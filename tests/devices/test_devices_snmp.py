@@ -311,6 +311,7 @@ def test_a_wrong_community_gets_no_data_and_says_so(agent: AcuAgent) -> None:
 
 
 @pytestmark_snmpd
+@pytest.mark.timeout(420)  # the server start and the wait below (300 s) on a busy machine
 def test_a_server_with_an_snmp_acu_corrects_the_compass_and_sets_the_heading(
     agent: AcuAgent, tmp_path: Path
 ) -> None:

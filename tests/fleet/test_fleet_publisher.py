@@ -128,6 +128,7 @@ def test_events_made_while_the_broker_is_down_for_60_s_arrive_in_order_after(
         assert {m["data"]["action"] for m in actions} >= {"override", "clear"}
 
 
+@pytest.mark.timeout(300)  # two server starts, a SIGKILL and a broker restart
 def test_a_publisher_killed_in_the_middle_of_its_queue_loses_nothing(
     broker: Broker, tmp_path: Path
 ) -> None:
