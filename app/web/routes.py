@@ -1393,7 +1393,7 @@ async def settings_post(request: Request) -> Response:
             continue
         value: float = int(num) if isinstance(old, int) and num.is_integer() else num
         if why := setting_range_problem(key, value):
-            errors[name] = why[:1].upper() + why[1:] + "."
+            errors[name] = views.range_words(key, value) or why
             continue
         if value != old:
             thresholds[key] = value

@@ -11,7 +11,7 @@ import re
 from datetime import UTC, datetime
 from typing import Any, Final
 
-from app.config import SETTING_INFO, setting_number, setting_range_text
+from app.config import SETTING_INFO, SETTING_RANGES, setting_number, setting_range_text
 from app.geodesy import wrap360
 
 MILS_PER_CIRCLE: Final = 6400.0
@@ -350,3 +350,15 @@ def arrival_words(answer: Any) -> str:
     at = parse_time(res.get("arrive_at"))
     when = f" ({at.strftime('%H:%M:%S')} UTC)" if at is not None else ""
     return f" Arrives in about {left:.0f} s{when}."
+
+
+def range_words(key: str, value: float) -> str | None:
+    """A refused run-time setting in words for the page, e.g. "Samples per pointing window
+    must be between 2 and 1000 samples; 1 is outside." (the key is in the field's tooltip)."""
+    info, bounds = SETTING_INFO.get(key), SETTING_RANGES.get(key)
+    if info is None or bounds is None:
+        return None
+    return (
+        f"{info.label} must be between {setting_number(bounds[0])} and "
+        f"{setting_number(bounds[1], info.unit)}; {setting_number(value)} is outside."
+    )

@@ -45,7 +45,7 @@ def test_every_setting_shows_its_label_unit_range_and_help(page: Page) -> None:
     page.get_by_role("button", name="Save settings").click()
     error = page.locator("#thr-window_samples-error")
     expect(error).to_have_text(
-        "Window_samples 1: must be between 2 and 1000 samples (samples per pointing window)."
+        "Samples per pointing window must be between 2 and 1000 samples; 1 is outside."
     )
     expect(page.get_by_label(re.compile(r"^Samples per pointing window"))).to_have_attribute(
         "aria-invalid", "true"
