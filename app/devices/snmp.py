@@ -37,8 +37,8 @@ from pysnmp.hlapi.v1arch.asyncio import (
 from pysnmp.proto import rfc1902
 
 from app.devices.acu import nmea_heading
-from app.devices.acu_snmp import Rejected, SnmpModel
 from app.devices.base import Link, LinkClosed, NoData, Role, Sink, Source
+from app.devices.snmp_model import Rejected, SnmpModel
 from app.nmea.build import psats
 from app.nmea.parse import parse
 

@@ -11,12 +11,32 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Final
+from typing import Final, Literal, Protocol
 
 from app.outputs.transports import SerialTransport, TcpServerTransport, Transport, UdpTransport
 
-if TYPE_CHECKING:
-    from app.config import OutputConfig
+
+class OutputConfig(Protocol):
+    """What this table reads of an ``[[outputs]]`` entry (``app.config.OutputConfig`` is one).
+
+    A protocol, not an import of the configuration, which imports this table: no cycle."""
+
+    @property
+    def kind(self) -> str | None: ...
+    @property
+    def host(self) -> str | None: ...
+    @property
+    def port(self) -> int | None: ...
+    @property
+    def device(self) -> str | None: ...
+    @property
+    def baudrate(self) -> int: ...
+    @property
+    def bytesize(self) -> Literal[5, 6, 7, 8]: ...
+    @property
+    def parity(self) -> Literal["N", "E", "O", "M", "S"]: ...
+    @property
+    def stopbits(self) -> float: ...
 
 
 @dataclass(frozen=True)

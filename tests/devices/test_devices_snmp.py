@@ -12,8 +12,8 @@ import pytest
 
 from app.config import ConfigError, SnmpSourceConfig, load_config
 from app.devices import build_source
-from app.devices.acu_snmp import ModelError, Rejected, builtin_models, load_model, parse_model
 from app.devices.base import Received, Source
+from app.devices.snmp_model import ModelError, Rejected, builtin_models, load_model, parse_model
 from app.nmea.build import encode_line, hdt
 from app.nmea.sentences import PSATS
 from tests import loggen
