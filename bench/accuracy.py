@@ -898,7 +898,12 @@ What each figure means (all over every seed of the scenario):
   sentence, so up to 1 s of the time-to-alert is the ACU's 1 Hz sampling. Standing conditions
   (`high-elevation*`, `correlated-noise`, `deviation-extrapolation`: the scenario's `mark`)
   have no onset to alert on: HMI alone scores them. An onset met in mode A after which mode A
-  never ends is **not alerted** (a miss).
+  never ends is **not alerted**. The target is on the onsets that **matter** ("matters"
+  p50 / max (n)): those after which a mode-A output, before the alert, has a correction
+  error beyond its `uncertainty_deg` — GNSS integrity's time-to-alert, counted where the
+  error exceeds the protection level. An onset that never does (a compass step inside the
+  undetected-step bound the mode-A level carries, docs/engine.md) is alerted when a test
+  sees it, or not at all, and is shown in the first figure, not targeted.
 - **availability** — the fraction of parked heading outputs in mode A (stationary time
   verified), with the figure at engine `{BEFORE_COMMIT}` in brackets.
 - **verified and right** — the fraction of parked outputs in mode A *and* within their bound:
@@ -919,6 +924,39 @@ What each figure means (all over every seed of the scenario):
 
 Not scored here: a restart in the middle of an override (it needs the real server; the
 restart tests cover it).
+"""
+
+
+AVAILABILITY_NOTES = f"""\
+Where a figure is below the one at `{BEFORE_COMMIT}`, it is the honest one (measured on this
+bench; the engine's rules in docs/engine.md):
+
+- **lock-loss** (clean and fault): the lock is lost for 3 s, 40 s (the ACU searches again)
+  and 30 s (a blockage) in 800 s, and the ACU locks again some seconds after each. An engine
+  that ends "satellite-verified" within 2 s of every loss, as the issue asks, is not
+  verified for ~11–12 % of the parked time: ~81 % is the ceiling, where `{BEFORE_COMMIT}`
+  kept saying "verified" with no evidence. The quick resumption (3 ACU samples in line with
+  the site's pointing, the same identity and an unmoved compass, docs/engine.md) took it from
+  77.4 % to ~80 %; what remains is ~3 s per loss.
+- **gps-dropout**: the second GPS loss (60 s) comes after the correction is applied. Without
+  a fix the engine can check neither the vehicle's position (a position jump must end
+  "verified") nor the reference azimuth, so the correction is held (mode E) through it and
+  resumes 3 samples after the fix returns: ~8 % of the parked time, 70.4 % → ~72 %.
+- **high-elevation-attitude** (84°, XDR pitch/roll): the tilt term alone is
+  attitude_accuracy_deg × tan 84° = 0.05° × 9.5 = 0.48°; with the random part the
+  correction's level is ≈ 0.74° > `max_protection_deg` 0.6°, so nothing is verified. The
+  39.6 % at `{BEFORE_COMMIT}` stated a bound that covered the error 63.8 % of the time. A
+  0.02° attitude sensor (≈ 0.45°) would verify it; so would a wider limit, which is an
+  operator's decision about what accuracy fire control needs, not the engine's.
+- **correlated-noise** (AR(1), σ 0.3°, τ 8 s): a 10 s window holds less than one independent
+  compass sample; a correction needs 12 effective samples and a level within 0.6°, i.e.
+  100–460 s of windows. The 54.9 % at `{BEFORE_COMMIT}` came with 15,515 HMI outputs
+  (verified and right: 39.2 %). The compass CUSUM's rare alarm on the wander costs about one
+  point more.
+- **day**: the compass CUSUM ends "verified" at a radar's first 0.2° stage (in 2–22 s)
+  instead of at its third, 0.5° one, so ~40 s per radar power-up are held while the compass
+  error is moving, instead of verified with the error growing to 1.06°; verified and right
+  stays within 0.5 points of `{BEFORE_COMMIT}`.
 """
 
 
@@ -955,6 +993,8 @@ def report(
         + f"\n## Clean scenarios, integrity and availability: {c_miss} of {len(clean_sums)} "
         "miss a target\n\n"
         + integrity_table(clean_sums)
+        + "\n## Availability below the figure before, and why\n\n"
+        + AVAILABILITY_NOTES
         + f"\n## Before: the figures at engine `{BEFORE_COMMIT}`\n\n"
         f"Measured with this bench at engine commit `{BEFORE_COMMIT}` (main when the\n"
         "integrity report was added, before the evidence model and the protection level):\n"
