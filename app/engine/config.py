@@ -253,7 +253,8 @@ GATES: Final[dict[str, str]] = {
     "weak_signal": "the antenna's signal is more than {signal_drop:g} below this deployment's "
     "level: no result from it",
     "compass_jump": "the compass heading stepped (fast compass test, {compass_fast_s:g} s "
-    "against the last window): not verified until the next correction",
+    "against the last window, or the CUSUM against the compass the correction was verified "
+    "at): not verified until the next correction",
     "identity_changed": "the ACU reports a changed satellite identity: the window restarts",
     "moving_turned": "the vehicle turned in place (compass and pointing moved together)",
 }
