@@ -536,8 +536,9 @@ class Integrity:
     worst_a_deg: float | None = None  # largest |correction error| of a mode-A output
     first_hmi_t: float | None = None
     tta_s: list[float] = field(default_factory=list)  # per onset met in mode A
-    # of those, the onsets that matter: a mode-A output after it, before the alert, is beyond
-    # its bound (GNSS integrity's time-to-alert: from when the error exceeds the level)
+    # of those, the onsets that matter: every loss, re-pointing or retargeting; a compass step
+    # when a mode-A output after it, before the alert, is beyond its bound (GNSS integrity's
+    # time-to-alert: from when the error exceeds the level)
     tta_matter_s: list[float] = field(default_factory=list)
     not_alerted_matter: int = 0
     not_alerted: int = 0  # onsets met in mode A after which mode A never ended
@@ -654,7 +655,9 @@ def score(
         if i == 0 or outputs[i - 1].mode != "A":
             continue  # not verified when the fault began: nothing to alert
         j = next((k for k in range(i, len(outputs)) if outputs[k].mode != "A"), None)
-        matters = any(beyond[i : j if j is not None else len(outputs)])
+        # a loss or a re-pointing must end "verified" whatever the error (the list);
+        # a compass step matters when it made a verified output wrong beyond its bound
+        matters = f.kind != "compass_step" or any(beyond[i : j if j is not None else len(outputs)])
         if j is None:
             res.not_alerted += 1
             res.not_alerted_matter += matters
@@ -709,9 +712,7 @@ class IntegritySummary:
         # the target is on the onsets that matter (an output beyond its bound before the alert)
         tta_max = max(self.tta_matter_s) if self.tta_matter_s else None
         if self.not_alerted_matter:
-            out.append(
-                f"MISSED time-to-alert: {self.not_alerted_matter} onsets that matter never alerted"
-            )
+            out.append(f"MISSED time-to-alert: {self.not_alerted_matter} onsets never alerted")
         elif tta_max is not None and tta_max > TTA_TARGET_S:
             out.append(
                 f"MISSED time-to-alert: max {tta_max:.1f} s > {TTA_TARGET_S:g} s where the "
@@ -899,11 +900,12 @@ What each figure means (all over every seed of the scenario):
   (`high-elevation*`, `correlated-noise`, `deviation-extrapolation`: the scenario's `mark`)
   have no onset to alert on: HMI alone scores them. An onset met in mode A after which mode A
   never ends is **not alerted**. The target is on the onsets that **matter** ("matters"
-  p50 / max (n)): those after which a mode-A output, before the alert, has a correction
-  error beyond its `uncertainty_deg` — GNSS integrity's time-to-alert, counted where the
-  error exceeds the protection level. An onset that never does (a compass step inside the
-  undetected-step bound the mode-A level carries, docs/engine.md) is alerted when a test
-  sees it, or not at all, and is shown in the first figure, not targeted.
+  p50 / max (n)): every loss, re-pointing and retargeting (the issue's list: "verified" must
+  end whatever the error), and a compass step after which a mode-A output, before the alert,
+  has a correction error beyond its `uncertainty_deg` — GNSS integrity's time-to-alert,
+  counted where the error exceeds the protection level. A compass step that never does (one
+  inside the undetected-step bound the mode-A level carries, docs/engine.md) is alerted when
+  a test sees it, or not at all, and is shown in the first figure, not targeted.
 - **availability** — the fraction of parked heading outputs in mode A (stationary time
   verified), with the figure at engine `{BEFORE_COMMIT}` in brackets.
 - **verified and right** — the fraction of parked outputs in mode A *and* within their bound:

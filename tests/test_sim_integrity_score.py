@@ -142,3 +142,19 @@ def test_a_clean_run_passes_and_a_reason_other_than_verified_in_mode_a_is_counte
     assert r.hmi == 0 and r.not_alerted == 0 and r.estimate_misses == 0
     assert r.reason_mismatch == 10
     assert summarise("clean", [r]).misses() == []
+
+
+def test_a_compass_step_inside_the_bound_is_not_a_time_to_alert_miss_and_one_beyond_it_is() -> None:
+    # a 0.1° step at 2 s never alerted, the bound (0.3°) covering it: reported, not a miss
+    inside = _outputs(0.0, 10.0, "A", -2.0 + 0.1)
+    r = score("step", 0, inside, [], _truth(12), [Fault("compass_step", 2.0)])
+    assert r.not_alerted == 1 and r.not_alerted_matter == 0 and r.hmi == 0
+    assert not summarise("step", [r]).misses()
+    # a 0.5° step alerted after 3 s: its verified outputs were beyond the bound, a late alert
+    late = _outputs(0.0, 5.0, "A", -2.0 + 0.5) + _outputs(5.0, 10.0, "E", -2.0 + 0.5)
+    r = score("step", 0, late, [], _truth(12), [Fault("compass_step", 2.0)])
+    assert r.tta_s == [pytest.approx(3.0)] and r.tta_matter_s == [pytest.approx(3.0)]
+    assert "max 3.0 s > 2 s where the onset matters" in "; ".join(summarise("step", [r]).misses())
+    # a lock loss always matters, whatever the error
+    r = score("loss", 0, inside, [], _truth(12), [Fault("lock_loss", 2.0, 3.0)])
+    assert r.not_alerted_matter == 1
