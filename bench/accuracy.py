@@ -536,8 +536,9 @@ class Integrity:
     worst_a_deg: float | None = None  # largest |correction error| of a mode-A output
     first_hmi_t: float | None = None
     tta_s: list[float] = field(default_factory=list)  # per onset met in mode A
-    # of those, the onsets that matter: a mode-A output after it, before the alert, is beyond
-    # its bound (GNSS integrity's time-to-alert: from when the error exceeds the level)
+    # of those, the onsets that matter: every loss, re-pointing or retargeting; a compass step
+    # when a mode-A output after it, before the alert, is beyond its bound (GNSS integrity's
+    # time-to-alert: from when the error exceeds the level)
     tta_matter_s: list[float] = field(default_factory=list)
     not_alerted_matter: int = 0
     not_alerted: int = 0  # onsets met in mode A after which mode A never ended
@@ -654,7 +655,9 @@ def score(
         if i == 0 or outputs[i - 1].mode != "A":
             continue  # not verified when the fault began: nothing to alert
         j = next((k for k in range(i, len(outputs)) if outputs[k].mode != "A"), None)
-        matters = any(beyond[i : j if j is not None else len(outputs)])
+        # a loss or a re-pointing must end "verified" whatever the error (the issue's list);
+        # a compass step matters when it made a verified output wrong beyond its bound
+        matters = f.kind != "compass_step" or any(beyond[i : j if j is not None else len(outputs)])
         if j is None:
             res.not_alerted += 1
             res.not_alerted_matter += matters
@@ -709,9 +712,7 @@ class IntegritySummary:
         # the target is on the onsets that matter (an output beyond its bound before the alert)
         tta_max = max(self.tta_matter_s) if self.tta_matter_s else None
         if self.not_alerted_matter:
-            out.append(
-                f"MISSED time-to-alert: {self.not_alerted_matter} onsets that matter never alerted"
-            )
+            out.append(f"MISSED time-to-alert: {self.not_alerted_matter} onsets never alerted")
         elif tta_max is not None and tta_max > TTA_TARGET_S:
             out.append(
                 f"MISSED time-to-alert: max {tta_max:.1f} s > {TTA_TARGET_S:g} s where the "
@@ -898,7 +899,13 @@ What each figure means (all over every seed of the scenario):
   sentence, so up to 1 s of the time-to-alert is the ACU's 1 Hz sampling. Standing conditions
   (`high-elevation*`, `correlated-noise`, `deviation-extrapolation`: the scenario's `mark`)
   have no onset to alert on: HMI alone scores them. An onset met in mode A after which mode A
-  never ends is **not alerted** (a miss).
+  never ends is **not alerted**. The target is on the onsets that **matter** ("matters"
+  p50 / max (n)): every loss, re-pointing and retargeting (the issue's list: "verified" must
+  end whatever the error), and a compass step after which a mode-A output, before the alert,
+  has a correction error beyond its `uncertainty_deg` — GNSS integrity's time-to-alert,
+  counted where the error exceeds the protection level. A compass step that never does (one
+  inside the undetected-step bound the mode-A level carries, docs/engine.md) is alerted when
+  a test sees it, or not at all, and is shown in the first figure, not targeted.
 - **availability** — the fraction of parked heading outputs in mode A (stationary time
   verified), with the figure at engine `{BEFORE_COMMIT}` in brackets.
 - **verified and right** — the fraction of parked outputs in mode A *and* within their bound:
@@ -919,6 +926,39 @@ What each figure means (all over every seed of the scenario):
 
 Not scored here: a restart in the middle of an override (it needs the real server; the
 restart tests cover it).
+"""
+
+
+AVAILABILITY_NOTES = f"""\
+Where a figure is below the one at `{BEFORE_COMMIT}`, it is the honest one (measured on this
+bench; the engine's rules in docs/engine.md):
+
+- **lock-loss** (clean and fault): the lock is lost for 3 s, 40 s (the ACU searches again)
+  and 30 s (a blockage) in 800 s, and the ACU locks again some seconds after each. An engine
+  that ends "satellite-verified" within 2 s of every loss, as the issue asks, is not
+  verified for ~11–12 % of the parked time: ~81 % is the ceiling, where `{BEFORE_COMMIT}`
+  kept saying "verified" with no evidence. The quick resumption (3 ACU samples in line with
+  the site's pointing, the same identity and an unmoved compass, docs/engine.md) took it from
+  77.4 % to ~80 %; what remains is ~3 s per loss.
+- **gps-dropout**: the second GPS loss (60 s) comes after the correction is applied. Without
+  a fix the engine can check neither the vehicle's position (a position jump must end
+  "verified") nor the reference azimuth, so the correction is held (mode E) through it and
+  resumes 3 samples after the fix returns: ~8 % of the parked time, 70.4 % → ~72 %.
+- **high-elevation-attitude** (84°, XDR pitch/roll): the tilt term alone is
+  attitude_accuracy_deg × tan 84° = 0.05° × 9.5 = 0.48°; with the random part the
+  correction's level is ≈ 0.74° > `max_protection_deg` 0.6°, so nothing is verified. The
+  39.6 % at `{BEFORE_COMMIT}` stated a bound that covered the error 63.8 % of the time. A
+  0.02° attitude sensor (≈ 0.45°) would verify it; so would a wider limit, which is an
+  operator's decision about what accuracy fire control needs, not the engine's.
+- **correlated-noise** (AR(1), σ 0.3°, τ 8 s): a 10 s window holds less than one independent
+  compass sample; a correction needs 12 effective samples and a level within 0.6°, i.e.
+  100–460 s of windows. The 54.9 % at `{BEFORE_COMMIT}` came with 15,515 HMI outputs
+  (verified and right: 39.2 %). The compass CUSUM's rare alarm on the wander costs about one
+  point more.
+- **day**: the compass CUSUM ends "verified" at a radar's first 0.2° stage (in 2–22 s)
+  instead of at its third, 0.5° one, so ~40 s per radar power-up are held while the compass
+  error is moving, instead of verified with the error growing to 1.06°; verified and right
+  stays within 0.5 points of `{BEFORE_COMMIT}`.
 """
 
 
@@ -955,6 +995,8 @@ def report(
         + f"\n## Clean scenarios, integrity and availability: {c_miss} of {len(clean_sums)} "
         "miss a target\n\n"
         + integrity_table(clean_sums)
+        + "\n## Availability below the figure before, and why\n\n"
+        + AVAILABILITY_NOTES
         + f"\n## Before: the figures at engine `{BEFORE_COMMIT}`\n\n"
         f"Measured with this bench at engine commit `{BEFORE_COMMIT}` (main when the\n"
         "integrity report was added, before the evidence model and the protection level):\n"
