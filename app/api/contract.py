@@ -116,9 +116,7 @@ def build(app: FastAPI) -> dict[str, Any]:
         routes=app.routes,
     )
     models: list[tuple[type[BaseModel], Literal["validation", "serialization"]]] = [
-        (cls, "serialization")
-        for cls in vars(m).values()
-        if isinstance(cls, type) and issubclass(cls, m._Model) and cls is not m._Model
+        (cls, "serialization") for cls in m.response_models()
     ]
     _, top = models_json_schema(models, ref_template=REF)
     defs: dict[str, Any] = dict(top.get("$defs", {}))

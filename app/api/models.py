@@ -23,6 +23,15 @@ class _Model(BaseModel):
     model_config = ConfigDict(extra="allow")
 
 
+def response_models() -> list[type[BaseModel]]:
+    """Every model of this module, in the order they are defined (the contract's schemas)."""
+    return [
+        cls
+        for cls in globals().values()
+        if isinstance(cls, type) and issubclass(cls, _Model) and cls is not _Model
+    ]
+
+
 # ------------------------------------------------------------------------------------ errors
 
 
