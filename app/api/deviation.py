@@ -17,16 +17,13 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Depends, Query, Request
+from fastapi import APIRouter, Query, Request
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from app.api.wire import wired
-from app.faces.security import Need, Principal, remote_of
+from app.faces.security import Operate, Read, remote_of
 
 router = APIRouter(prefix="/api/v1")
-
-Read = Annotated[Principal, Depends(Need("read"))]
-Operate = Annotated[Principal, Depends(Need("operate"))]
 
 
 class ResetBody(BaseModel):

@@ -14,12 +14,12 @@ from collections.abc import Awaitable
 from datetime import UTC, datetime
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Depends, Path, Query, Request
+from fastapi import APIRouter, Path, Query, Request
 from fastapi.responses import Response
 from pydantic import BaseModel, ConfigDict, Field
 
 from app.faces.downloads import csv_download
-from app.faces.security import ApiError, Need, Principal, When, remote_of
+from app.faces.security import ApiError, Operate, Principal, Read, When, remote_of
 from app.fieldwork import (
     BATCH_MAX,
     DEFAULT_AVERAGE_S,
@@ -32,8 +32,6 @@ from app.fieldwork import (
 
 router = APIRouter(prefix="/api/v1")
 
-Read = Annotated[Principal, Depends(Need("read"))]
-Operate = Annotated[Principal, Depends(Need("operate"))]
 
 MAX_ID = 2**53
 Id = Annotated[int, Path(ge=1, le=MAX_ID)]

@@ -13,7 +13,7 @@ import time
 from collections.abc import AsyncIterator
 from typing import Annotated, Any, Literal
 
-from fastapi import APIRouter, Depends, Path, Query, Request, WebSocket, WebSocketDisconnect
+from fastapi import APIRouter, Path, Query, Request, WebSocket, WebSocketDisconnect
 from fastapi.responses import JSONResponse, PlainTextResponse
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 from sse_starlette.sse import EventSourceResponse
@@ -24,9 +24,10 @@ from app.api.wire import wired
 from app.broadcast import encoded, ws_text
 from app.faces.security import (
     SESSION_COOKIE,
+    Admin,
     ApiError,
-    Need,
-    Principal,
+    Operate,
+    Read,
     When,
     principal_of,
     remote_of,
@@ -37,9 +38,6 @@ from app.faces.security import (
 
 router = APIRouter(prefix="/api/v1")
 
-Read = Annotated[Principal, Depends(Need("read"))]
-Operate = Annotated[Principal, Depends(Need("operate"))]
-Admin = Annotated[Principal, Depends(Need("admin"))]
 
 # ids and offsets beyond these are refused with 422 (SQLite integers are 64-bit)
 MAX_ID = 2**53

@@ -8,9 +8,10 @@ through FastAPI dependencies:
   `csrf_token`). Bearer requests need no CSRF token: browsers never attach them by themselves.
 
 The API asks with :class:`Need` (``Depends(Need("operate"))``), which raises :class:`ApiError`
-(401 / 403, answered as JSON). The console asks with :func:`signed_in` and :class:`MayAct`,
-which never raise: a page answers a refusal with HTML of its own (a redirect to the sign-in
-page, a refusal page or fragment), so they hand the verdict to the page instead.
+(401 / 403, answered as JSON). The console's dependencies (app/web/pages.py) are built on
+:func:`signed_in` (``SignedIn``) and :func:`may_act`, which never raise: a page answers a
+refusal with HTML of its own (a redirect to the sign-in page, a refusal page or fragment), so
+they hand the verdict to the page instead.
 """
 
 from __future__ import annotations
@@ -195,6 +196,12 @@ class Need:
         return await authorize(request, self.level)
 
 
+# the API's parameters: `def route(request: Request, p: Operate)`
+Read = Annotated[Principal, Depends(Need("read"))]
+Operate = Annotated[Principal, Depends(Need("operate"))]
+Admin = Annotated[Principal, Depends(Need("admin"))]
+
+
 # --------------------------------------------------------------------------------------------
 # the console: who is signed in, and may they act
 
@@ -235,16 +242,6 @@ async def may_act(request: Request, p: Principal | None, need: str) -> Acting:
         if not isinstance(submitted, str) or not auth.verify_csrf(secret, p.session, submitted):
             return Acting(p, form, (403, "The form was out of date (CSRF check). Reload the page."))
     return Acting(p, form)
-
-
-class MayAct:
-    """FastAPI dependency of a console POST: ``act: Acting = Depends(MayAct("operator"))``."""
-
-    def __init__(self, need: str) -> None:
-        self.need = need
-
-    async def __call__(self, request: Request, p: SignedIn) -> Acting:
-        return await may_act(request, p, self.need)
 
 
 # --------------------------------------------------------------------------------------------
