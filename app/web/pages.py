@@ -117,6 +117,7 @@ ENV.filters.update(
 
 
 def render_fragment(name: str, **ctx: Any) -> str:
+    """A template rendered on its own (an htmx fragment, an SSE event's HTML)."""
     return ENV.get_template(name).render(**ctx)
 
 
@@ -126,6 +127,8 @@ def render_fragment(name: str, **ctx: Any) -> str:
 
 @dataclass(frozen=True, slots=True)
 class Me:
+    """The signed-in user as the templates see them (name, role, the CSRF token to send)."""
+
     name: str
     role: str
     csrf: str | None
@@ -161,12 +164,14 @@ Viewer = Annotated[Me | None, Depends(console_user)]
 
 
 def prefs(request: Request) -> tuple[str, str]:
+    """(palette, units) from the preference cookies; anything unknown is the default."""
     palette = request.cookies.get("palette", "day")
     units = request.cookies.get("units", "deg")
     return (palette if palette in PALETTES else "day", units if units in UNITS else "deg")
 
 
 def runtime_of(request: Request) -> Any:
+    """The runtime this app serves (the fleet view's service, in ``satcompass fleet``)."""
     return request.app.state.runtime
 
 
@@ -175,6 +180,7 @@ def simulating(rt: Any) -> bool:
 
 
 def is_htmx(request: Request) -> bool:
+    """True for a request htmx made (it wants a fragment, not a page)."""
     return request.headers.get("hx-request") == "true"
 
 
@@ -186,6 +192,7 @@ def render_page(
     status_code: int = 200,
     **ctx: Any,
 ) -> HTMLResponse:
+    """A whole page: ``template`` in the console's frame (``active``: the tab), never cached."""
     palette, units = prefs(request)
     rt = runtime_of(request)
     html = ENV.get_template(template).render(
@@ -201,6 +208,7 @@ def render_page(
 
 
 def to_login(request: Request) -> Response:
+    """To the sign-in page, and back here after it (htmx: 401 with ``HX-Redirect``)."""
     target = request.url.path + (f"?{request.url.query}" if request.url.query else "")
     url = "/login?" + urlencode({"next": target})
     if is_htmx(request):
@@ -216,6 +224,8 @@ def safe_next(value: str | None) -> str:
 
 
 def refusal(request: Request, status: int, message: str) -> Response:
+    """Refused with ``status``: the sign-in page for 401, else the sentence as a fragment (htmx)
+    or a page."""
     if status == 401:
         return to_login(request)
     palette, _ = prefs(request)
@@ -257,6 +267,7 @@ AsAdmin = Annotated[tuple[Me, FormData] | Response, Depends(ActingAs("admin"))]
 
 
 def form_field(form: FormData, name: str) -> str:
+    """A form field's text, stripped (missing or a file: empty)."""
     v = form.get(name)
     return v.strip() if isinstance(v, str) else ""
 
@@ -277,6 +288,7 @@ async def runtime_call(coro: Any) -> tuple[dict[str, Any] | None, str | None, in
 
 
 def exc_text(e: Exception) -> str:
+    """The sentence an error carries, for the operator."""
     for attr in ("message", "msg"):
         v = getattr(e, attr, None)
         if isinstance(v, str) and v:
@@ -285,6 +297,7 @@ def exc_text(e: Exception) -> str:
 
 
 def flash(message: str, kind: str = "ok") -> str:
+    """A short notice under a panel (``kind``: ``ok`` or ``error``)."""
     return render_fragment("fragments/flash.html", message=message, kind=kind)
 
 
