@@ -14,13 +14,13 @@ from collections.abc import Awaitable
 from datetime import UTC, datetime
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Depends, Path, Query, Request
+from fastapi import APIRouter, Path, Query, Request
 from fastapi.responses import Response
 from pydantic import BaseModel, ConfigDict, Field
 
 from app.errors import Unavailable
 from app.faces.downloads import csv_download
-from app.faces.security import Need, Principal, When, remote_of
+from app.faces.security import Operate, Principal, Read, When, remote_of
 from app.fieldwork import (
     BATCH_MAX,
     DEFAULT_AVERAGE_S,
@@ -35,8 +35,6 @@ from app.runtime.protocol import service_of
 
 router = APIRouter(prefix="/api/v1")
 
-Read = Annotated[Principal, Depends(Need("read"))]
-Operate = Annotated[Principal, Depends(Need("operate"))]
 
 MAX_ID = 2**53
 Id = Annotated[int, Path(ge=1, le=MAX_ID)]

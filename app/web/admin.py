@@ -15,10 +15,9 @@ from app import auth
 from app.errors import StoreError
 from app.faces.security import RowId, login_throttle
 from app.web.pages import (
+    AsAdmin,
     Me,
-    Refused,
-    acting,
-    current_user,
+    Viewer,
     form_field,
     refusal,
     render_page,
@@ -59,8 +58,7 @@ def _users_page(
 
 
 @router.get("/users")
-def users_page(request: Request) -> Response:
-    me = current_user(request)
+def users_page(request: Request, me: Viewer) -> Response:
     if me is None:
         return to_login(request)
     if not me.is_admin:
@@ -69,11 +67,10 @@ def users_page(request: Request) -> Response:
 
 
 @router.post("/users")
-async def users_add(request: Request) -> Response:
-    try:
-        me, form = await acting(request, "admin")
-    except Refused as r:
-        return r.response
+async def users_add(request: Request, acting: AsAdmin) -> Response:
+    if isinstance(acting, Response):
+        return acting
+    me, form = acting
     accounts = runtime_of(request).accounts
     name, role, password = form_field(form, "name"), form_field(form, "role"), form.get("password")
     generated = None
@@ -93,11 +90,10 @@ async def users_add(request: Request) -> Response:
 
 
 @router.post("/users/{name}/{what}")
-async def users_change(request: Request, name: str, what: str) -> Response:
-    try:
-        me, form = await acting(request, "admin")
-    except Refused as r:
-        return r.response
+async def users_change(request: Request, acting: AsAdmin, name: str, what: str) -> Response:
+    if isinstance(acting, Response):
+        return acting
+    me, form = acting
     accounts = runtime_of(request).accounts
     generated = None
     try:
@@ -159,8 +155,7 @@ def _tokens_page(
 
 
 @router.get("/tokens")
-def tokens_page(request: Request) -> Response:
-    me = current_user(request)
+def tokens_page(request: Request, me: Viewer) -> Response:
     if me is None:
         return to_login(request)
     if not me.is_admin:
@@ -169,11 +164,10 @@ def tokens_page(request: Request) -> Response:
 
 
 @router.post("/tokens")
-async def tokens_add(request: Request) -> Response:
-    try:
-        me, form = await acting(request, "admin")
-    except Refused as r:
-        return r.response
+async def tokens_add(request: Request, acting: AsAdmin) -> Response:
+    if isinstance(acting, Response):
+        return acting
+    me, form = acting
     accounts = runtime_of(request).accounts
     name, scope = form_field(form, "name"), form_field(form, "scope")
     try:
@@ -193,11 +187,10 @@ async def tokens_add(request: Request) -> Response:
 
 
 @router.post("/tokens/{token_id}/revoke")
-async def tokens_revoke(request: Request, token_id: RowId) -> Response:
-    try:
-        me, _ = await acting(request, "admin")
-    except Refused as r:
-        return r.response
+async def tokens_revoke(request: Request, acting: AsAdmin, token_id: RowId) -> Response:
+    if isinstance(acting, Response):
+        return acting
+    me, _ = acting
     accounts = runtime_of(request).accounts
     try:
         token = await run_in_threadpool(lambda: accounts.revoke_token(token_id, by=me.name))

@@ -24,7 +24,7 @@ from app.faces.security import bounded_time
 from app.runtime.models import Page, Row
 from app.runtime.protocol import Service
 from app.web import plots, views
-from app.web.pages import current_user, render_page, runtime_of, to_login
+from app.web.pages import Viewer, render_page, runtime_of, to_login
 
 router = APIRouter(include_in_schema=False)
 
@@ -115,8 +115,7 @@ def _plot_points(items: list[dict[str, Any]]) -> tuple[list[plots.Point], list[p
 
 
 @router.get("/history")
-def history(request: Request) -> Response:
-    me = current_user(request)
+def history(request: Request, me: Viewer) -> Response:
     if me is None:
         return to_login(request)
     rt = runtime_of(request)
@@ -222,8 +221,7 @@ def _csv_rows(rt: Service, hq: HistoryQuery) -> Iterator[str]:
 
 
 @router.get("/history/{kind}.csv")
-def history_csv(request: Request, kind: str) -> Response:
-    me = current_user(request)
+def history_csv(request: Request, me: Viewer, kind: str) -> Response:
     if me is None:
         return to_login(request)
     if kind not in ("corrections", "actions"):

@@ -26,7 +26,7 @@ from app.web.pages import (
     STREAM_RETRY_MS,
     STREAM_SEND_TIMEOUT_S,
     Me,
-    current_user,
+    Viewer,
     prefs,
     render_fragment,
     render_page,
@@ -76,8 +76,7 @@ def _recent(rt: Service) -> list[Row]:
 
 
 @router.get("/")
-async def live(request: Request) -> Response:
-    me = await run_in_threadpool(current_user, request)  # a store read
+async def live(request: Request, me: Viewer) -> Response:
     if me is None:
         return to_login(request)
     rt = runtime_of(request)
@@ -101,8 +100,7 @@ async def live(request: Request) -> Response:
 
 
 @router.get("/console/stream")
-async def live_stream(request: Request) -> Response:
-    me = await run_in_threadpool(current_user, request)
+async def live_stream(request: Request, me: Viewer) -> Response:
     if me is None:
         return Response(status_code=401)
     rt = runtime_of(request)

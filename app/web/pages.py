@@ -14,8 +14,11 @@ the public names here. Who may do what:
 - admin: settings, users and API tokens too.
 
 Every POST needs the session's CSRF token (``X-CSRF-Token`` header — htmx sends it from
-``hx-headers`` on ``<body>`` — or the ``csrf_token`` form field): :func:`acting` checks it
-with the role. A refusal (:func:`refusal`) is a fragment for htmx and a page otherwise.
+``hx-headers`` on ``<body>`` — or the ``csrf_token`` form field), checked with the role. The
+handlers ask through FastAPI dependencies over app/faces/security.py, as the API does:
+``me: Viewer`` (the signed-in user, or None) and ``acting: AsOperator`` (``(me, form)``, or
+the refusal to answer with). A refusal (:func:`refusal`) is a fragment for htmx and a page
+otherwise.
 
 The console's pages read the runtime's in-memory state (engine, devices, settings), which the
 event loop mutates: their handlers are async, so they run on the loop too, never beside it in a
@@ -29,14 +32,13 @@ import json
 from collections.abc import AsyncIterator, Awaitable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Final, TypeVar
+from typing import Annotated, Any, Final, TypeVar
 from urllib.parse import quote, urlencode
 
 import jinja2
-from fastapi import FastAPI, Request
+from fastapi import Depends, FastAPI, Request
 from fastapi.responses import HTMLResponse, RedirectResponse, Response
 from sse_starlette import ServerSentEvent
-from starlette.concurrency import run_in_threadpool
 from starlette.datastructures import FormData
 
 from app import auth
@@ -45,9 +47,9 @@ from app.faces.errors import status_of
 from app.faces.security import (
     CSRF_FIELD,
     CSRF_HEADER,
-    ApiError,
     Principal,
-    principal_of,
+    SignedIn,
+    may_act,
     while_alive,
 )
 from app.runtime.protocol import Service, service_of
@@ -120,6 +122,7 @@ ENV.filters.update(
 
 
 def render_fragment(name: str, **ctx: Any) -> str:
+    """A template rendered on its own (an htmx fragment, an SSE event's HTML)."""
     return ENV.get_template(name).render(**ctx)
 
 
@@ -129,6 +132,8 @@ def render_fragment(name: str, **ctx: Any) -> str:
 
 @dataclass(frozen=True, slots=True)
 class Me:
+    """The signed-in user as the templates see them (name, role, the CSRF token to send)."""
+
     name: str
     role: str
     csrf: str | None
@@ -148,27 +153,30 @@ class Me:
 
 
 def me_from(p: Principal | None) -> Me | None:
+    """The caller as the templates see them (None: signed out)."""
     if p is None:
         return None
     csrf = p.session.csrf if p.session is not None else None
     return Me(p.name, p.role, csrf, p.session)
 
 
-def current_user(request: Request) -> Me | None:
-    """The signed-in user (blocking: reads the store), or None."""
-    try:
-        return me_from(principal_of(request))
-    except ApiError:  # a malformed or unknown bearer token: treat as signed out
-        return None
+async def console_user(p: SignedIn) -> Me | None:
+    """FastAPI dependency: the signed-in user (app/faces/security.py), or None."""
+    return me_from(p)
+
+
+Viewer = Annotated[Me | None, Depends(console_user)]
 
 
 def prefs(request: Request) -> tuple[str, str]:
+    """(palette, units) from the preference cookies; anything unknown is the default."""
     palette = request.cookies.get("palette", "day")
     units = request.cookies.get("units", "deg")
     return (palette if palette in PALETTES else "day", units if units in UNITS else "deg")
 
 
 def runtime_of(request: Request) -> Service:
+    """The runtime this app serves (the fleet view's service, in ``satcompass fleet``)."""
     return service_of(request)
 
 
@@ -177,6 +185,7 @@ def simulating(rt: Service) -> bool:
 
 
 def is_htmx(request: Request) -> bool:
+    """True for a request htmx made (it wants a fragment, not a page)."""
     return request.headers.get("hx-request") == "true"
 
 
@@ -188,6 +197,7 @@ def render_page(
     status_code: int = 200,
     **ctx: Any,
 ) -> HTMLResponse:
+    """A whole page: ``template`` in the console's frame (``active``: the tab), never cached."""
     palette, units = prefs(request)
     rt = runtime_of(request)
     html = ENV.get_template(template).render(
@@ -203,6 +213,7 @@ def render_page(
 
 
 def to_login(request: Request) -> Response:
+    """To the sign-in page, and back here after it (htmx: 401 with ``HX-Redirect``)."""
     target = request.url.path + (f"?{request.url.query}" if request.url.query else "")
     url = "/login?" + urlencode({"next": target})
     if is_htmx(request):
@@ -217,12 +228,9 @@ def safe_next(value: str | None) -> str:
     return "/"
 
 
-class Refused(Exception):
-    def __init__(self, response: Response) -> None:
-        self.response = response
-
-
 def refusal(request: Request, status: int, message: str) -> Response:
+    """Refused with ``status``: the sign-in page for 401, else the sentence as a fragment (htmx)
+    or a page."""
     if status == 401:
         return to_login(request)
     palette, _ = prefs(request)
@@ -241,27 +249,30 @@ def refusal(request: Request, status: int, message: str) -> Response:
     return HTMLResponse(html, status_code=status)
 
 
-async def acting(request: Request, need: str) -> tuple[Me, FormData]:
-    """The caller, if they may act at ``need`` with a valid CSRF token; else raise Refused."""
-    me = await run_in_threadpool(current_user, request)
-    if me is None:
-        raise Refused(refusal(request, 401, "sign in first"))
-    if not auth.allows(me.role, need):
-        raise Refused(
-            refusal(request, 403, f"{me.name} ({me.role}) may not do this; it needs {need}.")
-        )
-    form = await request.form()
-    if me.session is not None:
-        submitted = request.headers.get(CSRF_HEADER) or form.get(CSRF_FIELD)
-        accounts = runtime_of(request).accounts
-        if not isinstance(submitted, str) or not accounts.verify_csrf(me.session, submitted):
-            raise Refused(
-                refusal(request, 403, "The form was out of date (CSRF check). Reload the page.")
-            )
-    return me, form
+class ActingAs:
+    """FastAPI dependency of a console POST at role ``need``: ``(me, form)`` when the caller
+    may act (signed in, the role, the CSRF token: :func:`app.faces.security.may_act`), else
+    the refusal to answer with (the sign-in page for 401)."""
+
+    def __init__(self, need: str) -> None:
+        self.need = need
+
+    async def __call__(self, request: Request, p: SignedIn) -> tuple[Me, FormData] | Response:
+        act = await may_act(request, p, self.need)
+        if act.refused is not None:
+            return refusal(request, *act.refused)
+        me = me_from(act.principal)
+        assert me is not None and act.form is not None
+        return me, act.form
+
+
+AsViewer = Annotated[tuple[Me, FormData] | Response, Depends(ActingAs("viewer"))]
+AsOperator = Annotated[tuple[Me, FormData] | Response, Depends(ActingAs("operator"))]
+AsAdmin = Annotated[tuple[Me, FormData] | Response, Depends(ActingAs("admin"))]
 
 
 def form_field(form: FormData, name: str) -> str:
+    """A form field's text, stripped (missing or a file: empty)."""
     v = form.get(name)
     return v.strip() if isinstance(v, str) else ""
 
@@ -276,6 +287,7 @@ async def runtime_call(coro: Awaitable[R]) -> tuple[R | None, str | None, int]:
 
 
 def exc_text(e: Exception) -> str:
+    """The sentence an error carries, for the operator."""
     for attr in ("message", "msg"):
         v = getattr(e, attr, None)
         if isinstance(v, str) and v:
@@ -284,6 +296,7 @@ def exc_text(e: Exception) -> str:
 
 
 def flash(message: str, kind: str = "ok") -> str:
+    """A short notice under a panel (``kind``: ``ok`` or ``error``)."""
     return render_fragment("fragments/flash.html", message=message, kind=kind)
 
 
