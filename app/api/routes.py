@@ -13,7 +13,7 @@ import time
 from collections.abc import AsyncIterator
 from typing import Annotated, Any, Literal
 
-from fastapi import APIRouter, Depends, Path, Query, Request, WebSocket, WebSocketDisconnect
+from fastapi import APIRouter, Path, Query, Request, WebSocket, WebSocketDisconnect
 from fastapi.responses import JSONResponse, PlainTextResponse
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 from sse_starlette.sse import EventSourceResponse
@@ -25,8 +25,9 @@ from app.broadcast import encoded, ws_text
 from app.errors import Invalid, NotFound
 from app.faces.security import (
     SESSION_COOKIE,
-    Need,
-    Principal,
+    Admin,
+    Operate,
+    Read,
     When,
     principal_of,
     remote_of,
@@ -38,9 +39,6 @@ from app.runtime.protocol import Service, service_of
 
 router = APIRouter(prefix="/api/v1")
 
-Read = Annotated[Principal, Depends(Need("read"))]
-Operate = Annotated[Principal, Depends(Need("operate"))]
-Admin = Annotated[Principal, Depends(Need("admin"))]
 
 # ids and offsets beyond these are refused with 422 (SQLite integers are 64-bit)
 MAX_ID = 2**53
