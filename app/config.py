@@ -487,6 +487,7 @@ SETTING_RANGES: dict[str, tuple[float, float]] = {
     "compass_jump_deg": (0.01, 45.0),
     "compass_fast_s": (0.1, 60.0),
     "signal_drop": (0.01, 10_000.0),
+    "resume_samples": (1, 600),
 }
 
 
@@ -546,6 +547,7 @@ SETTING_INFO: dict[str, SettingInfo] = {
     "compass_jump_deg": SettingInfo(_EVID, "Compass jump", "°", "Floor of the fast compass test; a new correction's compass this far off: the compass moved."),
     "compass_fast_s": SettingInfo(_EVID, "Fast compass test span", "s", "The fast compass test compares the last this-many seconds with the window."),
     "signal_drop": SettingInfo(_EVID, "Signal drop that is suspect", "", "A lock this far below the site's signal level (the ACU's own units, dB or counts) is suspect."),
+    "resume_samples": SettingInfo(_EVID, "ACU samples to resume after a brief loss", "samples", "After a brief loss, this many ACU samples in line (same satellite, compass unmoved) verify again."),
     "wmm_date": SettingInfo(_WATCH, "Magnetic model date", "", "YYYY-MM-DD for logs whose times are not UNIX time; set in the configuration file."),
 }  # fmt: skip
 
