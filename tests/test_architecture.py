@@ -16,8 +16,8 @@ The rules:
 * the faces (api, web, fleet) import neither the store nor each other;
 * there are no import cycles.
 
-Today's violations are listed in the two ALLOWLISTs below, each with the change that removes
-it. An entry whose violation has gone fails the test too, so the list only shrinks: delete the
+A violation that must stay for a while is listed in one of the two ALLOWLISTs below, with the
+change that will remove it (both are empty now). An entry whose violation has gone fails the test too, so the list only shrinks: delete the
 entry in the commit that removes the violation.
 """
 
@@ -41,7 +41,11 @@ CORE = (
     "app.nmea",
     "app.engine",  # field work's pure maths joins here (#17 item 6); add its module if elsewhere
 )
-FACES = ("app.api", "app.web", "app.fleet")
+# The faces: the JSON API and the console (app/faces holds what both share and is neither). The
+# fleet view's routes are app/api/fleet.py and app/web/fleet.py; app/fleet itself is shell (its
+# subscriber and state) with service.py as the fleet app's composition root, as app/server.py
+# is the vehicle's: composition roots may import faces and the store.
+FACES = ("app.api", "app.web")
 STORE = ("app.store",)
 
 # What the core may not import from outside app/ either: I/O, the event loop, the clock, the web.
@@ -76,23 +80,9 @@ NOT_IN_THE_CORE = frozenset(
 # ALLOWLISTS: today's violations (importer, imported) -> why it is still here. Each entry must
 # still be a violation; remove it with the change that removes the import.
 
-LAYER_ALLOWLIST: dict[tuple[str, str], str] = {
-    # the faces reach the store around the runtime
-    ("app.web.routes", "app.store"): "removed by #17 item 2 (the faces get a typed service)",
-    ("app.fleet.service", "app.store"): "removed by #17 item 2 (the faces get a typed service)",
-    # the HTML face (and the fleet view) import the JSON face
-    ("app.web.routes", "app.api.security"): "removed by #17 item 4 (one shared security module)",
-    ("app.web.deviation", "app.api.security"): "removed by #17 item 4 (one shared security module)",
-    ("app.web.fieldwork", "app.api.security"): "removed by #17 item 4 (one shared security module)",
-    ("app.web.fieldwork", "app.api.fieldwork"): "removed by #17 item 4 (one CSV writer)",
-    ("app.fleet.service", "app.web.routes"): "removed by #17 item 4 (one router per page group)",
-}
+LAYER_ALLOWLIST: dict[tuple[str, str], str] = {}  # empty since #17 (auth, store, faces split)
 
-CYCLE_ALLOWLIST: dict[tuple[str, str], str] = {
-    # the import that holds each cycle open (lazy or TYPE_CHECKING)
-    ("app.auth", "app.store"): "removed by #17 item 3 (auth.py imports no store)",
-    ("app.runtime", "app.fieldwork"): "removed by #17 item 6 (server.py builds the service)",
-}
+CYCLE_ALLOWLIST: dict[tuple[str, str], str] = {}  # empty since #17 (errors, field work, kinds)
 
 # ------------------------------------------------------------------------------------------------
 # The graph

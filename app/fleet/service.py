@@ -1,4 +1,4 @@
-"""``satcompass fleet``: the subscriber and the read-only fleet page.
+"""``satcompass fleet``: the subscriber, and the composition root of the read-only fleet app.
 
 The subscriber keeps one persistent MQTT session (a fixed client id, no clean start, QoS 1):
 what the vehicles publish while the fleet view is down waits at the broker and arrives when it
@@ -6,10 +6,13 @@ is back. Every message goes through :func:`app.fleet.state.parse` into the in-me
 :class:`~app.fleet.state.Fleet` (the page) and, for corrections, alarms and actions, into the
 :class:`~app.fleet.history.History` (written off the event loop).
 
-The page is the vehicle console's look (templates/base.html, its palettes and units), behind
-the vehicle console's own sign-in (app/web/login.py's login and logout, over this instance's
-own users in its own store): one row per vehicle, refreshed every two seconds by htmx. It is
-read only: no route changes anything but the signed-in session.
+:func:`create_fleet_app` wires the app, as app/server.py does the vehicle's: this service (as
+``app.state.runtime``, a :class:`~app.fleet.state.FleetView`), the fleet's page routes
+(app/web/fleet.py) and JSON routes (app/api/fleet.py), and the vehicle console's own sign-in
+(app/web/login.py's login and logout, over this instance's own users in its own store) and
+static files. The page is the vehicle console's look (templates/base.html, its palettes and
+units): one row per vehicle, refreshed every two seconds by htmx. It is read only: no route
+changes anything but the signed-in session.
 """
 
 from __future__ import annotations
@@ -26,18 +29,18 @@ from pathlib import Path
 from typing import Any
 
 import aiomqtt
-from fastapi import FastAPI, Request
-from fastapi.responses import HTMLResponse, JSONResponse, Response
+from fastapi import FastAPI
 
 from app import auth
+from app.api import fleet as fleet_api
 from app.config import Config, MqttConfig
 from app.devices.base import Backoff
-from app.faces.security import SignedIn
 from app.fleet.history import History
 from app.fleet.state import EVENT_KINDS, Fleet, parse
 from app.outputs.mqtt import client as mqtt_client
 from app.runtime.accounts import Accounts
 from app.store import Store
+from app.web import fleet as fleet_pages
 from app.web import login, pages, site
 
 log = logging.getLogger("satcompass.fleet")
@@ -145,6 +148,12 @@ class FleetService:
     def rows(self) -> list[dict[str, Any]]:
         return self.fleet.rows(time.time())
 
+    def knows(self, vehicle: str) -> bool:
+        return vehicle in self.fleet.vehicles
+
+    def recent(self, vehicle: str, kind: str | None, limit: int) -> list[dict[str, Any]]:
+        return self.history.recent(vehicle, kind, limit)
+
 
 def create_fleet_app(config: Config, db_path: str | None = None,
                      env: Mapping[str, str] | None = None) -> FastAPI:  # fmt: skip
@@ -179,59 +188,8 @@ def create_fleet_app(config: Config, db_path: str | None = None,
     ):
         app.add_api_route(path, fn, methods=methods, include_in_schema=False)
 
-    @app.get("/", include_in_schema=False)
-    async def fleet_page(request: Request, me: pages.Viewer) -> Response:
-        if me is None:
-            return pages.to_login(request)
-        return pages.render_page(
-            request, "fleet.html", me, "fleet", rows=svc.rows(), health=svc.health()
-        )
-
-    @app.get("/fleet/rows", include_in_schema=False)
-    async def fleet_rows(request: Request, me: pages.Viewer) -> Response:
-        if me is None:
-            return pages.to_login(request)
-        _, units = pages.prefs(request)
-        html = pages.render_fragment(
-            "fragments/fleet_rows.html", rows=svc.rows(), health=svc.health(), units=units
-        )
-        return HTMLResponse(html, headers={"Cache-Control": "no-store"})
-
-    @app.get("/fleet/{vehicle}", include_in_schema=False)
-    async def vehicle_page(request: Request, me: pages.Viewer, vehicle: str) -> Response:
-        if me is None:
-            return pages.to_login(request)
-        if vehicle not in svc.fleet.vehicles:
-            return pages.refusal(request, 404, f"No vehicle {vehicle!r} has been heard from.")
-        events = await asyncio.to_thread(svc.history.recent, vehicle, None, 100)
-        return pages.render_page(request, "fleet_vehicle.html", me, "fleet", vehicle=vehicle,
-                                 events=events)  # fmt: skip
-
-    @app.get("/api/v1/fleet")
-    async def fleet_json(request: Request, who: SignedIn) -> Response:
-        if who is None:
-            return JSONResponse({"error": "unauthorized", "detail": "sign in first"}, 401)
-        return JSONResponse(
-            {"vehicles": svc.rows(), "subscriber": svc.health()},
-            headers={"Cache-Control": "no-store"},
-        )
-
-    @app.get("/api/v1/fleet/{vehicle}/events")
-    async def fleet_events(request: Request, who: SignedIn, vehicle: str,
-                           kind: str | None = None, limit: int = 50) -> Response:  # fmt: skip
-        if who is None:
-            return JSONResponse({"error": "unauthorized", "detail": "sign in first"}, 401)
-        if kind is not None and kind not in EVENT_KINDS:
-            return JSONResponse(
-                {"error": "invalid", "field": "kind",
-                 "detail": f"kind: one of {', '.join(sorted(EVENT_KINDS))}"}, 422,
-            )  # fmt: skip
-        if not 1 <= limit <= 1000:
-            return JSONResponse(
-                {"error": "invalid", "field": "limit", "detail": "limit: 1..1000"}, 422
-            )
-        items = await asyncio.to_thread(svc.history.recent, vehicle, kind, limit)
-        return JSONResponse({"items": items}, headers={"Cache-Control": "no-store"})
+    app.include_router(fleet_pages.router)  # the page and a vehicle's events (app/web/fleet.py)
+    app.include_router(fleet_api.router)  # /api/v1/fleet and its events (app/api/fleet.py)
 
     @app.get("/healthz", include_in_schema=False)
     async def healthz() -> dict[str, str]:

@@ -12,12 +12,33 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass
-from typing import Any, Final
+from typing import Any, Final, Protocol
 
 from app.isotime import iso
 
 KINDS: Final = frozenset({"heading", "status", "corrections", "alarms", "actions", "online"})
 EVENT_KINDS: Final = frozenset({"corrections", "alarms", "actions"})
+
+
+class FleetView(Protocol):
+    """What the fleet's page and JSON routes (app/web/fleet.py, app/api/fleet.py) ask of the
+    fleet service (``app.state.runtime`` of ``satcompass fleet``: app/fleet/service.py)."""
+
+    def rows(self) -> list[dict[str, Any]]:
+        """One row per vehicle heard from, for the page and ``/api/v1/fleet``."""
+        ...
+
+    def health(self) -> dict[str, Any]:
+        """The subscriber's state (broker, counts)."""
+        ...
+
+    def knows(self, vehicle: str) -> bool:
+        """Has this vehicle been heard from?"""
+        ...
+
+    def recent(self, vehicle: str, kind: str | None, limit: int) -> list[dict[str, Any]]:
+        """A vehicle's latest stored events, newest first (blocking: call it in a thread)."""
+        ...
 
 
 @dataclass
