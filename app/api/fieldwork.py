@@ -1,5 +1,5 @@
 """REST API v1: field work — the bearing service for fire control, installation surveys and
-target verifications (app/fieldwork.py; docs/fieldwork.md, docs/api.md).
+target verifications (app/fieldwork/; docs/fieldwork.md, docs/api.md).
 
 Authorisation: asking for a bearing needs only `read`. It changes nothing — it is arithmetic
 on the heading that every `read` client already gets from /heading and /stream — so a

@@ -1,4 +1,4 @@
-"""Field work: installation surveys and target verifications (app/fieldwork.py runs them;
+"""Field work: installation surveys and target verifications (app/fieldwork/ runs them;
 docs/fieldwork.md says what they are for).
 
 Theory of operation

@@ -304,7 +304,7 @@ def to_audit(r: sqlite3.Row) -> AuditEntry:
 
 
 # --------------------------------------------------------------------------------------------
-# field work (installation surveys, target verifications; app/fieldwork.py, docs/fieldwork.md)
+# field work (installation surveys, target verifications; app/fieldwork/, docs/fieldwork.md)
 
 FieldWorkStatus = Literal["open", "finished"]
 
