@@ -3,6 +3,10 @@
 Each subcommand is added by one `_add_*` function and runs one `_cmd_*` function; the heavy
 imports happen inside them so `satcompass azimuth` stays quick. Exit codes: 0 success, 1 runtime
 failure, 2 bad input (with a one-line message on stderr).
+
+Why one file (for now): one ``_add_X``/``_cmd_X`` pair per subcommand, each short, sharing the
+parser, the JSON printer and the exit-code rules (DESIGN.md's CLI contract); a newcomer reads
+the whole command line in one place. A subcommand that grows past a screen moves out.
 """
 
 from __future__ import annotations

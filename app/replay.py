@@ -32,6 +32,11 @@ other line goes through :func:`app.nmea.logfile.parse_log_line` and the :class:`
 both read a log as :func:`~app.nmea.logfile.iter_log` does. Compass sentences repeat a lot (a
 parked vehicle's compass says the same few values), so their parse results are memoised; parse
 results are immutable, so this changes nothing but the speed.
+
+Why one file (for now): the simulated loop, the log reader, the sink and ``replay()`` are the one
+thing ``satcompass replay`` is, and each exists only for it; ``bench/replay.py`` measures them
+together. The simulated loop (``SimLoop``, ~100 lines) is the piece to move out when a second
+caller needs one.
 """
 
 from __future__ import annotations

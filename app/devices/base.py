@@ -26,6 +26,10 @@ done once, here:
 * **Delivery.** Every framed line becomes one :class:`Received` handed to the sink (a plain
   callable the runtime gives, e.g. ``queue.put_nowait``), whatever the parse result; a sink
   that raises is logged and counted, never allowed to kill the source.
+
+Why one file (for now): ``Source`` and ``Link`` are the device contract, and what every source
+shares (backoff, health, delivery of ``Received``) is the contract's own behaviour; a driver
+reads this one module to know what it gets (docs/devices.md, ``_template.py``).
 """
 
 from __future__ import annotations

@@ -69,6 +69,10 @@ Reasons (:data:`REASONS`), the key every heading output carries next to its mode
   invalid    V  no valid compass heading
 
 Nothing here reads a clock or does I/O; time is passed in.
+
+Why one file (for now): the rules table (``RULES``), its texts and the ``Evidence`` state that
+walks it (losses, the fresh-acquisition block, the quick resumption, the compass CUSUM) decide
+together which sensor moved; tests/engine/test_engine_monitoring.py exercises them as one.
 """
 
 from __future__ import annotations

@@ -8,6 +8,11 @@ sleeps or reads a clock: :mod:`app.sim.serve` paces it in real time, ``satcompas
 
 ``Simulator.controls`` are the demo's knobs (drive, radar, satellite, the heading fed to the
 ACU); they act at the simulator's current time (the ``t`` of the last ``step_until``).
+
+Why one file (for now): the ``Simulator`` (about 350 lines) steps one vehicle's truth and its three
+devices' readings from the same state on every tick; split, each part would reach into the
+others' state. The fault list, the truth sample and the operator ``Controls`` that drive it
+sit beside it. Past 600 lines by one screen.
 """
 
 from __future__ import annotations

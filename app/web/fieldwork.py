@@ -12,6 +12,10 @@ the CSRF check of app/web/pages.py; the work itself is app/fieldwork/.
   readouts and the alarm band — one EventSource per page, as everywhere in the console.
 - Without script every form still works: a POST answers with a redirect to the page (or the
   page again, with the error).
+
+Why one file (for now): the survey and the verification pages share their helpers (the angle
+formats, the finish flow, the item page/panel/CSV of ``_Kind``); the two halves are each about
+300 lines and would split along ``_Kind`` when a third kind of field work comes.
 """
 
 from __future__ import annotations
