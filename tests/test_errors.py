@@ -32,8 +32,8 @@ def test_the_engines_refusals_sit_in_the_tree_and_agree_with_the_table() -> None
     assert isinstance(invalid, errors.Invalid) and isinstance(invalid, errors.SatcompassError)
     # the engine keeps its own stable code and the message for people
     assert conflict.code == "proposal_applied" and conflict.message == "already applied"
-    for e in (conflict, invalid):
-        assert status_of(e) == type(e).http_status
+    # and the faces' one table answers them as 409 and 422
+    assert status_of(conflict) == 409 and status_of(invalid) == 422
 
 
 @pytest.mark.parametrize(

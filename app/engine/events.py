@@ -270,10 +270,8 @@ OperatorAction = Accept | Reject | Override | Clear | AckAlarm
 
 class ActionError(SatcompassError):
     """An operator action the engine refuses (app/errors.py's tree). ``code`` is a stable key.
-    ``http_status`` is kept for the engine's own readers only: the faces map the class
-    (Conflict 409, Invalid 422) in one table, app/faces/errors.py."""
-
-    http_status = 400
+    The engine knows no HTTP: the faces map the class (Conflict 409, Invalid 422) in one
+    table, app/faces/errors.py."""
 
     def __init__(self, code: str, message: str) -> None:
         super().__init__(message)
@@ -281,12 +279,8 @@ class ActionError(SatcompassError):
 
 
 class ActionConflict(ActionError, Conflict):
-    """The action does not fit the current state (e.g. accepting a rejected proposal): 409."""
-
-    http_status = 409
+    """The action does not fit the current state (e.g. accepting a rejected proposal)."""
 
 
 class ActionInvalid(ActionError, Invalid):
-    """The action's values are invalid (e.g. override out of range, missing reason): 422."""
-
-    http_status = 422
+    """The action's values are invalid (e.g. override out of range, missing reason)."""

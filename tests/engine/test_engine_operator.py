@@ -6,6 +6,7 @@ import math
 
 import pytest
 
+from app import errors
 from app.engine import (
     Accept,
     AckAlarm,
@@ -60,7 +61,7 @@ def test_manual_approval_waits_for_an_operator_then_applies_with_the_author() ->
     assert out.heading_deg == pytest.approx(100.0 + p.value_deg)
     with pytest.raises(ActionConflict) as e:
         eng.operator(t + 1, Accept(p.id, "kim"))
-    assert e.value.http_status == 409 and e.value.code == "proposal_applied"
+    assert isinstance(e.value, errors.Conflict) and e.value.code == "proposal_applied"
 
 
 def test_rejecting_needs_a_reason_and_a_rejected_proposal_cannot_be_accepted() -> None:
@@ -68,7 +69,7 @@ def test_rejecting_needs_a_reason_and_a_rejected_proposal_cannot_be_accepted() -
     eng, p = run.engine, run.proposed[0]
     with pytest.raises(ActionInvalid) as e:
         eng.operator(500.0, Reject(p.id, "lee", "  "))
-    assert e.value.http_status == 422
+    assert isinstance(e.value, errors.Invalid)
     events = eng.operator(500.0, Reject(p.id, "lee", "antenna was on the wrong beam"))
     rejected = [e for e in events if isinstance(e, CorrectionRejected)]
     assert rejected[0].author == "lee" and rejected[0].reason == "antenna was on the wrong beam"
