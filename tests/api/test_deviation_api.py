@@ -201,6 +201,9 @@ def test_reset_needs_operate_and_a_reason_and_excludes_every_sample(
     r = httpx.post(url, json={"reason": "  "}, headers=bearer(tokens["operate"]))
     assert r.status_code == 422 and r.json()["field"] == "reason"
     assert httpx.post(url, json={}, headers=bearer(tokens["operate"])).status_code == 422
+    before = httpx.get(server.base + "/api/v1/deviation", headers=bearer(tokens["read"])).json()
+    old_ids = {s["id"] for s in before["samples"]}
+    assert old_ids
     r = httpx.post(
         url,
         json={"reason": "compass moved to the ceiling centre"},
@@ -221,7 +224,12 @@ def test_reset_needs_operate_and_a_reason_and_excludes_every_sample(
     reset = [a for a in actions["items"] if a["action"] == "deviation_reset"]
     assert reset and reset[0]["reason"] == "compass moved to the ceiling centre"
     assert reset[0]["author"] == "test-operate"
-    # the console shows the empty curve
+    # the console shows the empty curve and none of the excluded samples (the parked simulator
+    # may have added a confirmation or two since: those are new rows, not old ones)
     admin = Session(server.base, "admin", ADMIN_PASSWORD)
     html = admin.client.get("/deviation").text
-    assert "insufficient" in html and "No samples yet" in html
+    assert "insufficient" in html
+    table = html[html.index('id="deviation-samples"') :]
+    shown = {int(i) for i in re.findall(r"<tr><td>(\d+)</td>", table)}
+    assert not shown & old_ids, f"excluded samples still listed: {sorted(shown & old_ids)}"
+    assert shown or "No samples yet" in table
