@@ -64,3 +64,35 @@ def test_the_error_tree_imports_nothing_but_the_standard_library() -> None:
         (n.module or "").split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)
     } | {a.name.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
     assert imported <= {"__future__", "typing"}, imported
+
+
+@pytest.mark.parametrize(
+    ("kind", "status", "error"),
+    [("locked", 503, "unavailable"), ("not_found", 404, "not_found"), ("invalid", 422, "invalid")],
+)
+def test_a_store_error_no_caller_translated_gets_the_one_error_shape_not_a_500(
+    kind: str, status: int, error: str
+) -> None:
+    import asyncio
+
+    import httpx
+    from fastapi import FastAPI
+
+    from app.faces.errors import install
+
+    app = FastAPI()
+    install(app)
+
+    @app.get("/boom")
+    async def boom() -> None:
+        raise StoreError("database is locked", kind)
+
+    async def main() -> httpx.Response:
+        transport = httpx.ASGITransport(app=app, raise_app_exceptions=False)
+        async with httpx.AsyncClient(transport=transport, base_url="http://satcompass") as c:
+            return await c.get("/boom")
+
+    r = asyncio.run(main())
+    assert r.status_code == status
+    assert r.json()["error"] == error and "database is locked" in r.json()["detail"]
+    assert status_of(StoreError("x", kind)) == status

@@ -4,8 +4,9 @@ status, and every error is answered as ``{"error", "detail", "field"?, "errors"?
 :data:`HTTP_STATUS` is the table (looked up along the exception's class hierarchy, so an
 engine's ``ActionConflict`` answers as its ``Conflict``); :func:`status_of` reads it for the
 HTML face, which renders its own pages; :func:`install` puts the JSON handlers on the app.
-A class of the tree that is not in the table (``StoreError``: its meaning is the caller's to
-say, app/errors.py) has no handler here.
+A ``StoreError`` is not in the table (its meaning is the caller's to say, app/errors.py); one
+that no caller translated still gets the one error shape, never a 500: it answers as
+:func:`app.errors.from_store` reads it (a refusal as 404, 409 or 422; a failing store 503).
 """
 
 from __future__ import annotations
@@ -25,8 +26,10 @@ from app.errors import (
     Invalid,
     NotFound,
     SatcompassError,
+    StoreError,
     Unauthorized,
     Unavailable,
+    from_store,
 )
 
 HTTP_STATUS: Mapping[type[SatcompassError], int] = {
@@ -40,8 +43,11 @@ HTTP_STATUS: Mapping[type[SatcompassError], int] = {
 
 
 def status_of(exc: SatcompassError) -> int:
-    """The HTTP status of an error of the tree (its nearest class in :data:`HTTP_STATUS`);
-    400 for one the table does not name."""
+    """The HTTP status of an error of the tree (its nearest class in :data:`HTTP_STATUS`; a
+    ``StoreError`` as :func:`app.errors.from_store` reads it); 400 for one the table does not
+    name."""
+    if isinstance(exc, StoreError):
+        exc = from_store(exc)
     for cls in type(exc).__mro__:
         status = HTTP_STATUS.get(cls)
         if status is not None:
@@ -80,6 +86,8 @@ def _with_errors(body: dict[str, Any], status: int) -> dict[str, Any]:
 
 async def _tree_error(request: Request, exc: Exception) -> JSONResponse:
     assert isinstance(exc, SatcompassError)
+    if isinstance(exc, StoreError):  # not translated on its way: read as from_store reads it
+        exc = from_store(exc)
     status = status_of(exc)
     headers = {"WWW-Authenticate": "Bearer"} if status == 401 else None
     return JSONResponse(_with_errors(error_body(exc), status), status_code=status, headers=headers)
@@ -122,7 +130,7 @@ async def _http(request: Request, exc: Exception) -> JSONResponse:
 
 def install(application: FastAPI) -> None:
     """The error handlers of both faces: one per class of the table, and the framework's."""
-    for cls in HTTP_STATUS:
+    for cls in (*HTTP_STATUS, StoreError):
         application.add_exception_handler(cls, _tree_error)
     application.add_exception_handler(RequestValidationError, _invalid_request)
     application.add_exception_handler(ClientDisconnect, _gone)
