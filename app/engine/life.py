@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any
 from app.engine import evidence as _evidence
 from app.engine import protection as _protection
 from app.engine.angles import _wrap180
-from app.engine.config import _MOVING_HOLD_S, EngineConfig, _stale_text
+from app.engine.config import _MOVING_HOLD_S, MOVING_GATES, EngineConfig, _stale_text
 from app.engine.decisions import Applied, Situation, decide
 from app.engine.deviation import DeviationCurve
 from app.engine.events import (
@@ -230,6 +230,11 @@ class LifePart:
                 detail=f"since then {value:+.2f}° in use ({why}, by {author})",
             )
         self._ev.loss = None  # a new correction: what was lost before does not hold it
+        gate = self._gate
+        if gate is not None and gate not in MOVING_GATES and gate != "settling":
+            # ...but what is missing now does (the ACU silent, the lock gone when an operator
+            # accepts): the correction is held, not verified, until the evidence is back
+            self._ev.lose(t, gate)
         if inputs is not None and source == "satellite":
             self._ev.set_pointing(inputs.pointing_az_deg)
             self._ev.verified(inputs.compass_deg, (r.t_start for r in inputs.results))
@@ -601,6 +606,7 @@ class LifePart:
         _alarms: dict[str, Any]
         _ev: _evidence.Evidence
         _fix: tuple[float, float, float, float] | None
+        _gate: str | None
         _heading_raw: float | None
         _last_motion_t: float | None
         _moving: bool

@@ -227,3 +227,42 @@ def test_a_disturbed_alarm_is_restated_when_its_correction_is_replaced_or_cleare
     restated = [e for e in events if isinstance(e, AlarmRaised) and e.alarm == "compass_disturbed"]
     assert restated and "cleared by kim: raw compass" in restated[0].message
     assert "check what changed near the compass" in restated[0].message
+
+
+# --------------------------------------------------------------------------------------------
+# an operator's accept while the evidence is gone (review finding)
+
+
+def test_a_correction_accepted_while_the_acu_is_silent_is_held_not_verified() -> None:
+    """The ACU falls silent; the operator accepts the waiting proposal 5 s later. The
+    correction is applied, but nothing verifies it now: held, then stale after hold_s, never
+    satellite-verified while the ACU stays silent (before: mode A for the rest of the log)."""
+    log = _log()
+    silent_at = log.truth[0].t_stop + 60.0
+    accept_at = silent_at + 5.0
+    eng = Engine(config=EngineConfig(), approval="manual")
+    proposal: CorrectionProposed | None = None
+    accepted = False
+    outs = []
+    next_tick = None
+    for t, ch, v in typed_events(log):
+        if isinstance(v, PSATS) and t >= silent_at:
+            continue
+        if next_tick is None or t >= next_tick:
+            eng.tick(t)
+            next_tick = t + 1.0
+        if proposal is not None and not accepted and t >= accept_at:
+            events = eng.operator(t, Accept(proposal.id, "op"))
+            assert any(isinstance(e, CorrectionApplied) for e in events)
+            accepted = True
+        for e in eng.feed(t, ch, v):
+            if isinstance(e, CorrectionProposed) and proposal is None:
+                proposal = e
+            if type(e).__name__ == "HeadingOutput":
+                outs.append(e)
+    assert accepted
+    after = [o for o in outs if o.t >= accept_at]
+    assert after and all(o.mode != "A" for o in after)
+    assert after[0].correction_deg is not None  # the accepted correction is in use, held
+    assert {o.reason for o in after} <= {"held", "stale"}
+    assert after[-1].reason == "stale"
