@@ -81,11 +81,12 @@ import datetime as _dt
 import math
 import statistics
 from collections import deque
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Final, Literal, Protocol
 
 from app.engine import protection as _protection
+from app.engine.events import Result
 from app.geodesy import wrap180 as _wrap180
 
 Action = Literal["none", "weak", "new_deployment", "reject", "recorrect"]
@@ -613,23 +614,32 @@ class Evidence:
             return x
         return None
 
-    def verified(self, compass_deg: float, windows: Iterable[float]) -> None:
-        """A correction was verified (applied or confirmed) at this compass mean, from the
-        windows that start at ``windows``: the CUSUM watches the compass against it from now,
-        and the undetected-step bound is set from those windows' compass noise (with its
-        correlation; unknown: no CUSUM) and the fast test's limits."""
+    def verified(self, compass_deg: float, results: Sequence[Result]) -> None:
+        """A correction was verified (applied or confirmed) at this compass mean, from these
+        windows' results: the CUSUM watches the compass against it from now, and the
+        undetected-step bound is set from those windows' compass noise (with its correlation;
+        unknown: no CUSUM), their compass rate and the fast test's limits."""
         self.ref = compass_deg
         self._cpos = self._cneg = 0.0
         self._bsum = 0.0
         self._bn = 0
-        starts = set(windows)
+        starts = {r.t_start for r in results}
         stats = [w for t0, w in self._stats if t0 in starts]
         if len(stats) < len(starts):
             stats = []  # some are gone: the noise is not known
         se, _n_eff = _protection.compass_standard_error_of(stats)
         total = sum(w[0] for w in stats)
         self._lr = se * math.sqrt(total) if math.isfinite(se) and total else math.inf
-        rate = self._rate if self._rate > 0.0 else 10.0
+        # the compass rate: the verifying windows' own (samples less one per window, over
+        # their spans: never more than it was), or the CUSUM's last block's if lower; a faster
+        # rate assumed than the compass has would make the bound too small
+        span = sum(r.t_end - r.t_start for r in results)
+        counted = sum(r.compass_samples for r in results) - len(results)
+        rate = counted / span if span > 0.0 and counted > 0 else 0.0
+        if self._rate > 0.0 and (rate <= 0.0 or self._rate < rate):
+            rate = self._rate
+        if rate <= 0.0:
+            rate = 1.0  # unknown: the slowest compass this engine verifies with
         per_block = max(1.0, rate * _BLOCK_S)
         # the CUSUM's sum after m full blocks of a step δ is m (δ/σ_b − k) ± √m: beyond h with
         # 99 % from δ = (k + (h + z √m) / m) σ_b

@@ -157,7 +157,7 @@ class LifePart:
         a.uncertainty_deg = inputs.uncertainty_deg + gap
         a.bias_deg = self._bias_of(inputs) + gap
         self._ev.loss = None  # three new results agree: the evidence is back
-        self._ev.verified(inputs.compass_deg, (r.t_start for r in inputs.results))
+        self._ev.verified(inputs.compass_deg, inputs.results)
         events.append(CorrectionConfirmed(t, a.id, a.value_deg, value, inputs))
 
     def _propose(
@@ -237,7 +237,7 @@ class LifePart:
             self._ev.lose(t, gate)
         if inputs is not None and source == "satellite":
             self._ev.set_pointing(inputs.pointing_az_deg)
-            self._ev.verified(inputs.compass_deg, (r.t_start for r in inputs.results))
+            self._ev.verified(inputs.compass_deg, inputs.results)
         events.append(
             CorrectionApplied(
                 t,
