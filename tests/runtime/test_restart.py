@@ -108,8 +108,13 @@ def test_engine_a_restored_proposal_waits_and_accepting_it_applies_it() -> None:
     applied = [e for e in events if isinstance(e, CorrectionApplied)]
     assert len(applied) == 1 and applied[0].id == p.id and applied[0].author == "kim"
     out = eng.feed(t + 0.1, "compass", HDT("HC", 100.0))[-1]
-    assert isinstance(out, HeadingOutput) and out.mode == "A"
+    # the accepted correction is in use, but this process has seen no ACU yet: nothing
+    # verifies it now, so it is held, not satellite-verified (mode A only with evidence)
+    assert isinstance(out, HeadingOutput) and out.mode == "E"
     assert out.correction_deg == p.value_deg
+    eng.tick(t + 1.0)
+    out = eng.feed(t + 1.1, "compass", HDT("HC", 100.0))[-1]
+    assert isinstance(out, HeadingOutput) and out.mode == "E" and out.reason == "held"
 
 
 def test_engine_a_restored_latched_alarm_stays_until_acknowledged() -> None:
