@@ -282,6 +282,9 @@ ALARMS: Final[dict[str, str]] = {
 LATCHED_ALARMS: Final = frozenset({"compass_disturbed", "correction_too_large", "pointing_jump"})
 
 MOVING_GATES: Final = frozenset({"moving_sog", "moving_drift", "moving_compass", "moving_turned"})
+#: The gates that are no loss of evidence: the vehicle moving, or settling after a stop (a move
+#: has its own rule: a new deployment). Every other gate ends a verified correction's evidence.
+NOT_A_LOSS: Final = MOVING_GATES | {"settling"}
 
 STALE_REASONS: Final[dict[str, str]] = {
     "moved": "the vehicle moved since the correction was measured",

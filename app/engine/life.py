@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any
 from app.engine import evidence as _evidence
 from app.engine import protection as _protection
 from app.engine.angles import _wrap180
-from app.engine.config import _MOVING_HOLD_S, MOVING_GATES, EngineConfig, _stale_text
+from app.engine.config import _MOVING_HOLD_S, NOT_A_LOSS, EngineConfig, _stale_text
 from app.engine.decisions import Applied, Situation, decide
 from app.engine.deviation import DeviationCurve
 from app.engine.events import (
@@ -231,7 +231,7 @@ class LifePart:
             )
         self._ev.loss = None  # a new correction: what was lost before does not hold it
         gate = self._gate
-        if gate is not None and gate not in MOVING_GATES and gate != "settling":
+        if gate is not None and gate not in NOT_A_LOSS:
             # ...but what is missing now does (the ACU silent, the lock gone when an operator
             # accepts): the correction is held, not verified, until the evidence is back
             self._ev.lose(t, gate)

@@ -25,7 +25,7 @@ from app.engine import attitude as _attitude
 from app.engine import evidence as _evidence
 from app.engine import protection as _protection
 from app.engine.angles import _Arc, _circ_halves, _circ_mean_spread, _second, _wrap180
-from app.engine.config import _MOVING_HOLD_S, MOVING_GATES, EngineConfig
+from app.engine.config import _MOVING_HOLD_S, NOT_A_LOSS, EngineConfig
 from app.engine.events import Event, Result
 from app.geodesy import Method
 from app.nmea.sentences import PSATS
@@ -94,7 +94,7 @@ class WindowPart:
             self._count(gate)
             self._restart_window()
             self._gate = gate
-            if gate not in MOVING_GATES and gate != "settling":
+            if gate not in NOT_A_LOSS:
                 self._ev.lose(t, gate)  # a verified correction is held from here
             self._update(t, events)
             return events
